@@ -1,0 +1,43 @@
+# Every target sets itself up: a fresh clone needs nothing but python3.11, gcc and make.
+#   make demo   build the plant FMU and fly a hover next to a wall, printing a summary
+#   make test   the whole test suite plus ruff and mypy (what CI runs)
+#   make bench  benchmarks, JSON under benchmarks/results/
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+FMU := fmus/build/Multirotor.fmu
+
+.PHONY: venv fmu demo test lint bench clean
+
+# torch==2.13.0 first: the CPU wheel on disk. Any other spec would pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "error: $(PYTHON) not found (Python 3.11 is required)"; exit 2; }
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+# The FMU build is cached by a hash of its inputs (cosim/fmu/build.py); this target is cheap when up to date.
+fmu: $(STAMP)
+	$(VENV)/bin/cosim build-fmu
+
+demo: fmu
+	$(VENV)/bin/cosim hover --duration 5
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check cosim controllers tests benchmarks
+	$(VENV)/bin/mypy
+
+test: fmu lint
+	$(VENV)/bin/pytest
+
+bench: fmu
+	$(PY) -m benchmarks.run
+
+clean:
+	rm -rf fmus/build runs benchmarks/results .pytest_cache .mypy_cache .ruff_cache

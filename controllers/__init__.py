@@ -1,0 +1,1 @@
+"""Controllers: each is one module implementing a step(measurement) -> rotor forces law."""

@@ -1,0 +1,1 @@
+"""Software-in-the-loop co-simulation toolkit for multirotor drones."""

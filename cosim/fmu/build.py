@@ -1,0 +1,321 @@
+"""Build the plant FMU (FMI 2.0 Co-Simulation) from the CasADi physics, cached by a hash of its inputs.
+
+Steps: generate C for the four plant Functions (``cosim.physics.plant``), generate the variable tables
+(``mr_layout.h/.c``) and ``modelDescription.xml`` from the same variable list, compile them with the generic
+FMI layer in ``fmus/src`` (our C with warnings as errors), and zip binary + sources. The FMU is rebuilt only
+when the hash of everything that goes into it changes (sources, CasADi and compiler versions, flags).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import casadi as ca
+
+from cosim.fmu.variables import VARIABLES, Variable
+from cosim.physics.params import MAX_ROTORS, MAX_WALLS, N_PARAMS, PARAM_INDEX, PARAMS
+from cosim.physics.plant import N_PROXIMITY, N_SENSOR_NOISE, NU, NW, NX, build_functions
+
+MODEL_IDENTIFIER = "Multirotor"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+C_SOURCE_DIR = REPO_ROOT / "fmus" / "src"
+DEFAULT_OUTPUT = REPO_ROOT / "fmus" / "build" / f"{MODEL_IDENTIFIER}.fmu"
+OUR_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-Wall", "-Wextra", "-Werror"]
+GENERATED_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-w"]  # CasADi's generated code
+
+
+class FmuBuildError(RuntimeError):
+    """The FMU could not be built (compiler missing or failing); the message carries the compiler output."""
+
+
+def _fmi_headers() -> Path:
+    import fmpy
+
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        raise FmuBuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
+    return cc
+
+
+def inputs_hash() -> str:
+    """sha256 over every input of the build, so a cached FMU is reused exactly when it would be identical."""
+    h = hashlib.sha256()
+    sources = sorted((REPO_ROOT / "cosim" / "physics").rglob("*.py"))
+    sources += [Path(__file__), Path(__file__).with_name("variables.py")]
+    sources += sorted(C_SOURCE_DIR.glob("*.[ch]"))
+    for path in sources:
+        h.update(str(path.relative_to(REPO_ROOT)).encode())
+        h.update(path.read_bytes())
+    cc = _compiler()
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False).stdout
+    h.update(f"{ca.__version__}|{version}|{OUR_CFLAGS}|{GENERATED_CFLAGS}|{platform.machine()}".encode())
+    return h.hexdigest()
+
+
+# --- generated C tables ------------------------------------------------------------------------------------
+def _c_array(ctype: str, name: str, values: list[str]) -> tuple[str, str]:
+    decl = f"extern const {ctype} {name}[{len(values)}];"
+    body = ",\n    ".join(", ".join(values[k : k + 8]) for k in range(0, len(values), 8))
+    return decl, f"const {ctype} {name}[{len(values)}] = {{\n    {body}\n}};"
+
+
+def _c_double(x: float) -> str:
+    return repr(float(x))
+
+
+def _c_string(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+SET_NEVER, SET_BEFORE_INIT, SET_ALWAYS = 0, 1, 2
+
+
+def _settable(v: Variable) -> int:
+    if v.causality == "output":
+        return SET_NEVER
+    if v.causality == "input" or v.variability == "tunable":
+        return SET_ALWAYS
+    return SET_BEFORE_INIT
+
+
+def layout_sources(guid: str, n_derived: int) -> tuple[str, str]:
+    """(mr_layout.h, mr_layout.c): sizes, value-reference constants and per-variable tables for the C layer."""
+    by_type: dict[str, list[Variable]] = {"Real": [], "Integer": [], "Boolean": []}
+    for v in VARIABLES:
+        by_type[v.type].append(v)
+    reals, ints, bools = by_type["Real"], by_type["Integer"], by_type["Boolean"]
+    real_vr = {v.name: v.vr for v in reals}
+    int_vr = {v.name: v.vr for v in ints}
+    first = {c: next(v.vr for v in reals if v.causality == c) for c in ("input", "output")}
+    meas0 = next(v.vr for v in reals if v.name.startswith("meas_"))
+
+    defines = {
+        "MR_GUID": _c_string(guid),
+        "MR_NREAL": len(reals), "MR_NINT": len(ints), "MR_NBOOL": len(bools), "MR_NP": N_PARAMS,
+        "MR_NX": NX, "MR_ND": n_derived, "MR_NPROX": N_PROXIMITY, "MR_NU": NU, "MR_NW": NW, "MR_NNOISE": N_SENSOR_NOISE,
+        "MR_MAX_ROTORS": MAX_ROTORS, "MR_MAX_WALLS": MAX_WALLS,
+        "MR_VR_INPUT0": first["input"], "MR_VR_OUTPUT0": first["output"], "MR_VR_MEAS0": meas0,
+        "MR_VR_INITIAL0": real_vr["initial.px"], "MR_VR_INITIAL_QW": real_vr["initial.qw"],
+        "MR_VR_STEP_MAX": real_vr["solver_step_max"],
+        "MR_VR_FORCE_MIN": real_vr["force_min"], "MR_VR_FORCE_MAX": real_vr["force_max"],
+        "MR_VRI_N_ROTORS": int_vr["n_rotors"], "MR_VRI_N_WALLS": int_vr["n_walls"], "MR_VRI_SEED": int_vr["seed"],
+        "MR_SET_NEVER": SET_NEVER, "MR_SET_BEFORE_INIT": SET_BEFORE_INIT, "MR_SET_ALWAYS": SET_ALWAYS,
+    }
+    for c in ("xx", "yy", "zz", "xy", "xz", "yz"):
+        defines[f"MR_VR_INERTIA_{c.upper()}"] = real_vr[f"inertia.{c}"]
+    assert all(v.causality == "parameter" for v in reals if v.vr < first["input"])
+
+    def spec_field(v: Variable, field: str, default: str) -> str:
+        s = v.spec
+        if s is None:
+            return default
+        value = getattr(s, field)
+        if field in ("min", "max"):
+            return default if value is None else _c_double(value)
+        if field in ("rotor", "wall"):
+            return "0" if value is None else str(value)
+        return "1" if value else "0"
+
+    arrays = [
+        _c_array("char *", "mr_real_names", [_c_string(v.name) for v in reals]),
+        _c_array("char *", "mr_int_names", [_c_string(v.name) for v in ints]),
+        _c_array("char *", "mr_bool_names", [_c_string(v.name) for v in bools]),
+        _c_array("double", "mr_real_start", [_c_double(v.start if v.start is not None else 0.0) for v in reals]),
+        _c_array("int", "mr_int_start", [str(int(v.start or 0)) for v in ints]),
+        _c_array("int", "mr_bool_start", [str(int(v.start or 0)) for v in bools]),
+        _c_array("signed char", "mr_real_settable", [str(_settable(v)) for v in reals]),
+        _c_array("signed char", "mr_int_settable", [str(_settable(v)) for v in ints]),
+        _c_array("signed char", "mr_bool_settable", [str(_settable(v)) for v in bools]),
+        _c_array("int", "mr_real_p", [str(v.p_index) for v in reals]),
+        _c_array("int", "mr_bool_p", [str(v.p_index) for v in bools]),
+        _c_array("double", "mr_real_min", [spec_field(v, "min", "0.0") for v in reals]),
+        _c_array("double", "mr_real_max", [spec_field(v, "max", "0.0") for v in reals]),
+        _c_array("signed char", "mr_real_has_min",
+                 ["1" if v.spec is not None and v.spec.min is not None else "0" for v in reals]),
+        _c_array("signed char", "mr_real_has_max",
+                 ["1" if v.spec is not None and v.spec.max is not None else "0" for v in reals]),
+        _c_array("signed char", "mr_real_min_excl", [spec_field(v, "min_exclusive", "0") for v in reals]),
+        _c_array("int", "mr_real_rotor", [spec_field(v, "rotor", "0") for v in reals]),
+        _c_array("int", "mr_real_wall", [spec_field(v, "wall", "0") for v in reals]),
+        _c_array("int", "mr_rotor_active_p", [str(PARAM_INDEX[f"rotor[{i}].active"]) for i in range(1, MAX_ROTORS + 1)]),
+        _c_array("int", "mr_wall_active_p", [str(PARAM_INDEX[f"wall[{j}].active"]) for j in range(1, MAX_WALLS + 1)]),
+        _c_array("unsigned", "mr_rotor_axis_vr", [str(real_vr[f"rotor[{i}].axis.x"]) for i in range(1, MAX_ROTORS + 1)]),
+        _c_array("unsigned", "mr_rotor_spin_vr", [str(real_vr[f"rotor[{i}].spin"]) for i in range(1, MAX_ROTORS + 1)]),
+        _c_array("unsigned", "mr_wall_normal_vr", [str(real_vr[f"wall[{j}].normal.x"]) for j in range(1, MAX_WALLS + 1)]),
+    ]
+    header = ["/* Generated by cosim.fmu.build from cosim/physics/params.py: do not edit. */",
+              "#ifndef MR_LAYOUT_H", "#define MR_LAYOUT_H", ""]
+    header += [f"#define {k} {v}" for k, v in defines.items()]
+    header += [""] + [decl for decl, _ in arrays] + ["", "#endif", ""]
+    source = ["/* Generated by cosim.fmu.build: do not edit. */", '#include "mr_layout.h"', ""]
+    source += [body for _, body in arrays] + [""]
+    return "\n".join(header), "\n".join(source)
+
+
+# --- modelDescription.xml ----------------------------------------------------------------------------------
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def model_description(guid: str, source_files: list[str]) -> str:
+    units = sorted({v.unit for v in VARIABLES if v.unit})
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_IDENTIFIER}" guid="{guid}"',
+        '  description="Multirotor (any rotor layout up to 8, tilted rotors) with proximity aerodynamics:'
+        ' ground, ceiling and wall effects, confined-space turbulence, drag/wind, rotor faults; generated'
+        ' from CasADi by cosim"',
+        '  generationTool="cosim" variableNamingConvention="structured" numberOfEventIndicators="0">',
+        f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true"'
+        ' canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">',
+        "    <SourceFiles>",
+        *[f'      <File name="{f}"/>' for f in source_files],
+        "    </SourceFiles>",
+        "  </CoSimulation>",
+    ]
+    if units:
+        lines += ["  <UnitDefinitions>", *[f"    <Unit name={quoteattr(u)}/>" for u in units], "  </UnitDefinitions>"]
+    lines += ['  <DefaultExperiment startTime="0" stopTime="10" stepSize="0.004"/>', "  <ModelVariables>"]
+    outputs: list[int] = []
+    for index, v in enumerate(VARIABLES, start=1):
+        attrs = (f'name={quoteattr(v.name)} valueReference="{v.vr}" causality="{v.causality}"'
+                 f' variability="{v.variability}"')
+        if v.description:
+            attrs += f" description={quoteattr(v.description)}"
+        if v.causality == "output":
+            outputs.append(index)
+            attrs += ' initial="calculated"'
+        type_attrs = ""
+        if v.start is not None:
+            if v.type == "Boolean":
+                type_attrs += f' start="{"true" if v.start else "false"}"'
+            elif v.type == "Integer":
+                type_attrs += f' start="{int(v.start)}"'
+            else:
+                type_attrs += f' start="{_fmt(v.start)}"'
+        if v.type == "Real":
+            if v.unit:
+                type_attrs += f" unit={quoteattr(v.unit)}"
+            if v.spec is not None and v.spec.min is not None:
+                type_attrs += f' min="{_fmt(v.spec.min)}"'
+            if v.spec is not None and v.spec.max is not None:
+                type_attrs += f' max="{_fmt(v.spec.max)}"'
+        lines.append(f"    <ScalarVariable {attrs}><{v.type}{type_attrs}/></ScalarVariable>")
+    lines += ["  </ModelVariables>", "  <ModelStructure>", "    <Outputs>"]
+    lines += [f'      <Unknown index="{i}"/>' for i in outputs]
+    lines += ["    </Outputs>", "    <InitialUnknowns>"]
+    lines += [f'      <Unknown index="{i}"/>' for i in outputs]
+    lines += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
+    return "\n".join(lines)
+
+
+# --- build -------------------------------------------------------------------------------------------------
+def _generate(src: Path, guid: str) -> list[str]:
+    """Write every C source into ``src``; return the compilation units' names."""
+    gen = ca.CodeGenerator("mr_model.c", {"with_header": True})
+    functions = build_functions()
+    for fn in functions.values():
+        gen.add(fn)
+    cwd = Path.cwd()
+    os.chdir(src)
+    try:
+        gen.generate()
+    finally:
+        os.chdir(cwd)
+    header, table = layout_sources(guid, functions["mr_derive"].size1_out(0))
+    (src / "mr_layout.h").write_text(header)
+    (src / "mr_layout.c").write_text(table)
+    for f in C_SOURCE_DIR.glob("*.[ch]"):
+        shutil.copy2(f, src / f.name)
+    return ["fmi2_layer.c", "model.c", "mr_layout.c", "mr_model.c"]
+
+
+def _compile(src: Path, units: list[str], binary: Path) -> None:
+    cc = _compiler()
+    include = ["-I", str(src), "-I", str(_fmi_headers())]
+    objects = []
+    for unit in units:
+        flags = GENERATED_CFLAGS if unit == "mr_model.c" else OUR_CFLAGS
+        obj = src / (unit[:-2] + ".o")
+        cmd = [cc, *flags, *include, "-c", str(src / unit), "-o", str(obj)]
+        result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if result.returncode != 0:
+            raise FmuBuildError(f"compiling {unit} failed:\n{' '.join(cmd)}\n{result.stderr}")
+        objects.append(str(obj))
+    binary.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [cc, "-shared", "-o", str(binary), *objects, "-lm"]
+    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise FmuBuildError(f"linking failed:\n{' '.join(cmd)}\n{result.stderr}")
+
+
+def _platform_dir() -> str:
+    if sys.platform.startswith("linux"):
+        return "linux64" if sys.maxsize > 2**32 else "linux32"
+    if sys.platform == "darwin":
+        return "darwin64"
+    return "win64"
+
+
+def _shared_suffix() -> str:
+    return {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so")
+
+
+def build_fmu(output: Path = DEFAULT_OUTPUT) -> Path:
+    """Generate, compile and package the FMU into ``output`` (always rebuilds)."""
+    digest = inputs_hash()
+    guid = "{" + str(uuid.UUID(digest[:32])) + "}"
+    with tempfile.TemporaryDirectory(prefix="cosim-fmu-") as tmp:
+        root = Path(tmp)
+        src = root / "sources"
+        src.mkdir()
+        units = _generate(src, guid)
+        binary = root / "binaries" / _platform_dir() / (MODEL_IDENTIFIER + _shared_suffix())
+        _compile(src, units, binary)
+        (root / "modelDescription.xml").write_text(model_description(guid, units))
+        output.parent.mkdir(parents=True, exist_ok=True)
+        partial = output.with_suffix(".fmu.partial")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            z.write(root / "modelDescription.xml", "modelDescription.xml")
+            z.write(binary, binary.relative_to(root).as_posix())
+            for f in sorted(src.iterdir()):
+                if f.suffix in (".c", ".h"):
+                    z.write(f, f"sources/{f.name}")
+        partial.replace(output)  # atomic: a concurrent reader never sees half an FMU
+    _stamp(output).write_text(digest + "\n")
+    return output
+
+
+def _stamp(output: Path) -> Path:
+    return output.with_name(output.name + ".inputs-sha256")
+
+
+def ensure_fmu(output: Path = DEFAULT_OUTPUT, force: bool = False) -> tuple[Path, bool]:
+    """The FMU at ``output``, rebuilt only if its inputs changed. Returns (path, rebuilt)."""
+    stamp = _stamp(output)
+    if not force and output.exists() and stamp.exists() and stamp.read_text().strip() == inputs_hash():
+        return output, False
+    return build_fmu(output), True
+
+
+def _main() -> None:
+    path, rebuilt = ensure_fmu(force="--force" in sys.argv)
+    print(f"{'built' if rebuilt else 'up to date'}: {path}")
+
+
+if __name__ == "__main__":
+    _main()

@@ -1,0 +1,105 @@
+"""How a vehicle file, an environment file and effect settings become the plant FMU's parameter values.
+
+This is the only place that knows both the file formats (``cosim.config``) and the FMU's variable names
+(``cosim.physics.params``); the master, the tests and the benchmarks all go through it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from cosim.config.effects import Effects
+from cosim.config.environment import Environment
+from cosim.config.vehicle import Vehicle
+from cosim.physics.params import MAX_ROTORS
+
+Value = float | int | bool
+
+
+def _xyz(prefix: str, v: Sequence[float]) -> dict[str, Value]:
+    return {f"{prefix}.{c}": float(x) for c, x in zip("xyz", v)}
+
+
+def vehicle_parameters(vehicle: Vehicle) -> dict[str, Value]:
+    J = vehicle.inertia_matrix
+    out: dict[str, Value] = {
+        "mass": vehicle.mass,
+        "inertia.xx": J[0, 0], "inertia.yy": J[1, 1], "inertia.zz": J[2, 2],
+        "inertia.xy": J[0, 1], "inertia.xz": J[0, 2], "inertia.yz": J[1, 2],
+        "rotor_radius": vehicle.rotor_radius,
+        "torque_coefficient": vehicle.torque_coefficient,
+        "rotor_time_constant": vehicle.rotor_time_constant,
+        "force_min": vehicle.force_limits[0],
+        "force_max": vehicle.force_limits[1],
+        "n_rotors": vehicle.n_rotors,
+    }
+    for i, rotor in enumerate(vehicle.rotors, start=1):
+        out |= _xyz(f"rotor[{i}].position", rotor.position)
+        out |= _xyz(f"rotor[{i}].axis", rotor.axis)
+        out[f"rotor[{i}].spin"] = float(rotor.spin)
+    return out
+
+
+def environment_parameters(environment: Environment) -> dict[str, Value]:
+    floor = environment.floor
+    out: dict[str, Value] = {"floor.z": floor.z, "n_walls": len(environment.walls)}
+    if floor.x is not None:
+        out |= {"floor.x_min": floor.x[0], "floor.x_max": floor.x[1]}
+    if floor.y is not None:
+        out |= {"floor.y_min": floor.y[0], "floor.y_max": floor.y[1]}
+    if environment.ceiling is not None:
+        out["ceiling.z"] = environment.ceiling.z
+    for j, wall in enumerate(environment.walls, start=1):
+        out |= _xyz(f"wall[{j}].point", wall.point)
+        out |= _xyz(f"wall[{j}].normal", wall.normal)
+    return out
+
+
+def effect_parameters(effects: Effects, n_rotors: int = MAX_ROTORS) -> dict[str, Value]:
+    """Switches and parameters of every effect section, named as FMU variables."""
+    out: dict[str, Value] = {}
+    for section in ("ground", "ceiling", "wall", "turbulence", "noise"):
+        model = getattr(effects, section)
+        for key, value in model.model_dump().items():
+            out[f"{section}.{key}"] = value
+    out["drag.enabled"] = effects.drag.enabled
+    out |= _xyz("drag.coefficient", effects.drag.coefficient) | _xyz("wind", effects.drag.wind)
+    out["com_offset.enabled"] = effects.com_offset.enabled
+    out |= _xyz("com_offset", effects.com_offset.offset)
+    out["rotor_loss.enabled"] = effects.rotor_loss.enabled
+    out["force_offset.enabled"] = effects.force_offset.enabled
+    for name, values, default in (("efficiency", effects.rotor_loss.efficiency, 1.0),
+                                  ("force_offset", effects.force_offset.offsets, 0.0)):
+        if len(values) > n_rotors:
+            raise ValueError(f"{len(values)} per-rotor {name} values for a vehicle with {n_rotors} rotors")
+        for i in range(1, MAX_ROTORS + 1):
+            out[f"rotor[{i}].{name}"] = values[i - 1] if i <= len(values) else default
+    return out
+
+
+def initial_parameters(
+    position: Sequence[float], yaw: float = 0.0, rotor_forces: Sequence[float] | None = None
+) -> dict[str, Value]:
+    """Initial pose of the declared origin (level, at rest, heading ``yaw``) and initial rotor forces."""
+    out: dict[str, Value] = {f"initial.p{c}": float(x) for c, x in zip("xyz", position)}
+    out |= {"initial.qw": math.cos(yaw / 2), "initial.qx": 0.0, "initial.qy": 0.0, "initial.qz": math.sin(yaw / 2)}
+    for i, f in enumerate(rotor_forces or [], start=1):
+        out[f"initial.gamma{i}"] = float(f)
+    return out
+
+
+def plant_parameters(
+    vehicle: Vehicle, environment: Environment, effects: Effects | None = None,
+    initial_position: Sequence[float] = (0.0, 0.0, 1.0), initial_yaw: float = 0.0, seed: int = 0,
+    start_in_hover: bool = True,
+) -> dict[str, Value]:
+    """Every parameter the FMU needs for one run. ``start_in_hover`` starts the rotors at hover forces."""
+    gammas = list(vehicle.hover_forces()) if start_in_hover else None
+    return (
+        vehicle_parameters(vehicle)
+        | environment_parameters(environment)
+        | effect_parameters(effects or Effects(), vehicle.n_rotors)
+        | initial_parameters(initial_position, initial_yaw, gammas)
+        | {"seed": seed}
+    )

@@ -1,0 +1,199 @@
+"""Thin, fast wrapper around FMPy's ``FMU2Slave`` for stepping the plant FMU in our own loop.
+
+FMPy loads the binary and binds the FMI functions; the per-tick path (setReal inputs, doStep, getReal
+outputs) calls the raw C functions with preallocated ctypes arrays that share memory with numpy, so a tick
+costs a few microseconds instead of the tens that building arrays per call would. Every non-OK status raises
+:class:`FmuError` carrying the FMU's own log messages.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+from cosim.physics.params import MAX_ROTORS
+from cosim.physics.plant import MEASURED_NAMES, OUTPUT_NAMES
+
+_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+
+class FmuError(RuntimeError):
+    """An FMI call returned an error; ``messages`` holds what the FMU logged."""
+
+    def __init__(self, call: str, status: int, messages: list[str]) -> None:
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        detail = "; ".join(messages[-3:]) if messages else "no message logged"
+        super().__init__(f"{call} returned {label}: {detail}")
+        self.call, self.status, self.messages = call, status, messages
+
+
+class PlantFMU:
+    """One instance of the plant FMU.
+
+    Usage: ``PlantFMU(path)`` → :meth:`configure` parameters by FMI name → :meth:`initialize` → repeated
+    :meth:`step` (read :attr:`outputs` / :attr:`measured` after each) → :meth:`close`.
+    """
+
+    def __init__(self, fmu_path: str | Path, instance_name: str = "plant") -> None:
+        self.path = Path(fmu_path)
+        md = read_model_description(str(self.path))
+        self.model_description = md
+        self.variables = {v.name: v for v in md.modelVariables}
+        self._unzip_dir = extract(str(self.path))
+        self.messages: list[str] = []
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip_dir,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self._callbacks = self._make_callbacks()
+        self._fmu.instantiate(callbacks=self._callbacks)
+        self._component = self._fmu.component
+        dll = self._fmu.dll
+        # Raw C entry points, called without argtypes conversion: every argument below is already a ctypes
+        # object pointing at preallocated memory, which is what keeps a tick at a few microseconds.
+        # (Own prototypes: FMPy has set stricter argtypes on the dll's shared function objects.)
+        real_io = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+        do_step = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+        self._set_real = real_io(ctypes.cast(dll.fmi2SetReal, ctypes.c_void_p).value)
+        self._get_real = real_io(ctypes.cast(dll.fmi2GetReal, ctypes.c_void_p).value)
+        self._do_step = do_step(ctypes.cast(dll.fmi2DoStep, ctypes.c_void_p).value)
+
+        self.n_inputs = MAX_ROTORS
+        self._in_vr = self._vrs([f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)])
+        self._out_names = OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
+        self._out_vr = self._vrs(self._out_names)
+        self.inputs = np.zeros(MAX_ROTORS)
+        """Commanded rotor forces applied by the next :meth:`advance` (write in place for the fastest path)."""
+        self._out_values = np.zeros(len(self._out_names))
+        self.output_index = {n: k for k, n in enumerate(self._out_names)}
+        self._c_component = ctypes.c_void_p(self._component)
+        self._c_in = (ctypes.c_void_p(self._in_vr.ctypes.data), ctypes.c_size_t(MAX_ROTORS),
+                      ctypes.c_void_p(self.inputs.ctypes.data))
+        self._c_out = (ctypes.c_void_p(self._out_vr.ctypes.data), ctypes.c_size_t(len(self._out_vr)),
+                       ctypes.c_void_p(self._out_values.ctypes.data))
+        self._c_true = ctypes.c_int(1)
+        self.time = 0.0
+        self._initialized = False
+
+    # --- set-up ---------------------------------------------------------------------------------------------
+    def _make_callbacks(self) -> fmi2CallbackFunctions:
+        from fmpy import calloc, free
+        from fmpy.logging import addLoggerProxy
+
+        def logger(_env: Any, _name: Any, status: int, category: Any, message: bytes) -> None:
+            text = message.decode("utf-8", "replace") if message else ""
+            self.messages.append(text)
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(cb))
+        return cb
+
+    def _vrs(self, names: list[str]) -> np.ndarray:
+        missing = [n for n in names if n not in self.variables]
+        if missing:
+            raise KeyError(f"{self.path}: FMU has no variable(s) {missing[:5]}")
+        return np.array([self.variables[n].valueReference for n in names], dtype=np.uint32)
+
+    def _check(self, call: str, status: int) -> None:
+        if status != 0:
+            raise FmuError(call, status, list(self.messages))
+
+    def configure(self, values: Mapping[str, float | int | bool]) -> None:
+        """Set parameters (before :meth:`initialize`, or tunable ones between steps) by FMI name."""
+        for name, value in values.items():
+            var = self.variables.get(name)
+            if var is None:
+                raise KeyError(f"{self.path}: FMU has no variable {name!r}")
+            vr = [var.valueReference]
+            try:
+                if var.type == "Real":
+                    self._fmu.setReal(vr, [float(value)])
+                elif var.type == "Integer":
+                    self._fmu.setInteger(vr, [int(value)])
+                elif var.type == "Boolean":
+                    self._fmu.setBoolean(vr, [bool(value)])
+                else:
+                    raise KeyError(f"{name}: unsupported type {var.type}")
+            except Exception as exc:
+                if isinstance(exc, KeyError):
+                    raise
+                raise FmuError(f"set {name}", 3, list(self.messages)) from None
+
+    def initialize(self, start_time: float = 0.0) -> None:
+        try:
+            self._fmu.setupExperiment(startTime=start_time)
+            self._fmu.enterInitializationMode()
+            self._fmu.exitInitializationMode()
+        except Exception:
+            raise FmuError("initialize", 3, list(self.messages)) from None
+        self.time = start_time
+        self._initialized = True
+        self._read_outputs()
+
+    # --- per tick -------------------------------------------------------------------------------------------
+    def _read_outputs(self) -> None:
+        status = self._get_real(self._c_component, *self._c_out)
+        if status != 0:
+            raise FmuError("fmi2GetReal", status, list(self.messages))
+
+    def advance(self, step_size: float) -> np.ndarray:
+        """Apply :attr:`inputs` for one communication step of ``step_size`` s; return the outputs array."""
+        status = self._set_real(self._c_component, *self._c_in)
+        if status != 0:
+            raise FmuError("fmi2SetReal", status, list(self.messages))
+        status = self._do_step(self._c_component, ctypes.c_double(self.time), ctypes.c_double(step_size),
+                               self._c_true)
+        if status != 0:
+            raise FmuError(f"fmi2DoStep at t = {self.time:.6f} s", status, list(self.messages))
+        self.time += step_size
+        status = self._get_real(self._c_component, *self._c_out)
+        if status != 0:
+            raise FmuError("fmi2GetReal", status, list(self.messages))
+        return self._out_values
+
+    def step(self, commands: np.ndarray, step_size: float) -> np.ndarray:
+        """Apply rotor force commands (N; n_rotors or 8 values) for one communication step; return outputs."""
+        n = len(commands)
+        self.inputs[:n] = commands
+        if n < MAX_ROTORS:
+            self.inputs[n:] = 0.0
+        return self.advance(step_size)
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """All outputs, in :attr:`output_index` order (true signals, rotor forces, effect wrenches, measured)."""
+        return self._out_values
+
+    def get(self, name: str) -> float:
+        return float(self._out_values[self.output_index[name]])
+
+    def get_real(self, names: list[str]) -> np.ndarray:
+        """Any Real variables by name (slow path, for parameters and checks)."""
+        return np.array(self._fmu.getReal([self.variables[n].valueReference for n in names]))
+
+    def close(self) -> None:
+        if getattr(self, "_fmu", None) is None:
+            return
+        try:
+            if self._initialized:
+                self._fmu.terminate()
+        except Exception:
+            pass
+        self._fmu.freeInstance()
+        self._fmu = None  # type: ignore[assignment]
+        shutil.rmtree(self._unzip_dir, ignore_errors=True)
+
+    def __enter__(self) -> PlantFMU:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,34 @@
+"""Ceiling effect, per rotor.
+
+Sanchez-Cuevas, Heredia & Ollero (2017), "Multirotor UAS for bridge inspection by contact using the ceiling
+effect": a rotor below a ceiling at distance d gains thrust with an inverse-square law,
+
+    T_ICE / T_OCE = 1 / (1 − gain · (R / d)²),   gain = 1/K1,  K1 ≈ 6.924 from their test-bench fit.
+
+d is saturated smoothly at ``d_min_ratio · R`` (the law diverges at d = R·√gain and is not measured closer
+than about one radius), which also keeps it finite for a rotor that would pierce the ceiling.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from cosim.physics.effects import RotorContext
+from cosim.physics.rotors import thrust_column
+from cosim.physics.smooth import smooth_max
+
+
+def ceiling_increment(distance: ca.SX, radius: ca.SX, gain: ca.SX, d_min_ratio: ca.SX) -> ca.SX:
+    """T_ICE/T_OCE − 1 at a rotor-to-ceiling distance."""
+    d_min = d_min_ratio * radius
+    d = smooth_max(distance, d_min, 0.1 * d_min)
+    k = gain * (radius / d) ** 2
+    return k / (1.0 - k)
+
+
+def ceiling_wrench(ctx: RotorContext, ceiling_z: ca.SX, gain: ca.SX, d_min_ratio: ca.SX) -> ca.SX:
+    wrench = ca.SX.zeros(6)
+    for i in range(len(ctx.positions)):
+        inc = ceiling_increment(ceiling_z - ctx.hubs_world[i][2], ctx.radius, gain, d_min_ratio)
+        wrench += ctx.active[i] * inc * ctx.thrust[i] * thrust_column(ctx.positions[i], ctx.axes[i])
+    return wrench

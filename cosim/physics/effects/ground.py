@@ -1,0 +1,78 @@
+"""Ground effect, per rotor, with the multirotor extension and partial ground effect.
+
+Cheeseman & Bennett (1955), single rotor: ``T_IGE / T_OGE = 1 / (1 − (R / 4z)²)``.
+Sanchez-Cuevas, Heredia & Ollero (2017), "Characterization of the aerodynamic ground effect and its influence
+in multirotor control", add the interaction with the other rotors and the fuselage:
+
+    T_IGE / T_OGE = 1 / (1 − (R/4z)² − Σ_{j≠i} (R²/2) z / (d_ij² + 4z²)^{3/2} − 2 R² K_b z / (b_i² + 4z²)^{3/2})
+
+where d_ij is the distance between rotors i and j and b_i the distance from rotor i to the body centre. For
+their X quadrotor (two neighbours at d, one at √2 d) this is exactly their published formula; the sum
+generalises it to any rotor layout. z is each rotor's own height, so a tilted vehicle or one half over a
+platform edge gets a different gain per rotor (partial ground effect -> a torque). The model diverges at
+z = R/4; z is saturated smoothly at ``z_min_ratio · R``. A rotor whose hub is outside the floor's extent gets
+no ground effect (a smoothstep edge of width R).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from cosim.physics.effects import RotorContext
+from cosim.physics.rotors import thrust_column
+from cosim.physics.smooth import smooth_max, smoothstep
+
+
+def ground_coefficient(
+    height: ca.SX, radius: ca.SX, neighbor_distances: list[ca.SX], neighbor_active: list[ca.SX],
+    body_distance: ca.SX, body_coefficient: ca.SX,
+) -> ca.SX:
+    """k in T_IGE/T_OGE = 1/(1 − k), at an (already saturated) rotor height."""
+    z = height
+    k = (radius / (4.0 * z)) ** 2
+    four_z2 = 4.0 * z**2
+    for d, active in zip(neighbor_distances, neighbor_active):
+        k += active * 0.5 * radius**2 * z / _pow_three_halves(d**2 + four_z2)
+    k += 2.0 * radius**2 * body_coefficient * z / _pow_three_halves(body_distance**2 + four_z2)
+    return k
+
+
+def _pow_three_halves(t: ca.SX) -> ca.SX:
+    return t * ca.sqrt(t)  # t^1.5 without a pow() call in the generated C
+
+
+def saturated_height(height: ca.SX, radius: ca.SX, z_min_ratio: ca.SX) -> ca.SX:
+    z_min = z_min_ratio * radius
+    return smooth_max(height, z_min, 0.1 * z_min)
+
+
+def over_floor(hub_world: ca.SX, radius: ca.SX, extent: tuple[ca.SX, ca.SX, ca.SX, ca.SX]) -> ca.SX:
+    """1 where the hub is above the floor's extent (x_min, x_max, y_min, y_max), 0 beyond, smooth between.
+
+    The edge is a smoothstep of width R centred on the edge (C¹, and cheap: no exp/tanh per rotor).
+    """
+    x_min, x_max, y_min, y_max = extent
+    x, y = hub_world[0], hub_world[1]
+    return (
+        smoothstep((x - x_min) / radius + 0.5) * smoothstep((x_max - x) / radius + 0.5)
+        * smoothstep((y - y_min) / radius + 0.5) * smoothstep((y_max - y) / radius + 0.5)
+    )
+
+
+def ground_wrench(
+    ctx: RotorContext, floor_z: ca.SX, extent: tuple[ca.SX, ca.SX, ca.SX, ca.SX], body_coefficient: ca.SX,
+    z_min_ratio: ca.SX,
+) -> ca.SX:
+    """Body wrench of the extra thrust T_i (ratio_i − 1) of every rotor in ground effect."""
+    n = len(ctx.positions)
+    wrench = ca.SX.zeros(6)
+    for i in range(n):
+        z = saturated_height(ctx.hubs_world[i][2] - floor_z, ctx.radius, z_min_ratio)
+        others = [j for j in range(n) if j != i]
+        d = [ca.norm_2(ctx.positions[i] - ctx.positions[j]) for j in others]
+        b = ca.norm_2(ctx.positions[i][0:2])
+        k = ground_coefficient(z, ctx.radius, d, [ctx.active[j] for j in others], b, body_coefficient)
+        increment = k / (1.0 - k)
+        gain = ctx.active[i] * over_floor(ctx.hubs_world[i], ctx.radius, extent) * increment
+        wrench += gain * ctx.thrust[i] * thrust_column(ctx.positions[i], ctx.axes[i])
+    return wrench

@@ -1,0 +1,68 @@
+"""Erratic confined-space turbulence: seeded, band-limited stochastic force and torque.
+
+The thesis's real flights (ch. 3) show proximity disturbances strongest at low frequency and angular-rate
+disturbances growing in 40–60 Hz. We shape unit white noise with two filters per channel:
+
+- low frequency (force x/y/z, torque x/y/z): Ornstein–Uhlenbeck, ż = −a z + √(2a) ξ, a = 2π f_c,
+  unit stationary variance;
+- band-pass (torque x/y/z): z̈ + (ω0/Q) ż + ω0² z = ξ, output √(2 ω0 / Q) ż, unit variance, with
+  ω0 = 2π f_0 and Q = f_0 / bandwidth.
+
+ξ is white noise approximated by a standard normal sample w held over an integration step h, ξ = w / √h.
+The samples come from the FMU's seeded generator, so a seed fixes the whole disturbance. The filter outputs are
+scaled by an intensity that grows near surfaces, σ = σ_base + σ_proximity · Σ_s exp(−d_s / (L R)), d_s the
+distance from the body origin to each surface.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+from cosim.physics.smooth import smooth_max
+
+N_STATES = 12  # 6 OU states + 3 × 2 band-pass states
+N_WHITE = 9  # 6 OU inputs + 3 band-pass inputs
+
+
+def filter_derivative(
+    z: ca.SX, white: ca.SX, h: ca.SX, corner_hz: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX
+) -> ca.SX:
+    """ż of the 12 shaping-filter states driven by 9 standard normal samples held over step h."""
+    xi = white / ca.sqrt(h)
+    a = 2.0 * math.pi * corner_hz
+    lf_dot = -a * z[0:6] + ca.sqrt(2.0 * a) * xi[0:6]
+    w0 = 2.0 * math.pi * center_hz
+    damping = w0 * bandwidth_hz / center_hz  # ω0 / Q
+    hf_dot = []
+    for c in range(3):
+        pos, vel = z[6 + 2 * c], z[7 + 2 * c]
+        hf_dot += [vel, -damping * vel - w0**2 * pos + xi[6 + c]]
+    return ca.vertcat(lf_dot, *hf_dot)
+
+
+def filter_outputs(z: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(low-frequency force, low-frequency torque, band-pass torque), each unit variance per channel."""
+    w0 = 2.0 * math.pi * center_hz
+    damping = w0 * bandwidth_hz / center_hz
+    hf = ca.vertcat(*(z[7 + 2 * c] for c in range(3))) * ca.sqrt(2.0 * damping)
+    return z[0:3], z[3:6], hf
+
+
+def proximity_weight(distances: list[ca.SX], active: list[ca.SX], length: ca.SX) -> ca.SX:
+    """Σ_s exp(−d_s / length) over the surfaces (distances clipped at 0 from below)."""
+    weight = ca.SX(0)
+    for d, on in zip(distances, active):
+        weight += on * ca.exp(-smooth_max(d, 0.0, 1e-3) / length)
+    return weight
+
+
+def turbulence_wrench(
+    z: ca.SX, weight: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX, force_base: ca.SX, force_prox: ca.SX,
+    torque_base: ca.SX, torque_prox: ca.SX, hf_base: ca.SX, hf_prox: ca.SX,
+) -> ca.SX:
+    lf_force, lf_torque, hf_torque = filter_outputs(z, center_hz, bandwidth_hz)
+    force = (force_base + force_prox * weight) * lf_force
+    torque = (torque_base + torque_prox * weight) * lf_torque + (hf_base + hf_prox * weight) * hf_torque
+    return ca.vertcat(force, torque)

@@ -1,0 +1,308 @@
+"""The plant: rigid body + rotors + every effect, assembled from the parameter table.
+
+State (what the FMU integrates), in this order::
+
+    p_c (3)   centre-of-mass position, world       — the *true* centre of mass (com_offset may move it)
+    q (4)     attitude quaternion, body -> world
+    v_c (3)   centre-of-mass velocity, world
+    ω (3)     body rates
+    γ (8)     actual rotor forces (first-order lag of the saturated command)
+    z (12)    turbulence shaping-filter states
+
+Outputs refer to the *declared* body origin (where a motion-capture marker and the vehicle file's rotor
+positions are referenced), so with ``com_offset`` on, the reported position differs from p_c by R c.
+
+The CasADi functions built here are what the FMU's C code is generated from:
+
+    mr_derive(P) -> D                        parameter-only subexpressions, once per parameter change
+    mr_proximity(x, P, D) -> prox            ground / ceiling / wall wrenches and turbulence weight at x
+    mr_step(x, u, w, prox, P, D, h)          one RK4 step (white-noise samples w and prox held), quaternion
+        -> (x⁺, prox⁺)                       renormalised, and the proximity terms at x⁺
+    mr_outputs(x, prox, P, D) -> y           true state, rotor forces, each effect's wrench
+    mr_measure(x, n, P) -> y_meas            measured state from standard-normal samples n
+    mr_init(P, s0) -> x0                     state from an initial pose of the declared origin and rotor forces
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from cosim.physics import rigid_body
+from cosim.physics.effects import RotorContext, turbulence
+from cosim.physics.effects.ceiling import ceiling_wrench
+from cosim.physics.effects.drag import drag_wrench
+from cosim.physics.effects.ground import ground_wrench
+from cosim.physics.effects.wall import wall_wrench
+from cosim.physics.params import MAX_ROTORS, MAX_WALLS, ParamView, symbolic
+from cosim.physics.rotors import allocation_column, rotor_lag
+
+NX = 13 + MAX_ROTORS + turbulence.N_STATES
+NU = MAX_ROTORS
+NW = turbulence.N_WHITE
+N_SENSOR_NOISE = 12
+
+POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
+EFFECTS = ["ground", "ceiling", "wall", "turbulence", "drag", "rotor_loss", "force_offset", "com_offset"]
+WRENCH_NAMES = ["fx", "fy", "fz", "tx", "ty", "tz"]
+OUTPUT_NAMES: list[str] = (
+    [f"true_{n}" for n in POSE_NAMES]
+    + [f"gamma{i}" for i in range(1, MAX_ROTORS + 1)]
+    + [f"{e}.{w}" for e in EFFECTS + ["effects_total"] for w in WRENCH_NAMES]
+)
+MEASURED_NAMES: list[str] = list(POSE_NAMES)
+INITIAL_NAMES: list[str] = [f"initial.{n}" for n in POSE_NAMES] + [
+    f"initial.gamma{i}" for i in range(1, MAX_ROTORS + 1)
+]
+
+
+@dataclass(frozen=True)
+class StateView:
+    """Slices of the plant state vector by meaning."""
+
+    x: ca.SX
+
+    @property
+    def p(self) -> ca.SX:
+        return self.x[0:3]
+
+    @property
+    def q(self) -> ca.SX:
+        return self.x[3:7]
+
+    @property
+    def v(self) -> ca.SX:
+        return self.x[7:10]
+
+    @property
+    def w(self) -> ca.SX:
+        return self.x[10:13]
+
+    @property
+    def gamma(self) -> ca.SX:
+        return self.x[13 : 13 + MAX_ROTORS]
+
+    @property
+    def z(self) -> ca.SX:
+        return self.x[13 + MAX_ROTORS :]
+
+
+def _com_offset(P: ParamView) -> ca.SX:
+    return P["com_offset.enabled"] * P.vec3("com_offset")
+
+
+def _origin_pose(s: StateView, P: ParamView) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(rotation, origin position, origin velocity) of the declared body origin."""
+    R = rigid_body.quat_to_rotation(s.q)
+    c = _com_offset(P)
+    return R, s.p - R @ c, s.v - R @ ca.cross(s.w, c)
+
+
+def _rotor_context(s: StateView, P: ParamView) -> RotorContext:
+    R, origin, _ = _origin_pose(s, P)
+    efficiency_on = P["rotor_loss.enabled"]
+    positions = [P.rotor(i, "position") for i in range(MAX_ROTORS)]
+    axes = [P.rotor(i, "axis") for i in range(MAX_ROTORS)]
+    active = [P.rotor(i, "active") for i in range(MAX_ROTORS)]
+    thrust = [(1.0 + efficiency_on * (P.rotor(i, "efficiency") - 1.0)) * s.gamma[i] for i in range(MAX_ROTORS)]
+    hubs = [origin + R @ r for r in positions]
+    return RotorContext(R, positions, axes, hubs, active, thrust, P["rotor_radius"])
+
+
+def _walls(P: ParamView) -> list[tuple[ca.SX, ca.SX, ca.SX]]:
+    return [(P.wall(j, "point"), P.wall(j, "normal"), P.wall(j, "active")) for j in range(MAX_WALLS)]
+
+
+def proximity_terms(s: StateView, P: ParamView) -> tuple[dict[str, ca.SX], ca.SX]:
+    """Ground, ceiling and wall wrenches and the turbulence intensity weight: the geometric, costly part.
+
+    The integrator evaluates these once per internal step (≤ 1 ms) and holds them over the RK4 stages: they
+    vary with position on a scale of rotor radii, i.e. far slower than the step, and this keeps a 4 ms
+    communication step within the per-tick budget.
+    """
+    ctx = _rotor_context(s, P)
+    extent = (P["floor.x_min"], P["floor.x_max"], P["floor.y_min"], P["floor.y_max"])
+    walls = _walls(P)
+    origin = s.p - ctx.rotation @ _com_offset(P)
+    distances = [origin[2] - P["floor.z"], P["ceiling.z"] - origin[2]]
+    distances += [ca.dot(origin - point, normal) for point, normal, _ in walls]
+    surface_on = [ca.SX(1), ca.SX(1)] + [on for _, _, on in walls]
+    weight = turbulence.proximity_weight(distances, surface_on, P["turbulence.proximity_length"] * ctx.radius)
+    wrenches = {
+        "ground": P["ground.enabled"]
+        * ground_wrench(ctx, P["floor.z"], extent, P["ground.body_coefficient"], P["ground.z_min_ratio"]),
+        "ceiling": P["ceiling.enabled"]
+        * ceiling_wrench(ctx, P["ceiling.z"], P["ceiling.gain"], P["ceiling.d_min_ratio"]),
+        "wall": P["wall.enabled"]
+        * wall_wrench(ctx, walls, P["wall.attraction"], P["wall.thrust_loss"], P["wall.d_min_ratio"], origin),
+    }
+    return wrenches, weight
+
+
+def live_terms(s: StateView, P: ParamView, weight: ca.SX) -> tuple[ca.SX, dict[str, ca.SX]]:
+    """Nominal rotor wrench G γ and the cheap effects, evaluated at every RK4 stage."""
+    R, _, origin_velocity = _origin_pose(s, P)
+    kt = P["torque_coefficient"]
+    efficiency_on, offset_on = P["rotor_loss.enabled"], P["force_offset.enabled"]
+    nominal = ca.SX.zeros(6)
+    loss = ca.SX.zeros(6)
+    offset = ca.SX.zeros(6)
+    for i in range(MAX_ROTORS):
+        column = P.rotor(i, "active") * allocation_column(
+            P.rotor(i, "position"), P.rotor(i, "axis"), P.rotor(i, "spin"), kt
+        )
+        nominal += column * s.gamma[i]
+        loss += column * efficiency_on * (P.rotor(i, "efficiency") - 1.0) * s.gamma[i]
+        offset += column * offset_on * P.rotor(i, "force_offset")
+    effects = {
+        "turbulence": P["turbulence.enabled"]
+        * turbulence.turbulence_wrench(
+            s.z, weight, P["turbulence.hf_center"], P["turbulence.hf_bandwidth"],
+            P["turbulence.force_base"], P["turbulence.force_proximity"], P["turbulence.torque_base"],
+            P["turbulence.torque_proximity"], P["turbulence.hf_torque_base"], P["turbulence.hf_torque_proximity"],
+        ),
+        "drag": P["drag.enabled"]
+        * drag_wrench(R, origin_velocity, P.vec3("wind"), P.vec3("drag.coefficient")),
+        "rotor_loss": loss,
+        "force_offset": offset,
+    }
+    return nominal, effects
+
+
+def _with_com_offset(nominal: ca.SX, effects: dict[str, ca.SX], P: ParamView) -> dict[str, ca.SX]:
+    """Add the com_offset term: rotation about the true centre of mass sees τ_c = τ_O − c × F.
+
+    Seen from the declared origin this is a torque residual −c × F, reported as the com_offset "effect".
+    """
+    force = nominal[0:3] + sum((e[0:3] for e in effects.values()), ca.SX.zeros(3))
+    return {**effects, "com_offset": ca.vertcat(ca.SX.zeros(3), -ca.cross(_com_offset(P), force))}
+
+
+def continuous_dynamics(
+    x: ca.SX, u: ca.SX, white: ca.SX, h: ca.SX, P: ParamView, held: ca.SX, weight: ca.SX
+) -> ca.SX:
+    """ẋ of the plant, with the proximity wrench ``held`` and turbulence ``weight`` from the step's start.
+
+    ``white`` are the turbulence samples held over the current step of length h.
+    """
+    s = StateView(x)
+    nominal, effects = live_terms(s, P, weight)
+    effects = _with_com_offset(nominal, {**effects, "proximity": held}, P)
+    total = nominal + sum(effects.values(), ca.SX.zeros(6))
+    R = rigid_body.quat_to_rotation(s.q)
+    acc, omega_dot = rigid_body.newton_euler(
+        R, s.w, total[0:3], total[3:6], P["mass"], P.inertia(), P["gravity"]
+    )
+    active = ca.vertcat(*(P.rotor(i, "active") for i in range(MAX_ROTORS)))
+    gamma_dot = active * rotor_lag(s.gamma, u, P["force_min"], P["force_max"], P["rotor_time_constant"])
+    z_dot = turbulence.filter_derivative(
+        s.z, white, h, P["turbulence.lf_corner"], P["turbulence.hf_center"], P["turbulence.hf_bandwidth"]
+    )
+    return ca.vertcat(s.v, rigid_body.quat_derivative(s.q, s.w), acc, omega_dot, gamma_dot, z_dot)
+
+
+PROXIMITY_EFFECTS = ["ground", "ceiling", "wall"]
+N_PROXIMITY = 6 * len(PROXIMITY_EFFECTS) + 1
+
+
+def proximity_vector(x: ca.SX, P: ParamView) -> ca.SX:
+    """The held proximity terms as one vector: ground, ceiling, wall wrenches, then the turbulence weight."""
+    wrenches, weight = proximity_terms(StateView(x), P)
+    return ca.vertcat(*(wrenches[e] for e in PROXIMITY_EFFECTS), weight)
+
+
+def _unpack_proximity(prox: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
+    return {e: prox[6 * k : 6 * k + 6] for k, e in enumerate(PROXIMITY_EFFECTS)}, prox[N_PROXIMITY - 1]
+
+
+def rk4_step(x: ca.SX, u: ca.SX, white: ca.SX, P: ParamView, h: ca.SX, prox: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Classic RK4 with inputs and the proximity terms ``prox`` (evaluated at x) held over the step.
+
+    Returns the next state (quaternion renormalised) and the proximity terms there, which are both the next
+    step's held terms and what the outputs report, so each internal step evaluates them once.
+    """
+    wrenches, weight = _unpack_proximity(prox)
+    held = sum(wrenches.values(), ca.SX.zeros(6))
+
+    def f(xs: ca.SX) -> ca.SX:
+        return continuous_dynamics(xs, u, white, h, P, held, weight)
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    xn = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    q = xn[3:7] / ca.norm_2(xn[3:7])
+    x_next = ca.vertcat(xn[0:3], q, xn[7:])
+    return x_next, proximity_vector(x_next, P)
+
+
+def outputs(x: ca.SX, P: ParamView, prox: ca.SX) -> ca.SX:
+    """True state of the declared origin, rotor forces and each effect's wrench (``prox`` evaluated at x)."""
+    s = StateView(x)
+    _, origin, origin_velocity = _origin_pose(s, P)
+    proximity, weight = _unpack_proximity(prox)
+    nominal, live = live_terms(s, P, weight)
+    effects = _with_com_offset(nominal, {**proximity, **live}, P)
+    total = sum(effects.values(), ca.SX.zeros(6))
+    wrenches = [effects[e] for e in EFFECTS] + [total]
+    return ca.vertcat(origin, s.q, origin_velocity, s.w, s.gamma, *wrenches)
+
+
+def measure(x: ca.SX, noise: ca.SX, P: ParamView) -> ca.SX:
+    """Measured pose of the declared origin: additive noise, attitude perturbed by a small rotation."""
+    s = StateView(x)
+    _, origin, origin_velocity = _origin_pose(s, P)
+    on = P["noise.enabled"]
+    p = origin + on * P["noise.position"] * noise[0:3]
+    dtheta = on * P["noise.attitude"] * noise[3:6]
+    dq = ca.vertcat(1.0, 0.5 * dtheta)
+    q = rigid_body.quat_multiply(s.q, dq / ca.norm_2(dq))
+    v = origin_velocity + on * P["noise.velocity"] * noise[6:9]
+    w = s.w + on * P["noise.angular_rate"] * noise[9:12]
+    return ca.vertcat(p, q, v, w)
+
+
+def initial_state(P: ParamView, s0: ca.SX) -> ca.SX:
+    """State from an initial pose of the declared origin (13) and initial rotor forces (MAX_ROTORS)."""
+    q = s0[3:7] / ca.norm_2(s0[3:7])
+    R = rigid_body.quat_to_rotation(q)
+    c = _com_offset(P)
+    w = s0[10:13]
+    p_c = s0[0:3] + R @ c
+    v_c = s0[7:10] + R @ ca.cross(w, c)
+    return ca.vertcat(p_c, q, v_c, w, s0[13 : 13 + MAX_ROTORS], ca.SX.zeros(turbulence.N_STATES))
+
+
+def build_functions() -> dict[str, ca.Function]:
+    """The CasADi Functions the FMU is generated from (SX: straight-line C, no VM overhead).
+
+    Everything that depends on parameters only (allocation columns, rotor-pair distances, inertia solve...)
+    is extracted into ``mr_derive(P) -> D``, which the FMU evaluates once per parameter change; the per-step
+    functions take both P and D.
+    """
+    P = symbolic()
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    w = ca.SX.sym("w", NW)
+    n = ca.SX.sym("n", N_SENSOR_NOISE)
+    h = ca.SX.sym("h")
+    prox = ca.SX.sym("prox", N_PROXIMITY)
+    s0 = ca.SX.sym("s0", len(INITIAL_NAMES))
+    x_next, prox_next = rk4_step(x, u, w, P, h, prox)
+    exprs = [proximity_vector(x, P), x_next, prox_next, outputs(x, P, prox)]
+    reduced, symbols, parametric = ca.extract_parametric(exprs, P.vector)
+    D = ca.vertcat(*symbols)
+    opts = {"cse": True}
+    Pv = P.vector
+    return {
+        "mr_derive": ca.Function("mr_derive", [Pv], [ca.vertcat(*parametric)], ["P"], ["D"], opts),
+        "mr_proximity": ca.Function("mr_proximity", [x, Pv, D], [reduced[0]], ["x", "P", "D"], ["prox"], opts),
+        "mr_step": ca.Function("mr_step", [x, u, w, prox, Pv, D, h], [reduced[1], reduced[2]],
+                               ["x", "u", "w", "prox", "P", "D", "h"], ["x_next", "prox_next"], opts),
+        "mr_outputs": ca.Function("mr_outputs", [x, prox, Pv, D], [reduced[3]], ["x", "prox", "P", "D"], ["y"],
+                                  opts),
+        "mr_measure": ca.Function("mr_measure", [x, n, Pv], [measure(x, n, P)], ["x", "n", "P"], ["y_meas"], opts),
+        "mr_init": ca.Function("mr_init", [Pv, s0], [initial_state(P, s0)], ["P", "s0"], ["x0"], opts),
+    }
