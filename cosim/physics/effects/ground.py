@@ -43,7 +43,7 @@ def _pow_three_halves(t: ca.SX) -> ca.SX:
 
 def saturated_height(height: ca.SX, radius: ca.SX, z_min_ratio: ca.SX) -> ca.SX:
     z_min = z_min_ratio * radius
-    return smooth_max(height, z_min, 0.1 * z_min)
+    return smooth_max(height, z_min, 0.02 * z_min)  # sharp corner: the formula is exact above ~2 z_min
 
 
 def over_floor(hub_world: ca.SX, radius: ca.SX, extent: tuple[ca.SX, ca.SX, ca.SX, ca.SX]) -> ca.SX:
