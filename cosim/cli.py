@@ -65,7 +65,7 @@ def _parse_position(text: str) -> tuple[float, float, float]:
         values = ()
     if len(values) != 3 or not all(abs(v) < 1e6 for v in values):
         raise _fail(f"--position: expected three numbers 'x,y,z' in metres, got {text!r}")
-    return values  # type: ignore[return-value]
+    return values
 
 
 @app.command()

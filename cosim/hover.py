@@ -41,7 +41,7 @@ def fly_hover(
     fmu_path: Path, vehicle: Vehicle, environment: Environment, effects: Effects, position: tuple[float, float, float],
     duration: float, period: float = 0.004, seed: int = 0,
 ) -> HoverResult:
-    ticks = int(round(duration / period))
+    ticks = round(duration / period)
     reference = np.array(position, dtype=float)
     controller = GeometricController(vehicle, period)
     idx_true = slice(0, 13)

@@ -15,8 +15,6 @@ import pytest
 from pydantic import ValidationError
 
 from cosim.config import (
-    MAX_ROTORS,
-    MAX_WALLS,
     STANDARD_GRAVITY,
     ConfigError,
     Environment,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -79,7 +80,7 @@ def test_torque_free_spin_conserves_momentum_and_energy(fmu_path: Path, fiberthe
         w_end = _pose(fmu)[10:13]
     assert not np.allclose(w_end, w0, atol=1e-3), "body rates should precess for a general spin"
     np.testing.assert_allclose(L1, L0, rtol=1e-8, atol=1e-10)
-    assert E1 == pytest.approx(E0, rel=1e-8)
+    assert pytest.approx(E0, rel=1e-8) == E1
 
 
 def _sanchez_cuevas_quad(z: float, R: float, d: float, b: float, Kb: float) -> float:
@@ -150,7 +151,7 @@ def test_wall_effect_decays_with_distance(fmu_path: Path, fiberthex: Vehicle) ->
     for x in (1.0, 0.8, 0.5, 0.0):
         with _start(fmu_path, plant_parameters(fiberthex, env, effects, initial_position=(x, 0, 1.5))) as fmu:
             pulls.append(fmu.get("wall.fx"))
-    assert all(a > b > 0 for a, b in zip(pulls, pulls[1:]))
+    assert all(a > b > 0 for a, b in itertools.pairwise(pulls))
 
 
 def test_ceiling_effect_increases_thrust(fmu_path: Path, fiberthex: Vehicle) -> None:

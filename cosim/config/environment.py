@@ -23,7 +23,6 @@ from cosim.config.errors import LocatedValueError
 from cosim.config.loading import FiniteFloat, Pair, Vec3, check_unit, load_toml
 from cosim.physics.params import MAX_WALLS
 
-
 #: The effect vocabulary of DESIGN.md §3 (shared with the identification result).
 EffectName = Literal[
     "ground",

@@ -56,7 +56,7 @@ class Rotor(BaseModel):
         # Literal[1, -1] alone would accept True and 1.0; a spin is an integer.
         if not isinstance(v, int) or isinstance(v, bool):
             # ValueError, not TypeError: pydantic turns only ValueError into a ValidationError.
-            raise ValueError(f"spin must be the integer 1 or -1 (got {v!r})")  # noqa: TRY004
+            raise ValueError(f"spin must be the integer 1 or -1 (got {v!r})")
         return v
 
     @field_validator("axis")

@@ -16,8 +16,13 @@ from typing import Any
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 
 from cosim.physics.params import MAX_ROTORS
 from cosim.physics.plant import MEASURED_NAMES, OUTPUT_NAMES
@@ -33,6 +38,13 @@ class FmuError(RuntimeError):
         detail = "; ".join(messages[-3:]) if messages else "no message logged"
         super().__init__(f"{call} returned {label}: {detail}")
         self.call, self.status, self.messages = call, status, messages
+
+
+def _address(fn: Any) -> int:
+    address = ctypes.cast(fn, ctypes.c_void_p).value
+    if address is None:
+        raise RuntimeError("FMU function not found in its binary")
+    return address
 
 
 class PlantFMU:
@@ -60,9 +72,9 @@ class PlantFMU:
         # (Own prototypes: FMPy has set stricter argtypes on the dll's shared function objects.)
         real_io = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
         do_step = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-        self._set_real = real_io(ctypes.cast(dll.fmi2SetReal, ctypes.c_void_p).value)
-        self._get_real = real_io(ctypes.cast(dll.fmi2GetReal, ctypes.c_void_p).value)
-        self._do_step = do_step(ctypes.cast(dll.fmi2DoStep, ctypes.c_void_p).value)
+        self._set_real = real_io(_address(dll.fmi2SetReal))
+        self._get_real = real_io(_address(dll.fmi2GetReal))
+        self._do_step = do_step(_address(dll.fmi2DoStep))
 
         self.n_inputs = MAX_ROTORS
         self._in_vr = self._vrs([f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)])
@@ -189,7 +201,7 @@ class PlantFMU:
         except Exception:
             pass
         self._fmu.freeInstance()
-        self._fmu = None  # type: ignore[assignment]
+        self._fmu = None
         shutil.rmtree(self._unzip_dir, ignore_errors=True)
 
     def __enter__(self) -> PlantFMU:

@@ -49,7 +49,7 @@ WRENCH_NAMES = ["fx", "fy", "fz", "tx", "ty", "tz"]
 OUTPUT_NAMES: list[str] = (
     [f"true_{n}" for n in POSE_NAMES]
     + [f"gamma{i}" for i in range(1, MAX_ROTORS + 1)]
-    + [f"{e}.{w}" for e in EFFECTS + ["effects_total"] for w in WRENCH_NAMES]
+    + [f"{e}.{w}" for e in [*EFFECTS, "effects_total"] for w in WRENCH_NAMES]
 )
 MEASURED_NAMES: list[str] = list(POSE_NAMES)
 INITIAL_NAMES: list[str] = [f"initial.{n}" for n in POSE_NAMES] + [

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import casadi as ca
 
+from cosim.physics.types import Expr
 
-def quat_to_rotation(q: ca.SX) -> ca.SX:
+
+def quat_to_rotation(q: Expr) -> Expr:
     """Rotation matrix of a unit quaternion (w, x, y, z), body -> world."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     return ca.vertcat(
@@ -21,7 +23,7 @@ def quat_to_rotation(q: ca.SX) -> ca.SX:
     )
 
 
-def quat_multiply(a: ca.SX, b: ca.SX) -> ca.SX:
+def quat_multiply(a: Expr, b: Expr) -> Expr:
     """Hamilton product a ⊗ b."""
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
@@ -33,12 +35,12 @@ def quat_multiply(a: ca.SX, b: ca.SX) -> ca.SX:
     )
 
 
-def quat_derivative(q: ca.SX, omega_body: ca.SX) -> ca.SX:
+def quat_derivative(q: Expr, omega_body: Expr) -> Expr:
     """q̇ = ½ q ⊗ (0, ω_B)."""
     return 0.5 * quat_multiply(q, ca.vertcat(0, omega_body))
 
 
-def euler_to_rotation(eta: ca.SX) -> ca.SX:
+def euler_to_rotation(eta: Expr) -> Expr:
     """R = Rz(ψ) Ry(θ) Rx(φ) for η = (φ, θ, ψ)."""
     phi, theta, psi = eta[0], eta[1], eta[2]
     cf, sf, ct, st, cp, sp = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta), ca.cos(psi), ca.sin(psi)
@@ -49,7 +51,7 @@ def euler_to_rotation(eta: ca.SX) -> ca.SX:
     )
 
 
-def euler_rates(eta: ca.SX, omega_body: ca.SX) -> ca.SX:
+def euler_rates(eta: Expr, omega_body: Expr) -> Expr:
     """η̇ from body rates for ZYX Euler angles (singular at θ = ±90°, as the thesis's model is)."""
     phi, theta = eta[0], eta[1]
     wx, wy, wz = omega_body[0], omega_body[1], omega_body[2]
@@ -61,9 +63,9 @@ def euler_rates(eta: ca.SX, omega_body: ca.SX) -> ca.SX:
 
 
 def newton_euler(
-    rotation: ca.SX, omega_body: ca.SX, force_body: ca.SX, torque_body: ca.SX, mass: ca.SX, inertia: ca.SX,
-    gravity: ca.SX,
-) -> tuple[ca.SX, ca.SX]:
+    rotation: Expr, omega_body: Expr, force_body: Expr, torque_body: Expr, mass: Expr, inertia: Expr,
+    gravity: Expr,
+) -> tuple[Expr, Expr]:
     """Thesis eq. 4.14 about the centre of mass: (p̈ in world, ω̇ in body) from a body-frame wrench."""
     acc = rotation @ force_body / mass - ca.vertcat(0, 0, gravity)
     omega_dot = ca.solve(inertia, torque_body - ca.cross(omega_body, inertia @ omega_body))

@@ -9,17 +9,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import casadi as ca
+from cosim.physics.types import Expr
 
 
 @dataclass(frozen=True)
 class RotorContext:
     """Where the rotors are and what they push, evaluated once per model evaluation and shared by effects."""
 
-    rotation: ca.SX  # body -> world
-    positions: list[ca.SX]  # hub positions, body frame, about the declared origin
-    axes: list[ca.SX]  # unit thrust axes, body frame
-    hubs_world: list[ca.SX]  # hub positions, world frame
-    active: list[ca.SX]  # 1 for a rotor that exists, else 0
-    thrust: list[ca.SX]  # force each rotor makes out of proximity (after efficiency), N
-    radius: ca.SX  # rotor radius R, m
+    rotation: Expr  # body -> world
+    positions: list[Expr]  # hub positions, body frame, about the declared origin
+    axes: list[Expr]  # unit thrust axes, body frame
+    hubs_world: list[Expr]  # hub positions, world frame
+    active: list[Expr]  # 1 for a rotor that exists, else 0
+    thrust: list[Expr]  # force each rotor makes out of proximity (after efficiency), N
+    radius: Expr  # rotor radius R, m

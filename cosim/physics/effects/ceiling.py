@@ -16,9 +16,10 @@ import casadi as ca
 from cosim.physics.effects import RotorContext
 from cosim.physics.rotors import thrust_column
 from cosim.physics.smooth import smooth_max
+from cosim.physics.types import Expr
 
 
-def ceiling_increment(distance: ca.SX, radius: ca.SX, gain: ca.SX, d_min_ratio: ca.SX) -> ca.SX:
+def ceiling_increment(distance: Expr, radius: Expr, gain: Expr, d_min_ratio: Expr) -> Expr:
     """T_ICE/T_OCE − 1 at a rotor-to-ceiling distance."""
     d_min = d_min_ratio * radius
     d = smooth_max(distance, d_min, 0.1 * d_min)
@@ -26,8 +27,8 @@ def ceiling_increment(distance: ca.SX, radius: ca.SX, gain: ca.SX, d_min_ratio: 
     return k / (1.0 - k)
 
 
-def ceiling_wrench(ctx: RotorContext, ceiling_z: ca.SX, gain: ca.SX, d_min_ratio: ca.SX) -> ca.SX:
-    wrench = ca.SX.zeros(6)
+def ceiling_wrench(ctx: RotorContext, ceiling_z: Expr, gain: Expr, d_min_ratio: Expr) -> Expr:
+    wrench = ca.DM.zeros(6)
     for i in range(len(ctx.positions)):
         inc = ceiling_increment(ceiling_z - ctx.hubs_world[i][2], ctx.radius, gain, d_min_ratio)
         wrench += ctx.active[i] * inc * ctx.thrust[i] * thrust_column(ctx.positions[i], ctx.axes[i])

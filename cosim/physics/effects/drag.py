@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import casadi as ca
 
+from cosim.physics.types import Expr
 
-def drag_wrench(rotation: ca.SX, velocity_world: ca.SX, wind_world: ca.SX, coefficients: ca.SX) -> ca.SX:
+
+def drag_wrench(rotation: Expr, velocity_world: Expr, wind_world: Expr, coefficients: Expr) -> Expr:
     relative_body = rotation.T @ (velocity_world - wind_world)
-    return ca.vertcat(-coefficients * relative_body, ca.SX.zeros(3))
+    return ca.vertcat(-coefficients * relative_body, ca.DM.zeros(3))

@@ -21,12 +21,13 @@ import casadi as ca
 from cosim.physics.effects import RotorContext
 from cosim.physics.rotors import thrust_column
 from cosim.physics.smooth import smooth_max, smoothstep
+from cosim.physics.types import Expr
 
 
 def ground_coefficient(
-    height: ca.SX, radius: ca.SX, neighbor_distances: list[ca.SX], neighbor_active: list[ca.SX],
-    body_distance: ca.SX, body_coefficient: ca.SX,
-) -> ca.SX:
+    height: Expr, radius: Expr, neighbor_distances: list[Expr], neighbor_active: list[Expr],
+    body_distance: Expr, body_coefficient: Expr,
+) -> Expr:
     """k in T_IGE/T_OGE = 1/(1 − k), at an (already saturated) rotor height."""
     z = height
     k = (radius / (4.0 * z)) ** 2
@@ -37,16 +38,16 @@ def ground_coefficient(
     return k
 
 
-def _pow_three_halves(t: ca.SX) -> ca.SX:
+def _pow_three_halves(t: Expr) -> Expr:
     return t * ca.sqrt(t)  # t^1.5 without a pow() call in the generated C
 
 
-def saturated_height(height: ca.SX, radius: ca.SX, z_min_ratio: ca.SX) -> ca.SX:
+def saturated_height(height: Expr, radius: Expr, z_min_ratio: Expr) -> Expr:
     z_min = z_min_ratio * radius
     return smooth_max(height, z_min, 0.02 * z_min)  # sharp corner: the formula is exact above ~2 z_min
 
 
-def over_floor(hub_world: ca.SX, radius: ca.SX, extent: tuple[ca.SX, ca.SX, ca.SX, ca.SX]) -> ca.SX:
+def over_floor(hub_world: Expr, radius: Expr, extent: tuple[Expr, Expr, Expr, Expr]) -> Expr:
     """1 where the hub is above the floor's extent (x_min, x_max, y_min, y_max), 0 beyond, smooth between.
 
     The edge is a smoothstep of width R centred on the edge (C¹, and cheap: no exp/tanh per rotor).
@@ -60,12 +61,12 @@ def over_floor(hub_world: ca.SX, radius: ca.SX, extent: tuple[ca.SX, ca.SX, ca.S
 
 
 def ground_wrench(
-    ctx: RotorContext, floor_z: ca.SX, extent: tuple[ca.SX, ca.SX, ca.SX, ca.SX], body_coefficient: ca.SX,
-    z_min_ratio: ca.SX,
-) -> ca.SX:
+    ctx: RotorContext, floor_z: Expr, extent: tuple[Expr, Expr, Expr, Expr], body_coefficient: Expr,
+    z_min_ratio: Expr,
+) -> Expr:
     """Body wrench of the extra thrust T_i (ratio_i − 1) of every rotor in ground effect."""
     n = len(ctx.positions)
-    wrench = ca.SX.zeros(6)
+    wrench = ca.DM.zeros(6)
     for i in range(n):
         z = saturated_height(ctx.hubs_world[i][2] - floor_z, ctx.radius, z_min_ratio)
         others = [j for j in range(n) if j != i]

@@ -21,14 +21,15 @@ import math
 import casadi as ca
 
 from cosim.physics.smooth import smooth_max
+from cosim.physics.types import Expr
 
 N_STATES = 12  # 6 OU states + 3 × 2 band-pass states
 N_WHITE = 9  # 6 OU inputs + 3 band-pass inputs
 
 
 def filter_derivative(
-    z: ca.SX, white: ca.SX, h: ca.SX, corner_hz: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX
-) -> ca.SX:
+    z: Expr, white: Expr, h: Expr, corner_hz: Expr, center_hz: Expr, bandwidth_hz: Expr
+) -> Expr:
     """ż of the 12 shaping-filter states driven by 9 standard normal samples held over step h."""
     xi = white / ca.sqrt(h)
     a = 2.0 * math.pi * corner_hz
@@ -42,7 +43,7 @@ def filter_derivative(
     return ca.vertcat(lf_dot, *hf_dot)
 
 
-def filter_outputs(z: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+def filter_outputs(z: Expr, center_hz: Expr, bandwidth_hz: Expr) -> tuple[Expr, Expr, Expr]:
     """(low-frequency force, low-frequency torque, band-pass torque), each unit variance per channel."""
     w0 = 2.0 * math.pi * center_hz
     damping = w0 * bandwidth_hz / center_hz
@@ -50,18 +51,18 @@ def filter_outputs(z: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX) -> tuple[ca.
     return z[0:3], z[3:6], hf
 
 
-def proximity_weight(distances: list[ca.SX], active: list[ca.SX], length: ca.SX) -> ca.SX:
+def proximity_weight(distances: list[Expr], active: list[Expr], length: Expr) -> Expr:
     """Σ_s exp(−d_s / length) over the surfaces (distances clipped at 0 from below)."""
-    weight = ca.SX(0)
+    weight = ca.DM(0)
     for d, on in zip(distances, active):
         weight += on * ca.exp(-smooth_max(d, 0.0, 1e-3) / length)
     return weight
 
 
 def turbulence_wrench(
-    z: ca.SX, weight: ca.SX, center_hz: ca.SX, bandwidth_hz: ca.SX, force_base: ca.SX, force_prox: ca.SX,
-    torque_base: ca.SX, torque_prox: ca.SX, hf_base: ca.SX, hf_prox: ca.SX,
-) -> ca.SX:
+    z: Expr, weight: Expr, center_hz: Expr, bandwidth_hz: Expr, force_base: Expr, force_prox: Expr,
+    torque_base: Expr, torque_prox: Expr, hf_base: Expr, hf_prox: Expr,
+) -> Expr:
     lf_force, lf_torque, hf_torque = filter_outputs(z, center_hz, bandwidth_hz)
     force = (force_base + force_prox * weight) * lf_force
     torque = (torque_base + torque_prox * weight) * lf_torque + (hf_base + hf_prox * weight) * hf_torque

@@ -20,18 +20,19 @@ import casadi as ca
 from cosim.physics.effects import RotorContext
 from cosim.physics.rotors import point_force_wrench, thrust_column
 from cosim.physics.smooth import smooth_max
+from cosim.physics.types import Expr
 
 
-def wall_decay(distance: ca.SX, radius: ca.SX, d_min_ratio: ca.SX) -> ca.SX:
+def wall_decay(distance: Expr, radius: Expr, d_min_ratio: Expr) -> Expr:
     d_min = d_min_ratio * radius
     d = smooth_max(distance, d_min, 0.1 * d_min)
     return (radius / d) ** 2
 
 
 def wall_wrench(
-    ctx: RotorContext, walls: list[tuple[ca.SX, ca.SX, ca.SX]], attraction: ca.SX, thrust_loss: ca.SX,
-    d_min_ratio: ca.SX, origin: ca.SX,
-) -> ca.SX:
+    ctx: RotorContext, walls: list[tuple[Expr, Expr, Expr]], attraction: Expr, thrust_loss: Expr,
+    d_min_ratio: Expr, origin: Expr,
+) -> Expr:
     """``walls``: (point, inward unit normal, active) per wall plane, world frame; ``origin``: body origin, world.
 
     Written per wall first (the normal in the body frame, the origin's distance), then per rotor, so the cost
@@ -39,10 +40,10 @@ def wall_wrench(
     """
     normals_body = [ctx.rotation.T @ normal for _, normal, _ in walls]
     origin_distance = [ca.dot(origin - point, normal) for point, normal, _ in walls]
-    wrench = ca.SX.zeros(6)
+    wrench = ca.DM.zeros(6)
     for i in range(len(ctx.positions)):
-        loss = ca.SX(0)
-        pull = ca.SX.zeros(3)
+        loss = ca.DM(0)
+        pull = ca.DM.zeros(3)
         for (_, _, active), n_b, d0 in zip(walls, normals_body, origin_distance):
             s = active * wall_decay(d0 + ca.dot(ctx.positions[i], n_b), ctx.radius, d_min_ratio)
             loss += s

@@ -1,0 +1,13 @@
+"""Run every benchmark (`make bench`); each writes benchmarks/results/<name>.json."""
+
+from __future__ import annotations
+
+from benchmarks import fmu_tick
+
+
+def main() -> None:
+    fmu_tick.main()
+
+
+if __name__ == "__main__":
+    main()
