@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from benchmarks import fmu_tick
+from benchmarks import bus_roundtrip, fmu_tick
 
 
 def main() -> None:
     fmu_tick.main()
+    bus_roundtrip.main()
 
 
 if __name__ == "__main__":

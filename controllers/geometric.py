@@ -5,15 +5,23 @@ It works for any rotor layout: the desired wrench is ``[0, 0, T, τ]`` in the bo
 as an under-actuated vehicle must) and the rotor forces are the least-norm solution of ``G γ = wrench``,
 clipped to the force limits. The whole law is one CasADi Function built from the same rigid-body code as the
 plant, so a control tick is a single call.
+
+As a process (``python -m controllers.geometric --connect tcp/127.0.0.1:PORT --run RUN [--name pid]
+[--params '{"position_frequency": 2.5}']``) it is :class:`GeometricProcess` under the shared runtime.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from controllers.runtime import Controller, Measurement, run_controller
+from cosim.config.errors import ConfigError
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
 from cosim.physics.rigid_body import quat_to_rotation
 
@@ -24,10 +32,10 @@ class GeometricGains:
 
     position_frequency: float = 3.0
     position_damping: float = 0.9
-    integral_frequency: float = 0.6  # integral gain = m ω_i³ (slow, removes steady offsets)
+    integral_ratio: float = 0.75  # ω_i = ratio · ω_p; integral gain m ω_i³ (Routh-stable for ratio³ < 2ζ)
     attitude_frequency: float = 14.0
     attitude_damping: float = 0.8
-    integral_limit: float = 0.5  # m·s, anti-windup clamp of the integrated position error
+    integral_force_limit: float = 0.3  # anti-windup: the integral force stays below this fraction of m g
 
 
 def _vee(m: ca.SX) -> ca.SX:
@@ -37,7 +45,8 @@ def _vee(m: ca.SX) -> ca.SX:
 def build_control_law(vehicle: Vehicle, gains: GeometricGains) -> ca.Function:
     """(p, q, v, ω, p_ref, yaw_ref, ∫e) -> rotor forces γ (n), as one CasADi Function."""
     m, J = vehicle.mass, vehicle.inertia_matrix
-    wp, zp, wi = gains.position_frequency, gains.position_damping, gains.integral_frequency
+    wp, zp = gains.position_frequency, gains.position_damping
+    wi = gains.integral_ratio * wp
     wa, za = gains.attitude_frequency, gains.attitude_damping
     p, q, v, w = ca.SX.sym("p", 3), ca.SX.sym("q", 4), ca.SX.sym("v", 3), ca.SX.sym("w", 3)
     p_ref, yaw_ref, e_int = ca.SX.sym("p_ref", 3), ca.SX.sym("yaw_ref"), ca.SX.sym("e_int", 3)
@@ -69,11 +78,42 @@ class GeometricController:
         self.period = period
         self._law = build_control_law(vehicle, self.gains)
         self._e_int = np.zeros(3)
+        g = self.gains
+        w_i = g.integral_ratio * g.position_frequency
+        self._integral_limit = g.integral_force_limit * STANDARD_GRAVITY / w_i**3  # m ω_i³ e ≤ f m g
 
     def step(self, p: np.ndarray, q: np.ndarray, v: np.ndarray, w: np.ndarray, p_ref: np.ndarray,
              yaw_ref: float = 0.0) -> np.ndarray:
         """Rotor forces (N) for a measured pose (world p, v; body→world q (w, x, y, z); body ω)."""
-        limit = self.gains.integral_limit
+        limit = self._integral_limit
         self._e_int = np.clip(self._e_int + (p - p_ref) * self.period, -limit, limit)
         out = self._law(p, q, v, w, p_ref, yaw_ref, self._e_int)
         return np.asarray(out, dtype=float).ravel()
+
+
+def gains_from_params(params: dict[str, Any]) -> GeometricGains:
+    """GeometricGains from a ``--params`` object; an unknown name or a non-number raises ConfigError naming it."""
+    known = [f.name for f in dataclasses.fields(GeometricGains)]
+    for key, value in params.items():
+        if key not in known:
+            raise ConfigError(f"unknown parameter {key!r} (known: {', '.join(known)})", field="--params")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ConfigError(f"must be a finite number >= 0 (got {value!r})", field=f"--params.{key}")
+    return GeometricGains(**{k: float(v) for k, v in params.items()})
+
+
+class GeometricProcess(Controller):
+    """The geometric controller as a bus process; ``params`` are GeometricGains fields."""
+
+    name = "pid"
+
+    def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
+        super().__init__(vehicle, period, params)
+        self.law = GeometricController(vehicle, period, gains_from_params(params))
+
+    def step(self, m: Measurement) -> np.ndarray:
+        return self.law.step(m.p, m.q, m.v, m.w, m.ref_p, m.ref_yaw)
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_controller(GeometricProcess))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -107,6 +108,173 @@ def hover(
     for label, value in summary_rows(result):
         table.add_row(f"[cyan]{label}[/]", value)
     console.print(table)
+
+
+_MODES = ("lockstep", "realtime")
+
+
+@app.command()
+def run(
+    scenario: Annotated[Path, typer.Argument(help="scenario file (TOML)")],
+    mode: Annotated[str | None, typer.Option(help="lockstep | realtime (default: the scenario's)")] = None,
+    duration: Annotated[float | None, typer.Option(help="override the scenario's duration, s")] = None,
+    out: Annotated[Path, typer.Option(help="directory that receives runs/<run_id>/")] = Path("runs"),
+    run_id: Annotated[str | None, typer.Option(help="run id (default: time-scenario-random)")] = None,
+    listen: Annotated[str | None, typer.Option(help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")] = None,
+) -> None:
+    """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from cosim.bus.keys import check_name
+    from cosim.bus.session import check_endpoint
+    from cosim.master.loop import Master, RunError, RunOptions
+    from cosim.master.summary import tracking_error
+    from cosim.scenario.schema import load_scenario
+
+    if mode is not None and mode not in _MODES:
+        raise _fail(f"--mode: expected one of {', '.join(_MODES)}, got {mode!r}")
+    if duration is not None and not (0 < duration <= 86400):
+        raise _fail(f"--duration: expected 0 < S <= 86400, got {duration}")
+    try:
+        if run_id is not None:
+            check_name(run_id, "--run-id")
+        if listen is not None:
+            check_endpoint(listen)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    try:
+        sc = load_scenario(scenario)
+    except ConfigError as exc:
+        raise _fail(str(exc)) from None
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                        TimeRemainingColumn(), console=console, transient=True)
+    with progress:
+        task = progress.add_task(f"{sc.name}", total=1.0, info="starting controllers…")
+
+        def report(done: int, total: int, status: dict) -> None:
+            progress.update(task, completed=done / total,
+                            info=f"t={status['t']:.1f} s active={status['active']} overruns={status['overruns']}")
+
+        master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
+                                       progress=report))
+        try:
+            manifest = master.run()
+        except RunError as exc:
+            raise _fail(str(exc), 1) from None
+    _print_run_summary(master.run_dir, manifest, tracking_error(master.run_dir) if manifest["ticks"] else {})
+    if manifest["status"] == "interrupted":
+        raise typer.Exit(130)
+
+
+def _print_run_summary(run_dir: Path, manifest: dict, errors: dict) -> None:
+    console.print(f"[bold]{manifest['run_id']}[/]  {manifest['status']}, {manifest['mode']}, "
+                  f"{manifest['sim_time_s']:.2f} s simulated in {manifest['wall_time_s'] or 0:.2f} s "
+                  f"(×{manifest['real_time_factor'] or 0:.1f} real time)")
+    table = Table(title="controllers (* active at start)", title_justify="left")
+    for col in ("controller", "proposals", "solve p50 ms", "p99 ms", "max ms", "overruns", "missed cycles",
+                "invalid"):
+        table.add_column(col, justify="right" if col != "controller" else "left")
+    for name, t in manifest["timing"].items():
+        active = "*" if name == manifest["controllers"]["active"] else ""
+        table.add_row(name + active, str(t["proposals"]), f"{t['p50_ms']:.3f}", f"{t['p99_ms']:.3f}",
+                      f"{t['max_ms']:.3f}", str(t["overruns"]), str(t["missed_cycles"]), str(t["invalid"]))
+    console.print(table)
+    if errors:
+        err = Table(title="tracking error (true − reference, after 1 s)", title_justify="left")
+        for col in ("axis", "median mm", "IQR mm", "RMS mm", "max |e| mm"):
+            err.add_column(col, justify="right")
+        for axis, e in errors.items():
+            err.add_row(axis, f"{e['median_mm']:+.2f}", f"{e['iqr_mm']:.2f}", f"{e['rms_mm']:.2f}",
+                        f"{e['max_abs_mm']:.2f}")
+        console.print(err)
+    console.print(f"run log: {run_dir}/ (ticks.parquet, events.jsonl, manifest.json)")
+
+
+def _running_manifest(run: str, runs_dir: Path) -> dict:
+    import json
+
+    path = runs_dir / run / "manifest.json"
+    if not path.exists():
+        raise _fail(f"{path}: no such run (looked in --runs-dir {runs_dir})")
+    try:
+        manifest: dict = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise _fail(f"{path}: unreadable manifest ({exc})") from None
+    return manifest
+
+
+def _query_status(manifest: dict, timeout: float = 2.0) -> dict | None:
+    import json
+
+    from cosim.bus.keys import status_key
+    from cosim.bus.session import open_session
+
+    session = open_session(connect=[manifest["endpoint"]])
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for reply in session.get(status_key(manifest["run_id"]), timeout=0.5):
+                if reply.ok is not None:
+                    result: dict = json.loads(bytes(reply.ok.payload))
+                    return result
+            time.sleep(0.05)
+        return None
+    finally:
+        session.close()
+
+
+@app.command()
+def status(
+    run: Annotated[str, typer.Argument(help="run id")],
+    runs_dir: Annotated[Path, typer.Option(help="where the runs are")] = Path("runs"),
+) -> None:
+    """Live tick, active controller and overruns of a running run (or the final numbers of a finished one)."""
+    manifest = _running_manifest(run, runs_dir)
+    if manifest["status"] != "running":
+        console.print(f"{run}: {manifest['status']}, {manifest.get('ticks', 0)} ticks, "
+                      f"active at end {manifest['controllers'].get('active_at_end')}")
+        for name, t in manifest.get("timing", {}).items():
+            console.print(f"  {name}: p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, overruns {t['overruns']}")
+        return
+    live = _query_status(manifest)
+    if live is None:
+        raise _fail(f"{run}: manifest says running but the master at {manifest['endpoint']} does not answer", 1)
+    console.print(f"{run}: tick {live['tick']} (t = {live['t']:.2f} s), active {live['active']}, "
+                  f"overruns {live['overruns']}, mode {live['mode']}")
+
+
+@app.command()
+def swap(
+    run: Annotated[str, typer.Argument(help="run id")],
+    controller: Annotated[str, typer.Argument(help="controller to make active")],
+    runs_dir: Annotated[Path, typer.Option(help="where the runs are")] = Path("runs"),
+) -> None:
+    """Make CONTROLLER the active one at the next tick of a running run."""
+    from cosim.bus.keys import control_key
+    from cosim.bus.messages import ControlMsg, encode
+    from cosim.bus.session import open_session
+
+    manifest = _running_manifest(run, runs_dir)
+    if manifest["status"] != "running":
+        raise _fail(f"{run}: not running (status {manifest['status']})")
+    names = [c["name"] for c in manifest["controllers"]["all"]]
+    if controller not in names:
+        raise _fail(f"controller {controller!r} is not in run {run} (has: {', '.join(names)})")
+    session = open_session(connect=[manifest["endpoint"]])
+    try:
+        pub = session.declare_publisher(control_key(run))
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            pub.put(encode(ControlMsg(run, 0, 0.0, 1, "swap", {"controller": controller})))
+            live = _query_status(manifest, timeout=0.5)
+            if live is not None and live["active"] == controller:
+                console.print(f"{run}: active controller is now {controller} (tick {live['tick']})")
+                return
+            time.sleep(0.1)
+    finally:
+        session.close()
+    raise _fail(f"{run}: the master did not confirm the swap to {controller} within 5 s "
+                "(is that controller connected? see events.jsonl)", 1)
 
 
 def main() -> None:

@@ -4,6 +4,9 @@ Every number the plant needs (vehicle, environment geometry, effect parameters, 
 here. The CasADi model reads them by name from a symbolic vector ``P``; the FMU build turns each entry into an
 FMI variable (Real or Boolean) and a range check in C. Adding a parameter is one line in this file.
 
+Vehicle and environment geometry are ``fixed``; every effect switch and parameter is ``tunable``, so scenario
+events can change disturbances mid-run.
+
 Some entries are *hidden*: the FMU computes them from Integer variables (``rotor[i].active`` from
 ``n_rotors``, ``wall[j].active`` from ``n_walls``) so a user never sets them inconsistently.
 """
@@ -96,10 +99,12 @@ def _build_specs() -> tuple[ParamSpec, ...]:
                   description="apply rotor[i].efficiency"),
         ParamSpec("force_offset.enabled", 1.0, kind="boolean", variability="tunable",
                   description="apply rotor[i].force_offset"),
-        ParamSpec("com_offset.enabled", 0.0, kind="boolean", description="shift the true centre of mass"),
-        ParamSpec("com_offset.x", 0.0, "m", "true centre of mass in the declared body frame", min=-1.0, max=1.0),
-        ParamSpec("com_offset.y", 0.0, "m", min=-1.0, max=1.0),
-        ParamSpec("com_offset.z", 0.0, "m", min=-1.0, max=1.0),
+        ParamSpec("com_offset.enabled", 0.0, kind="boolean", variability="tunable",
+                  description="shift the true centre of mass"),
+        ParamSpec("com_offset.x", 0.0, "m", "true centre of mass in the declared body frame", variability="tunable",
+                  min=-1.0, max=1.0),
+        ParamSpec("com_offset.y", 0.0, "m", variability="tunable", min=-1.0, max=1.0),
+        ParamSpec("com_offset.z", 0.0, "m", variability="tunable", min=-1.0, max=1.0),
         ParamSpec("floor.z", 0.0, "m", "floor height, world"),
         ParamSpec("floor.x_min", -FAR, "m", "floor extent (a platform edge gives partial ground effect)"),
         ParamSpec("floor.x_max", FAR, "m"),
@@ -150,10 +155,11 @@ def _build_specs() -> tuple[ParamSpec, ...]:
         ParamSpec("turbulence.hf_torque_proximity", 0.03, "N.m", "extra band-pass torque std at a surface",
                   variability="tunable", min=0.0, max=100.0),
         ParamSpec("turbulence.lf_corner", 1.0, "Hz", "corner frequency of the low-frequency part",
-                  min=0.01, max=50.0),
-        ParamSpec("turbulence.hf_center", 50.0, "Hz", "centre of the band-pass part", min=1.0, max=150.0),
-        ParamSpec("turbulence.hf_bandwidth", 20.0, "Hz", "-3 dB bandwidth of the band-pass part",
+                  variability="tunable", min=0.01, max=50.0),
+        ParamSpec("turbulence.hf_center", 50.0, "Hz", "centre of the band-pass part", variability="tunable",
                   min=1.0, max=150.0),
+        ParamSpec("turbulence.hf_bandwidth", 20.0, "Hz", "-3 dB bandwidth of the band-pass part",
+                  variability="tunable", min=1.0, max=150.0),
         ParamSpec("turbulence.proximity_length", 2.0, "1", "decay length of the intensity, in rotor radii",
                   variability="tunable", min=0.1, max=100.0),
         ParamSpec("noise.enabled", 0.0, kind="boolean", variability="tunable",

@@ -1,0 +1,361 @@
+"""The one runtime every controller process shares: CLI, Zenoh plumbing, timing, failure handling.
+
+A controller is a :class:`Controller` subclass with a ``step(measurement) -> rotor forces`` method and a
+``if __name__ == "__main__": raise SystemExit(run_controller(MyController))`` line. Everything else lives here,
+so all controllers behave identically towards the master:
+
+- the process announces itself with a liveliness token ``cosim/<run>/alive/<name>`` (declared *after* its
+  subscribers, so a master that sees the token knows its states will be received);
+- every state is answered (shadow mode) with a command on ``cosim/<run>/cmd/<name>`` echoing tick and t, and
+  ``solve_ms`` = the measured wall time of ``step()``; if states pile up only the newest is answered (the older
+  ones are counted as skipped — answering stale ticks would only make the controller later);
+- Zenoh callbacks only decode and queue (calling Zenoh from a Zenoh callback can deadlock); the main thread
+  does the rest;
+- it exits 0 on a ``stop`` control message, when the master's liveliness token disappears, after
+  ``--idle-timeout`` seconds without a state, and on SIGTERM / SIGINT (even in the middle of a slow step);
+- an exception in ``step()`` publishes nothing for that tick and is printed once per distinct message;
+- bad arguments, ``--params`` or vehicle file: one ``error: ...`` line on stderr, exit code 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import queue
+import signal
+import sys
+import time
+import traceback
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any, ClassVar, NoReturn
+
+import numpy as np
+import zenoh
+
+from cosim.bus import keys
+from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageError, StateMsg, decode, encode
+from cosim.bus.session import check_endpoint, declare_fast_publisher, open_session
+from cosim.config.errors import ConfigError
+from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+
+#: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
+_POLL_S = 0.1
+
+
+@dataclass
+class Measurement:
+    """What a controller sees each tick: the measured state (world p, v; body -> world q = (w, x, y, z); body
+    rates w), the reference, the time budget of this tick and whether this controller's command is applied."""
+
+    tick: int
+    t: float
+    p: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    ref_p: np.ndarray
+    ref_v: np.ndarray
+    ref_a: np.ndarray
+    ref_yaw: float
+    budget_s: float
+    active: bool
+
+    @classmethod
+    def from_state(cls, msg: StateMsg, name: str) -> Measurement:
+        """Unpack a state message (views into its arrays, no copies) for controller ``name``."""
+        x, r = msg.pose, msg.reference
+        return cls(msg.tick, msg.t, x[0:3], x[3:7], x[7:10], x[10:13], r[0:3], r[3:6], r[6:9], float(r[9]),
+                   msg.budget_s, msg.active == name)
+
+
+class Controller(ABC):
+    """Base of every controller process. ``step`` returns the rotor forces (``vehicle.n_rotors``, N).
+
+    After each step the runtime reads ``status`` (0 ok, 1 degraded / solver warning, 2 failed; reset to 0 before
+    every step) and ``raw_payload``: if a step sets it to bytes, those bytes are published instead of the command
+    (a hook for fault injection; see controllers/faulty.py). Constructor problems with ``params`` should raise
+    :class:`ConfigError` naming the parameter, which the runtime prints as one line before exiting with code 2.
+    """
+
+    name: ClassVar[str] = "controller"
+
+    def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
+        self.vehicle = vehicle
+        self.period = period
+        self.params = dict(params)
+        self.status: int = 0
+        self.raw_payload: bytes | None = None
+
+    @abstractmethod
+    def step(self, m: Measurement) -> np.ndarray:
+        """Rotor forces (N) for this tick's measurement."""
+
+
+# ------------------------------------------------------------------------------------------------ command line
+
+
+class _UsageError(Exception):
+    """A bad command-line argument; printed as one ``error:`` line (argparse's own output is two)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(message)
+
+
+def _name_arg(value: str) -> str:
+    try:
+        keys.check_name(value)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return value
+
+
+def _endpoint_arg(value: str) -> str:
+    try:
+        return check_endpoint(value)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _positive_arg(value: str) -> float:
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {value!r})")
+    return x
+
+
+def _parser(cls: type[Controller]) -> _Parser:
+    p = _Parser(prog=f"python -m {cls.__module__}", description=f"Controller process {cls.__name__}.")
+    p.add_argument("--connect", action="append", required=True, type=_endpoint_arg, metavar="ENDPOINT",
+                   help="master endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--run", required=True, type=_name_arg, metavar="RUN_ID", help="run id (key namespace)")
+    p.add_argument("--name", default=cls.name, type=_name_arg, help=f"controller name (default {cls.name})")
+    p.add_argument("--vehicle", type=Path, default=None, metavar="PATH",
+                   help="vehicle file (default scenarios/vehicles/fiberthex.toml)")
+    p.add_argument("--period", type=_positive_arg, default=0.004, metavar="S", help="control period (s)")
+    p.add_argument("--params", default="{}", metavar="JSON", help="controller parameters, a JSON object")
+    p.add_argument("--idle-timeout", type=_positive_arg, default=30.0, metavar="S",
+                   help="exit 0 after this long without a state (default 30)")
+    p.add_argument("--verbose", action="store_true", help="print start-up and exit summaries on stderr")
+    return p
+
+
+def _parse_params(text: str) -> dict[str, Any]:
+    def no_constants(name: str) -> Any:
+        raise ConfigError(f"{name} is not allowed in JSON", field="--params")
+
+    try:
+        params = json.loads(text, parse_constant=no_constants)
+    except ValueError as err:
+        raise ConfigError(f"not valid JSON ({err})", field="--params") from None
+    if not isinstance(params, dict):
+        raise ConfigError(f"must be a JSON object (got {type(params).__name__})", field="--params")
+    return params
+
+
+def run_controller(cls: type[Controller], argv: Sequence[str] | None = None) -> int:
+    """Parse the command line, build ``cls`` and serve the run until told to stop; the process exit code."""
+    try:
+        opts = _parser(cls).parse_args(argv)
+        if opts.name == keys.MASTER:
+            raise _UsageError(f"argument --name: {keys.MASTER!r} is reserved for the master")
+        params = _parse_params(opts.params)
+        vehicle = load_vehicle(opts.vehicle if opts.vehicle is not None else default_vehicle_path())
+        try:
+            controller = cls(vehicle, opts.period, params)
+        except ConfigError:
+            raise
+        except Exception as err:  # a controller that validates its params less carefully: still one line
+            raise ConfigError(f"{cls.__name__} could not be built: {type(err).__name__}: {err}",
+                              field="--params") from None
+    except (_UsageError, ConfigError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except SystemExit as done:  # --help
+        return done.code if isinstance(done.code, int) else 0
+    return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose).serve()
+
+
+# ------------------------------------------------------------------------------------------------ the runtime
+
+
+class _Terminate(BaseException):
+    """Raised by the signal handler inside a running step() so that a slow or hung step cannot block exit."""
+
+
+class _Runtime:
+    """One controller's session and main loop (see the module doc for the behaviour)."""
+
+    def __init__(self, controller: Controller, run: str, name: str, connect: Sequence[str], idle_timeout: float,
+                 verbose: bool) -> None:
+        self.controller, self.run, self.name = controller, run, name
+        self.connect, self.idle_timeout, self.verbose = list(connect), idle_timeout, verbose
+        # SimpleQueue: put() is reentrant, so the signal handler may use it too.
+        self.queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.stop_reason: str | None = None
+        self.in_step = False
+        self.seq = 0
+        self.counts = dict.fromkeys(("states", "commands", "skipped", "garbage", "foreign", "errors"), 0)
+        self.seen_errors: set[str] = set()
+        self.master_seen = False
+        self.last_tick, self.last_t = -1, 0.0
+
+    # -- Zenoh callbacks: decode and queue, nothing else (never call Zenoh from here) --
+    def _on_sample(self, expected: type, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes())
+        except MessageError as err:
+            self.queue.put(("garbage", str(err)))
+            return
+        if msg.run_id != self.run:
+            self.queue.put(("foreign", msg.run_id))
+        elif not isinstance(msg, expected):
+            self.queue.put(("garbage", f"{type(msg).__name__} on {sample.key_expr}"))
+        else:
+            self.queue.put(("state" if expected is StateMsg else "control", msg))
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        self._on_sample(StateMsg, sample)
+
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        self._on_sample(ControlMsg, sample)
+
+    def _on_master(self, sample: zenoh.Sample) -> None:
+        self.queue.put(("master", sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        self.stop_reason = f"signal {signal.Signals(signum).name}"
+        if self.in_step:
+            raise _Terminate
+        self.queue.put(("signal", signum))
+
+    def _log(self, text: str) -> None:
+        print(f"{self.name}: {text}", file=sys.stderr, flush=True)
+
+    # -- lifecycle --
+    def serve(self) -> int:
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        session = open_session(connect=self.connect)
+        declared: list[Any] = []
+        try:
+            run, live = self.run, session.liveliness()
+            pub = declare_fast_publisher(session, keys.cmd_key(run, self.name))
+            status_pub = session.declare_publisher(keys.status_key(run))
+            declared += [pub, status_pub,
+                         session.declare_subscriber(keys.state_key(run), self._on_state),
+                         session.declare_subscriber(keys.control_key(run), self._on_control),
+                         live.declare_subscriber(keys.alive_key(run, keys.MASTER), self._on_master, history=True)]
+            declared.append(live.declare_token(keys.alive_key(run, self.name)))  # last: see module doc
+            if self.verbose:
+                self._log(f"ready: run {run}, connecting to {', '.join(self.connect)}")
+            with contextlib.suppress(_Terminate):
+                self._loop(pub, status_pub)
+        finally:
+            for entity in reversed(declared):
+                entity.undeclare()
+            session.close()
+            for s, handler in old.items():
+                signal.signal(s, handler)
+        if self.verbose:
+            self._log(f"exit ({self.stop_reason}): " + ", ".join(f"{k} {v}" for k, v in self.counts.items()))
+        return 0
+
+    def _loop(self, pub: zenoh.Publisher, status_pub: zenoh.Publisher) -> None:
+        last_state = time.monotonic()
+        while self.stop_reason is None:
+            try:
+                batch = [self.queue.get(timeout=_POLL_S)]
+            except queue.Empty:
+                batch = []
+            while True:  # drain: everything already queued is handled now
+                try:
+                    batch.append(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+            newest: StateMsg | None = None
+            for kind, value in batch:
+                if kind == "state":
+                    if newest is not None:
+                        self.counts["skipped"] += 1
+                    newest = value
+                elif kind == "control":
+                    self._control(value, status_pub)
+                elif kind == "master":
+                    if value:
+                        self.master_seen = True
+                    elif self.master_seen and self.stop_reason is None:
+                        self.stop_reason = "master gone"
+                elif kind in ("garbage", "foreign"):
+                    self.counts[kind] += 1
+            if self.stop_reason is not None:
+                break
+            now = time.monotonic()
+            if newest is not None:
+                last_state = now
+                self._tick(newest, pub)
+            elif now - last_state > self.idle_timeout:
+                self.stop_reason = f"no state for {self.idle_timeout:g} s"
+
+    def _control(self, msg: ControlMsg, status_pub: zenoh.Publisher) -> None:
+        target = msg.payload.get("controller")
+        if not (target is None or target == self.name or (isinstance(target, list) and self.name in target)):
+            return
+        if msg.action == "stop":
+            self.stop_reason = "stop"
+        elif msg.action == "status":
+            payload = {"controller": self.name, "last_tick": self.last_tick, **self.counts}
+            status_pub.put(encode(ControlMsg(self.run, max(self.last_tick, 0), self.last_t, self.seq, "status",
+                                             payload)))
+            self.seq += 1
+        # "swap" needs nothing here: every state says which controller is active.
+
+    def _error(self, tick: int, text: str, err: BaseException | None = None) -> None:
+        self.counts["errors"] += 1
+        if text in self.seen_errors:
+            return
+        self.seen_errors.add(text)
+        where = ""
+        if err is not None and err.__traceback__ is not None:
+            frame = traceback.extract_tb(err.__traceback__)[-1]
+            where = f" ({Path(frame.filename).name}:{frame.lineno})"
+        self._log(f"tick {tick}: {text}{where} (further identical errors are not printed)")
+
+    def _tick(self, state: StateMsg, pub: zenoh.Publisher) -> None:
+        c = self.controller
+        self.counts["states"] += 1
+        self.last_tick, self.last_t = state.tick, state.t
+        m = Measurement.from_state(state, self.name)
+        c.status, c.raw_payload = 0, None
+        t0 = time.perf_counter_ns()
+        self.in_step = True
+        try:
+            forces = c.step(m)
+        except Exception as err:
+            self._error(state.tick, f"step() raised {type(err).__name__}: {err}", err)
+            return
+        finally:
+            self.in_step = False
+        solve_ms = (time.perf_counter_ns() - t0) / 1e6
+        if c.raw_payload is not None:
+            pub.put(bytes(c.raw_payload))
+            return
+        status = c.status if c.status in (0, 1, 2) else STATUS_FAILED
+        try:
+            payload = encode(CommandMsg(self.run, state.tick, state.t, self.seq, self.name,
+                                        np.asarray(forces, dtype=float), solve_ms, status))
+        except (ValueError, TypeError) as err:
+            self._error(state.tick, f"step() returned an unsendable command: {err}")
+            return
+        pub.put(payload)
+        self.seq += 1
+        self.counts["commands"] += 1

@@ -1,0 +1,55 @@
+"""The co-simulation bus: Zenoh keys of a run, session set-up, and the binary messages (DESIGN.md §1)."""
+
+from cosim.bus.keys import (
+    MASTER,
+    alive_key,
+    alive_wildcard,
+    check_name,
+    cmd_key,
+    cmd_wildcard,
+    control_key,
+    last_chunk,
+    state_key,
+    status_key,
+)
+from cosim.bus.messages import (
+    STATUS_DEGRADED,
+    STATUS_FAILED,
+    STATUS_OK,
+    CommandMsg,
+    ControlMsg,
+    Message,
+    MessageError,
+    StateMsg,
+    decode,
+    encode,
+)
+from cosim.bus.session import check_endpoint, declare_fast_publisher, free_port, open_session, wait_for
+
+__all__ = [
+    "MASTER",
+    "STATUS_DEGRADED",
+    "STATUS_FAILED",
+    "STATUS_OK",
+    "CommandMsg",
+    "ControlMsg",
+    "Message",
+    "MessageError",
+    "StateMsg",
+    "alive_key",
+    "alive_wildcard",
+    "check_endpoint",
+    "check_name",
+    "cmd_key",
+    "cmd_wildcard",
+    "control_key",
+    "declare_fast_publisher",
+    "decode",
+    "encode",
+    "free_port",
+    "last_chunk",
+    "open_session",
+    "state_key",
+    "status_key",
+    "wait_for",
+]

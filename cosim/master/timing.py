@@ -1,0 +1,45 @@
+"""Per-controller timing accounting: solve times, overruns, missed cycles (ros2_control's ceil rule)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def missed_cycles(lateness_s: float, period_s: float) -> int:
+    """Control cycles lost to a command ``lateness_s`` past its deadline: ceil(lateness / period)."""
+    return max(1, math.ceil(lateness_s / period_s - 1e-12)) if lateness_s > 0 else 0
+
+
+@dataclass
+class ControllerTiming:
+    """What one controller did, over the run (solve times of every proposal, overruns while active)."""
+
+    name: str
+    solve_ms: list[float] = field(default_factory=list)
+    latency_ms: list[float] = field(default_factory=list)
+    proposals: int = 0
+    overruns: int = 0  # ticks, while active, whose command missed the deadline (or would have, lockstep)
+    missed_cycles: int = 0
+    invalid: int = 0  # commands rejected (NaN, wrong length, garbage)
+    late: int = 0  # commands that arrived after their deadline (any role)
+    last_overrun_tick: int | None = None
+
+    def record(self, solve_ms: float, latency_ms: float) -> None:
+        self.proposals += 1
+        self.solve_ms.append(solve_ms)
+        self.latency_ms.append(latency_ms)
+
+    def summary(self) -> dict[str, float | int | None]:
+        s = np.asarray(self.solve_ms) if self.solve_ms else np.array([np.nan])
+        lat = np.asarray(self.latency_ms) if self.latency_ms else np.array([np.nan])
+        return {
+            "proposals": self.proposals,
+            "mean_ms": float(np.mean(s)), "p50_ms": float(np.median(s)), "p99_ms": float(np.percentile(s, 99)),
+            "max_ms": float(np.max(s)),
+            "latency_p50_ms": float(np.median(lat)), "latency_p99_ms": float(np.percentile(lat, 99)),
+            "overruns": self.overruns, "missed_cycles": self.missed_cycles, "invalid": self.invalid,
+            "late": self.late, "last_overrun_tick": self.last_overrun_tick,
+        }

@@ -1,0 +1,66 @@
+"""Scenario files (what to fly, where, with which controllers and events) and reference trajectories.
+
+``load_scenario(path)`` gives a frozen, fully checked :class:`Scenario` or raises
+:class:`~cosim.config.errors.ConfigError`; :mod:`cosim.scenario.reference` turns its ``[reference]`` into a
+fast ``Reference.at(t)`` for the master loop. The file format is documented in :mod:`cosim.scenario.schema`.
+"""
+
+from cosim.scenario.reference import (
+    Circle,
+    Hover,
+    Lemniscate,
+    Reference,
+    ReferenceSample,
+    Transition,
+    Waypoints,
+    build_reference,
+    minimum_jerk,
+    switch_reference,
+)
+from cosim.scenario.schema import (
+    CircleSpec,
+    ControllerSpec,
+    Event,
+    HoverSpec,
+    Initial,
+    LemniscateSpec,
+    ReferenceSpec,
+    Scenario,
+    SetEffectEvent,
+    SetReferenceEvent,
+    StopEvent,
+    SwapEvent,
+    Timing,
+    WaypointsSpec,
+    load_scenario,
+    scenario_from_dict,
+)
+
+__all__ = [
+    "Circle",
+    "CircleSpec",
+    "ControllerSpec",
+    "Event",
+    "Hover",
+    "HoverSpec",
+    "Initial",
+    "Lemniscate",
+    "LemniscateSpec",
+    "Reference",
+    "ReferenceSample",
+    "ReferenceSpec",
+    "Scenario",
+    "SetEffectEvent",
+    "SetReferenceEvent",
+    "StopEvent",
+    "SwapEvent",
+    "Timing",
+    "Transition",
+    "Waypoints",
+    "WaypointsSpec",
+    "build_reference",
+    "load_scenario",
+    "minimum_jerk",
+    "scenario_from_dict",
+    "switch_reference",
+]
