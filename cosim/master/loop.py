@@ -64,11 +64,28 @@ class RunOptions:
     progress: Callable[[int, int, dict[str, Any]], None] | None = None
 
 
+@dataclass(frozen=True)
+class InvalidAnswer:
+    """Bytes on a controller's command key that do not decode (garbage, NaN forces): its answer, but invalid.
+
+    Attributed by the key it arrived on, so a lockstep master need not time out on a controller that did answer.
+    """
+
+    controller: str
+    reason: str
+    tick: int = -1
+    solve_ms: float = math.nan
+    forces: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+
+Answer = CommandMsg | InvalidAnswer
+
+
 @dataclass
 class _Inbox:
     """Thread-safe hand-off from Zenoh callbacks (which must not call Zenoh) to the loop."""
 
-    commands: queue.Queue[tuple[int, CommandMsg]] = field(default_factory=queue.Queue)
+    commands: queue.Queue[tuple[int, Answer]] = field(default_factory=queue.Queue)
     controls: queue.Queue[ControlMsg] = field(default_factory=queue.Queue)
     presence: queue.Queue[tuple[str, bool]] = field(default_factory=queue.Queue)
     garbage: int = 0
@@ -124,7 +141,8 @@ class Master:
         self.fmu_path = fmu_path
         self._write_manifest(final=False)
         procs: list[ControllerProcess] = []
-        previous_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm)
+        in_main = threading.current_thread() is threading.main_thread()  # signals can only be set there
+        previous_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm) if in_main else None
         session = open_session(listen=[endpoint])
         plant: PlantFMU | None = None
         recorder: TickRecorder | None = None
@@ -147,7 +165,8 @@ class Master:
             self.events.write("error", tick=self.tick, t=self.tick * self.period, message=str(exc))
             self._error = str(exc)
         finally:
-            signal.signal(signal.SIGTERM, previous_sigterm)
+            if in_main:
+                signal.signal(signal.SIGTERM, previous_sigterm)
             with contextlib.suppress(Exception):
                 self._publish_control("stop", {})
             stop_controllers(procs)
@@ -178,8 +197,9 @@ class Master:
             arrival = time.perf_counter_ns()
             try:
                 msg = decode(bytes(sample.payload))
-            except MessageError:
+            except MessageError as exc:
                 inbox.count("garbage")
+                inbox.commands.put((arrival, InvalidAnswer(keys.last_chunk(str(sample.key_expr)), str(exc))))
                 return
             if not isinstance(msg, CommandMsg) or msg.run_id != run:
                 inbox.count("foreign")
@@ -429,7 +449,7 @@ class Master:
                 needed = {self.active} | ({fallback} if policy == "fallback" and fallback else set())
             else:
                 needed = {c for c in self.names if self.alive[c] and self.responsive[c]}
-            got: dict[str, tuple[int, CommandMsg]] = {}
+            got: dict[str, tuple[int, Answer]] = {}
             self._collect(k, got, needed, self._published_ns[k] + wait_ns)
             # Decide what reaches the plant.
             active = self.active
@@ -505,8 +525,11 @@ class Master:
         self.tick = self.tick + 1 if not self._stop_reason else self.tick
         self.wall_time_s = time.perf_counter() - wall_start
 
-    def _collect(self, k: int, got: dict[str, tuple[int, CommandMsg]], wanted: set[str], until_ns: int) -> None:
-        """Take commands from the inbox until every ``wanted`` controller answered tick k or ``until_ns``."""
+    def _collect(self, k: int, got: dict[str, tuple[int, Answer]], wanted: set[str], until_ns: int) -> None:
+        """Take answers from the inbox until every ``wanted`` controller answered tick k or ``until_ns``.
+
+        An undecodable message counts as its sender's (invalid) answer to the current tick.
+        """
         commands = self.inbox.commands
         while not wanted <= got.keys():
             remaining = until_ns - time.perf_counter_ns()
@@ -514,12 +537,21 @@ class Master:
                 arrival, cmd = commands.get(timeout=remaining / 1e9) if remaining > 0 else commands.get_nowait()
             except queue.Empty:
                 return
-            if cmd.tick == k and cmd.controller in self.timing:
-                got.setdefault(cmd.controller, (arrival, cmd))
+            name = cmd.controller
+            if name not in self.timing:
+                continue
+            if isinstance(cmd, InvalidAnswer):
+                got.setdefault(name, (arrival, cmd))
+                continue
+            if not self.responsive[name]:
+                self.responsive[name] = True
+                self.events.write("controller_recovered", tick=k, controller=name)
+            if cmd.tick == k:
+                got.setdefault(name, (arrival, cmd))
             elif cmd.tick < k:
                 self._late_command(arrival, cmd)
 
-    def _record_proposals(self, k: int, got: dict[str, tuple[int, CommandMsg]], publish_ns: int, f_row: np.ndarray,
+    def _record_proposals(self, k: int, got: dict[str, tuple[int, Answer]], publish_ns: int, f_row: np.ndarray,
                           b_row: np.ndarray, col: dict[str, int], c_ctrl: dict[str, int],
                           received: dict[str, int]) -> None:
         """Every controller's proposal for tick k (shadow mode): forces, solve time, latency; invalid ones counted."""
@@ -527,11 +559,12 @@ class Master:
         for c, (arrival, cmd) in got.items():
             latency_ms = (arrival - publish_ns) / 1e6
             timing = self.timing[c]
-            timing.record(cmd.solve_ms, latency_ms)
+            if not isinstance(cmd, InvalidAnswer):
+                timing.record(cmd.solve_ms, latency_ms)
             if len(cmd.forces) != n:
                 timing.invalid += 1
-                self.events.write("invalid_command", tick=k, controller=c,
-                                  reason=f"{len(cmd.forces)} forces for {n} rotors")
+                reason = cmd.reason if isinstance(cmd, InvalidAnswer) else f"{len(cmd.forces)} forces for {n} rotors"
+                self.events.write("invalid_command", tick=k, controller=c, reason=reason)
                 continue
             f_row[c_ctrl[c] : c_ctrl[c] + n] = cmd.forces
             f_row[col[f"{c}__solve_ms"]] = cmd.solve_ms

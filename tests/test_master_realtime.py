@@ -1,0 +1,104 @@
+"""The master in realtime with real controller processes: deadlines, overruns with lateness, failover when a
+controller is killed (SIGKILL) or frozen (SIGSTOP), and a loop that never blocks past a deadline."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tests.master_helpers import events, run, run_in_thread, scenario, ticks
+
+SLOW_TICKS = [60, 120, 121, 250]
+
+
+def test_slow_ticks_are_exactly_the_overruns_and_the_run_keeps_flying(tmp_path: Path) -> None:
+    # 10 ms period and deadline; the controller takes 12 ms on the slow ticks: 2 ms late (4 ms for the second of
+    # two in a row), which the following tick's deadline absorbs, so exactly those ticks miss.
+    slow = [{"name": "faulty", "module": "controllers.faulty", "active": True,
+             "params": {"slow_ticks": SLOW_TICKS, "slow_ms": 12.0}}]
+    sc = scenario(slow, duration=3.0, timing={"period": 0.01, "mode": "realtime"})
+    manifest, run_dir = run(sc, tmp_path)
+    over = events(run_dir, "overrun")
+    assert sorted(e["tick"] for e in over) == SLOW_TICKS
+    assert all(e["policy"] == "hold" and e["missing"] for e in over)
+    late = {e["command_tick"]: e for e in events(run_dir, "late_command")}
+    assert set(late) == set(SLOW_TICKS)
+    for k in SLOW_TICKS:
+        assert 1.0 < late[k]["lateness_ms"] < 9.0  # ≈ 12 ms − 10 ms (+ 2 ms for tick 121), plus transport
+        assert late[k]["missed_cycles"] == math.ceil(late[k]["lateness_ms"] / 10.0) == 1
+        assert late[k]["solve_ms"] >= 12.0
+    t = manifest["timing"]["faulty"]
+    assert t["overruns"] == len(SLOW_TICKS) and t["missed_cycles"] == len(SLOW_TICKS)
+    assert t["last_overrun_tick"] == SLOW_TICKS[-1] and t["max_ms"] >= 12.0
+    df = ticks(run_dir)
+    assert list(df.index[df["overrun"]]) == SLOW_TICKS
+    assert manifest["status"] == "completed" and len(df) == 300
+    err = np.hypot(df["true_px"] - df["ref_px"], df["true_pz"] - df["ref_pz"])
+    assert err.iloc[-50:].max() < 0.05  # still hovering
+    assert 0.9 < manifest["real_time_factor"] < 1.1
+
+
+def _wait_tick(master, tick: int, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while master.tick < tick or master.status != "running":
+        assert time.monotonic() < deadline, "run did not reach the tick in time"
+        time.sleep(0.005)
+
+
+TWO = [
+    {"name": "pid", "module": "controllers.geometric", "active": True},
+    {"name": "backup", "module": "controllers.geometric"},
+]
+
+
+def test_sigkill_of_the_active_controller_is_detected_and_a_standby_takes_over(tmp_path: Path) -> None:
+    sc = scenario(TWO, duration=3.0, timing={"mode": "realtime"})
+    master, thread, result = run_in_thread(sc, tmp_path)
+    _wait_tick(master, 250)
+    proc = next(p for p in master._procs if p.name == "pid")
+    assert proc.process is not None
+    kill_tick = master.tick
+    os.kill(proc.process.pid, signal.SIGKILL)
+    thread.join(timeout=60)
+    assert not thread.is_alive() and "error" not in result
+    run_dir = master.run_dir
+    (lost,) = events(run_dir, "controller_lost")
+    assert lost["controller"] == "pid" and lost["tick"] - kill_tick <= 10
+    (swap,) = events(run_dir, "swap")
+    assert swap["to"] == "backup" and swap["source"] == "failover" and swap["tick"] == lost["tick"]
+    df = ticks(run_dir)
+    assert (df["active"].iloc[swap["tick"]:] == "backup").all()
+    assert result["manifest"]["status"] == "completed" and len(df) == 750
+    assert abs(df["true_pz"].iloc[-1] - 1.0) < 0.05
+
+
+def test_sigstop_gives_counted_overruns_then_failover_never_a_hung_master(tmp_path: Path) -> None:
+    sc = scenario(TWO, duration=3.0, timing={"mode": "realtime"})
+    master, thread, result = run_in_thread(sc, tmp_path)
+    _wait_tick(master, 250)
+    proc = next(p for p in master._procs if p.name == "pid")
+    assert proc.process is not None
+    os.kill(proc.process.pid, signal.SIGSTOP)
+    stop_tick = master.tick
+    try:
+        thread.join(timeout=60)
+    finally:
+        if proc.process.poll() is None:  # the master's shutdown resumes and stops it; make sure regardless
+            os.kill(proc.process.pid, signal.SIGCONT)
+    assert not thread.is_alive() and "error" not in result
+    run_dir = master.run_dir
+    (unresponsive,) = events(run_dir, "controller_unresponsive")
+    assert unresponsive["controller"] == "pid" and unresponsive["missed_ticks"] == 25
+    assert 24 <= unresponsive["tick"] - stop_tick <= 30  # 25 misses counting the tick in flight at the stop
+    overruns = [e["tick"] for e in events(run_dir, "overrun") if e["controller"] == "pid"]
+    assert len(overruns) >= 25
+    (swap,) = events(run_dir, "swap")
+    assert swap["to"] == "backup" and swap["tick"] == unresponsive["tick"]
+    manifest = result["manifest"]
+    assert manifest["status"] == "completed" and manifest["timing"]["pid"]["overruns"] >= 25
+    assert 0.9 < manifest["real_time_factor"] < 1.1  # the loop kept its pace while the controller was frozen
