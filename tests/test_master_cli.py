@@ -93,7 +93,7 @@ def test_swap_and_status_from_the_command_line(tmp_path: Path) -> None:
                                str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=30)
         assert swap.returncode == 0, swap.stderr
         assert "now pid_stiff" in swap.stdout
-        out, err = run.communicate(timeout=60)
+        _out, err = run.communicate(timeout=60)
     finally:
         run.kill()
     assert run.returncode == 0, err
@@ -111,7 +111,7 @@ def test_ctrl_c_shuts_down_cleanly(tmp_path: Path) -> None:
     _wait_running(tmp_path, "ctrl-c")
     time.sleep(0.5)
     run.send_signal(signal.SIGINT)
-    out, err = run.communicate(timeout=30)
+    _out, err = run.communicate(timeout=30)
     assert run.returncode == 130, err
     assert "Traceback" not in err
     manifest = json.loads((tmp_path / "ctrl-c" / "manifest.json").read_text())
