@@ -1,5 +1,5 @@
 # Every target sets itself up: a fresh clone needs nothing but python3.11, gcc and make.
-#   make demo   build the plant FMU and fly a hover next to a wall, printing a summary
+#   make demo   build the plant FMU and fly the demo scenario next to a wall under real controller processes
 #   make test   the whole test suite plus ruff and mypy (what CI runs)
 #   make bench  benchmarks, JSON under benchmarks/results/
 SHELL := /bin/bash
@@ -27,7 +27,7 @@ fmu: $(STAMP)
 	$(VENV)/bin/cosim build-fmu
 
 demo: fmu
-	$(VENV)/bin/cosim hover --duration 5
+	$(VENV)/bin/cosim run scenarios/demo.toml --mode realtime
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check cosim controllers tests benchmarks

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, fmu_tick
+from benchmarks import bus_roundtrip, fmu_tick, master
 
 
 def main() -> None:
     fmu_tick.main()
     bus_roundtrip.main()
+    master.main()
 
 
 if __name__ == "__main__":

@@ -9,10 +9,14 @@ so all controllers behave identically towards the master:
 - every state is answered (shadow mode) with a command on ``cosim/<run>/cmd/<name>`` echoing tick and t, and
   ``solve_ms`` = the measured wall time of ``step()``; if states pile up only the newest is answered (the older
   ones are counted as skipped — answering stale ticks would only make the controller later);
-- Zenoh callbacks only decode and queue (calling Zenoh from a Zenoh callback can deadlock); the main thread
-  does the rest;
+- Zenoh callbacks only queue the received bytes (calling Zenoh from a Zenoh callback can deadlock); the main
+  thread decodes (undecodable and other-run messages are counted and dropped) and does the rest;
 - it exits 0 on a ``stop`` control message, when the master's liveliness token disappears, after
   ``--idle-timeout`` seconds without a state, and on SIGTERM / SIGINT (even in the middle of a slow step);
+- a ``status`` control message (payload ``{"controller": name | [names]}`` or ``{}`` for all) is answered with a
+  ControlMsg ``status`` on ``cosim/<run>/status/<name>`` carrying its counters (states, commands, skipped,
+  garbage, foreign, errors, last_tick); ``stop`` takes the same payload; ``swap`` needs nothing here (every
+  state names the active controller);
 - an exception in ``step()`` publishes nothing for that tick and is printed once per distinct message;
 - bad arguments, ``--params`` or vehicle file: one ``error: ...`` line on stderr, exit code 2, no traceback.
 """
@@ -100,6 +104,10 @@ class Controller(ABC):
 # ------------------------------------------------------------------------------------------------ command line
 
 
+class _Terminate(BaseException):
+    """Raised by a signal handler (during start-up, or inside a running step()) so that nothing can block exit."""
+
+
 class _UsageError(Exception):
     """A bad command-line argument; printed as one ``error:`` line (argparse's own output is two)."""
 
@@ -163,8 +171,24 @@ def _parse_params(text: str) -> dict[str, Any]:
     return params
 
 
+def _terminate(_signum: int, _frame: FrameType | None) -> None:
+    raise _Terminate
+
+
 def run_controller(cls: type[Controller], argv: Sequence[str] | None = None) -> int:
     """Parse the command line, build ``cls`` and serve the run until told to stop; the process exit code."""
+    # A controller may take long to build (an NMPC's code generation): a SIGTERM meanwhile is still a clean exit.
+    old = {s: signal.signal(s, _terminate) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _run(cls, argv)
+    except _Terminate:
+        return 0
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
     try:
         opts = _parser(cls).parse_args(argv)
         if opts.name == keys.MASTER:
@@ -189,10 +213,6 @@ def run_controller(cls: type[Controller], argv: Sequence[str] | None = None) -> 
 # ------------------------------------------------------------------------------------------------ the runtime
 
 
-class _Terminate(BaseException):
-    """Raised by the signal handler inside a running step() so that a slow or hung step cannot block exit."""
-
-
 class _Runtime:
     """One controller's session and main loop (see the module doc for the behaviour)."""
 
@@ -210,25 +230,28 @@ class _Runtime:
         self.master_seen = False
         self.last_tick, self.last_t = -1, 0.0
 
-    # -- Zenoh callbacks: decode and queue, nothing else (never call Zenoh from here) --
-    def _on_sample(self, expected: type, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode(sample.payload.to_bytes())
-        except MessageError as err:
-            self.queue.put(("garbage", str(err)))
-            return
-        if msg.run_id != self.run:
-            self.queue.put(("foreign", msg.run_id))
-        elif not isinstance(msg, expected):
-            self.queue.put(("garbage", f"{type(msg).__name__} on {sample.key_expr}"))
-        else:
-            self.queue.put(("state" if expected is StateMsg else "control", msg))
-
+    # -- Zenoh callbacks: queue the bytes, nothing else (never call Zenoh from here). Decoding happens on the main
+    # thread: numpy calls on Zenoh's callback thread are several times slower (measured: 36 µs vs 10 µs a state).
     def _on_state(self, sample: zenoh.Sample) -> None:
-        self._on_sample(StateMsg, sample)
+        self.queue.put(("state", sample.payload.to_bytes()))
 
     def _on_control(self, sample: zenoh.Sample) -> None:
-        self._on_sample(ControlMsg, sample)
+        self.queue.put(("control", sample.payload.to_bytes()))
+
+    def _receive(self, data: bytes, expected: type) -> Any:
+        """The decoded message if it is a valid ``expected`` of this run, else None (counted)."""
+        try:
+            msg = decode(data)
+        except MessageError:
+            self.counts["garbage"] += 1
+            return None
+        if msg.run_id != self.run:
+            self.counts["foreign"] += 1
+            return None
+        if not isinstance(msg, expected):
+            self.counts["garbage"] += 1
+            return None
+        return msg
 
     def _on_master(self, sample: zenoh.Sample) -> None:
         self.queue.put(("master", sample.kind == zenoh.SampleKind.PUT))
@@ -250,7 +273,7 @@ class _Runtime:
         try:
             run, live = self.run, session.liveliness()
             pub = declare_fast_publisher(session, keys.cmd_key(run, self.name))
-            status_pub = session.declare_publisher(keys.status_key(run))
+            status_pub = session.declare_publisher(keys.controller_status_key(run, self.name))
             declared += [pub, status_pub,
                          session.declare_subscriber(keys.state_key(run), self._on_state),
                          session.declare_subscriber(keys.control_key(run), self._on_control),
@@ -285,18 +308,20 @@ class _Runtime:
             newest: StateMsg | None = None
             for kind, value in batch:
                 if kind == "state":
-                    if newest is not None:
-                        self.counts["skipped"] += 1
-                    newest = value
+                    state = self._receive(value, StateMsg)
+                    if state is not None:
+                        if newest is not None:
+                            self.counts["skipped"] += 1
+                        newest = state
                 elif kind == "control":
-                    self._control(value, status_pub)
+                    control = self._receive(value, ControlMsg)
+                    if control is not None:
+                        self._control(control, status_pub)
                 elif kind == "master":
                     if value:
                         self.master_seen = True
                     elif self.master_seen and self.stop_reason is None:
                         self.stop_reason = "master gone"
-                elif kind in ("garbage", "foreign"):
-                    self.counts[kind] += 1
             if self.stop_reason is not None:
                 break
             now = time.monotonic()

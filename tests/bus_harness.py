@@ -21,7 +21,7 @@ import numpy as np
 import zenoh
 
 from cosim.bus import keys
-from cosim.bus.messages import ControlMsg, StateMsg, encode
+from cosim.bus.messages import ControlMsg, StateMsg, decode, encode
 from cosim.bus.session import declare_fast_publisher, free_port, open_session, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
@@ -108,6 +108,19 @@ class BusMaster:
     def send_control(self, run: str, action: str, payload: dict[str, Any] | None = None) -> None:
         self._pubs[keys.control_key(run)].put(encode(ControlMsg(run, 0, 0.0, self._seq, action, payload or {})))
         self._seq += 1
+
+    def ask_status(self, run: str, payload: dict[str, Any] | None = None, timeout: float = 2.0) -> ControlMsg:
+        """Send a ``status`` control message and return the first controller's (decoded) reply."""
+        replies: queue.Queue[bytes] = queue.Queue()
+        sub = self.session.declare_subscriber(keys.controller_status_wildcard(run),
+                                              lambda s: replies.put(s.payload.to_bytes()))
+        try:
+            self.send_control(run, "status", payload)
+            reply = decode(replies.get(timeout=timeout))
+        finally:
+            sub.undeclare()
+        assert isinstance(reply, ControlMsg) and reply.action == "status"
+        return reply
 
     def recv(self, run: str, name: str, timeout: float = 2.0) -> bytes | None:
         """The next command payload from controller ``name`` of ``run``, or None after ``timeout``."""

@@ -16,7 +16,7 @@ from cosim.scenario.schema import Scenario, scenario_from_dict
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
 #: Columns that depend on the wall clock (solve and arrival times), excluded from determinism checks.
-WALL_CLOCK = ("solve_ms", "latency_ms", "wall_lag_ms", "overrun")
+WALL_CLOCK = ("solve_ms", "latency_ms", "wall_lag_ms", "master_us", "overrun")
 
 
 def scenario(controllers: list[dict[str, Any]] | None = None, **overrides: Any) -> Scenario:

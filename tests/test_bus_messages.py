@@ -233,6 +233,8 @@ def test_keys() -> None:
     assert keys.alive_key("r1", "master") == "cosim/r1/alive/master"
     assert keys.alive_wildcard("r1") == "cosim/r1/alive/*"
     assert keys.status_key("r1") == "cosim/r1/status"
+    assert keys.controller_status_key("r1", "pid") == "cosim/r1/status/pid"
+    assert keys.controller_status_wildcard("r1") == "cosim/r1/status/*"
     assert keys.last_chunk("cosim/r1/cmd/gp-nmpc_2") == "gp-nmpc_2"
 
 

@@ -10,8 +10,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from cosim.bus import keys
-from cosim.bus.messages import CommandMsg, ControlMsg, decode
+from cosim.bus.messages import CommandMsg, decode
 from cosim.bus.session import check_endpoint, free_port, open_session, session_config, wait_for
 from cosim.config.vehicle import Vehicle
 from tests.bus_harness import REPO, BusMaster, finish
@@ -76,15 +75,9 @@ def test_runs_do_not_cross_talk(master: BusMaster) -> None:
     assert master.recv("runA", "pid", timeout=0.2) is None
     assert master.recv("runB", "pid", timeout=0.2) is None  # and B never saw A's states
     # Its status reply counts the foreign message.
-    replies: list[bytes] = []
-    sub = master.session.declare_subscriber(keys.status_key("runA"), lambda s: replies.append(s.payload.to_bytes()))
-    master.send_control("runA", "status")
-    assert wait_for(lambda: bool(replies), 2.0)
-    status = decode(replies[0])
-    assert isinstance(status, ControlMsg) and status.action == "status"
+    status = master.ask_status("runA")
     assert status.payload["controller"] == "pid" and status.payload["foreign"] == 1
     assert status.payload["states"] == 1 and status.payload["last_tick"] == 9
-    sub.undeclare()
     for run, proc in (("runA", a), ("runB", b)):
         master.send_control(run, "stop", {"controller": "pid"})
         rc, err = finish(proc)

@@ -15,9 +15,7 @@ import pytest
 from controllers.faulty import GARBAGE_PREFIX, FaultyController
 from controllers.geometric import GeometricProcess
 from controllers.runtime import run_controller
-from cosim.bus import keys
-from cosim.bus.messages import CommandMsg, ControlMsg, MessageError, decode
-from cosim.bus.session import wait_for
+from cosim.bus.messages import CommandMsg, MessageError, decode
 from tests.bus_harness import REPO, BusMaster, finish
 
 SLOW_MS = 40.0
@@ -138,14 +136,8 @@ def test_only_the_newest_state_is_answered(master: BusMaster) -> None:
     assert first is not None and second is not None
     assert [decode(first).tick, decode(second).tick] == [0, 5]
     assert master.recv("n", "faulty", 0.2) is None
-    replies: list[bytes] = []
-    sub = master.session.declare_subscriber(keys.status_key("n"), lambda s: replies.append(s.payload.to_bytes()))
-    master.send_control("n", "status", {"controller": ["faulty"]})
-    assert wait_for(lambda: bool(replies), 2.0)
-    status = decode(replies[0])
-    assert isinstance(status, ControlMsg)
+    status = master.ask_status("n", {"controller": ["faulty"]})
     assert status.payload["skipped"] == 4 and status.payload["commands"] == 2
-    sub.undeclare()
     master.send_control("n", "stop")
     rc, err = finish(proc)
     assert rc == 0, err

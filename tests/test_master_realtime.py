@@ -102,3 +102,27 @@ def test_sigstop_gives_counted_overruns_then_failover_never_a_hung_master(tmp_pa
     manifest = result["manifest"]
     assert manifest["status"] == "completed" and manifest["timing"]["pid"]["overruns"] >= 25
     assert 0.9 < manifest["real_time_factor"] < 1.1  # the loop kept its pace while the controller was frozen
+
+
+def test_attach_to_a_controller_started_by_hand(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from cosim.bus.session import free_port
+
+    port = free_port()
+    attach = [{"name": "mine", "module": "controllers.geometric", "active": True, "attach": True}]
+    sc = scenario(attach, duration=1.0, timing={"mode": "realtime"})
+    _master, thread, result = run_in_thread(sc, tmp_path, run_id="attached", listen=f"tcp/127.0.0.1:{port}")
+    # Started by the user, not by the master: it connects to the master's endpoint under the run id.
+    proc = subprocess.Popen([sys.executable, "-m", "controllers.geometric", "--connect", f"tcp/127.0.0.1:{port}",
+                             "--run", "attached", "--name", "mine"], stderr=subprocess.PIPE, text=True)
+    try:
+        thread.join(timeout=60)
+        assert not thread.is_alive() and "error" not in result
+        assert result["manifest"]["status"] == "completed"
+        assert result["manifest"]["timing"]["mine"]["proposals"] >= 240
+        assert proc.wait(timeout=15) == 0  # the master's stop message ends it cleanly
+    finally:
+        if proc.poll() is None:
+            proc.kill()

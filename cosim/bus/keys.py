@@ -57,8 +57,17 @@ def alive_wildcard(run: str) -> str:
 
 
 def status_key(run: str) -> str:
-    """Status replies (controllers answer a ``status`` control message here)."""
+    """The master's own status (a queryable answering JSON: tick, active controller, overruns ...)."""
     return f"{_base(run)}/status"
+
+
+def controller_status_key(run: str, name: str) -> str:
+    """Where controller ``name`` answers a ``status`` control message (a ControlMsg with its counters)."""
+    return f"{_base(run)}/status/{check_name(name, 'controller name')}"
+
+
+def controller_status_wildcard(run: str) -> str:
+    return f"{_base(run)}/status/*"
 
 
 def last_chunk(key: str) -> str:

@@ -279,7 +279,8 @@ class Master:
         floats = ["t", *POSE_NAMES, *(f"f{i}" for i in range(1, n + 1)), *(f"true_{p}" for p in POSE_NAMES),
                   "ref_px", "ref_py", "ref_pz", "ref_yaw", "ref_vx", "ref_vy", "ref_vz",
                   *(f"gamma{i}" for i in range(1, n + 1)),
-                  *(f"{e}_{w}" for e in EFFECTS for w in WRENCH_NAMES), "solve_ms", "latency_ms", "wall_lag_ms"]
+                  *(f"{e}_{w}" for e in EFFECTS for w in WRENCH_NAMES), "solve_ms", "latency_ms", "wall_lag_ms",
+                  "master_us"]
         for c in self.names:
             floats += [f"{c}__f{i}" for i in range(1, n + 1)] + [f"{c}__solve_ms", f"{c}__latency_ms"]
         bools = ["overrun", *(f"{c}__received" for c in self.names)]
@@ -418,6 +419,7 @@ class Master:
         for k in range(ticks):
             self.tick = k
             t = k * h
+            tick_start = time.perf_counter_ns()
             self._drain_presence()
             self._handle_controls()
             self._apply_events(plant, t)
@@ -426,6 +428,7 @@ class Master:
             ref = self.reference.at(t)
             ref_arr = ref.as_array()
             pose = y[i_meas : i_meas + 13].copy()
+            prepared = time.perf_counter_ns()
             if realtime:
                 target = anchor_ns + round(t * 1e9)
                 ahead = target - time.perf_counter_ns()
@@ -450,7 +453,9 @@ class Master:
             else:
                 needed = {c for c in self.names if self.alive[c] and self.responsive[c]}
             got: dict[str, tuple[int, Answer]] = {}
+            waited = time.perf_counter_ns()
             self._collect(k, got, needed, self._published_ns[k] + wait_ns)
+            waited = time.perf_counter_ns() - waited
             # Decide what reaches the plant.
             active = self.active
             entry = got.get(active)
@@ -499,7 +504,9 @@ class Master:
             y = plant.step(last_applied, h)
             if realtime:  # standbys may answer until the next tick starts: their proposals belong to tick k
                 live = {c for c in self.names if self.alive[c] and self.responsive[c]}
+                window = time.perf_counter_ns()
                 self._collect(k, got, live, anchor_ns + round((t + h) * 1e9))
+                waited += time.perf_counter_ns() - window
             f_row, i_row, b_row = recorder.row()
             self._record_proposals(k, got, publish_ns, f_row, b_row, col, c_ctrl, bool_received)
             # Record the tick: measured state at t (what the controllers saw), the command applied over [t, t+h).
@@ -517,6 +524,8 @@ class Master:
             f_row[col["wall_lag_ms"]] = wall_lag_ms
             i_row[0] = k
             b_row[0] = late
+            # The master's own work this tick (everything but waiting for commands and pacing), µs.
+            f_row[col["master_us"]] = (prepared - tick_start + time.perf_counter_ns() - publish_ns - waited) / 1e3
             recorder.commit([active])
             if (k + 1) % 50 == 0:
                 self._status_bytes = json.dumps(self._live_status(k, overruns_total)).encode()
