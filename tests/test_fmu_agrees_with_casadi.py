@@ -35,14 +35,16 @@ def test_fmu_matches_casadi_over_1000_steps_all_effects(
         worst = 0.0
         for k in range(1000):
             cmd = hover + 0.3 * rng.standard_normal(len(hover))  # open loop, varied commands
+            external = 0.2 * rng.standard_normal(6)
+            fmu.set_external_wrench(external)
             fmu.step(cmd, 0.004)
-            reference.step(cmd, 0.004)
+            reference.step(cmd, 0.004, external)
             diff = np.max(np.abs(fmu.outputs[:n_out] - reference.outputs))
             diff_meas = np.max(np.abs(fmu.outputs[n_out:] - reference.measured))
             worst = max(worst, diff, diff_meas)
             assert diff < 1e-9 and diff_meas < 1e-9, f"step {k}: FMU and CasADi differ by {max(diff, diff_meas):.3g}"
         # The effects really were active (a trivially-zero comparison would prove nothing).
         for name in ("ground.fz", "ceiling.fz", "wall.fx", "turbulence.fx", "drag.fx", "rotor_loss.fz",
-                     "force_offset.fz", "com_offset.tx"):
+                     "force_offset.fz", "com_offset.tx", "external.fx"):
             assert abs(fmu.get(name)) > 1e-6, f"{name} is zero: the effect was not exercised"
         assert worst < 1e-9

@@ -178,3 +178,18 @@ def test_same_seed_same_bits_other_seed_other_noise(fmu_path: Path, fiberthex: V
     assert np.array_equal(a, b)  # bit-identical
     assert not np.allclose(a, c)
     assert np.max(np.abs(a - c)) > 1e-4
+
+
+def test_external_wrench_input_acts_on_the_body(fmu_path: Path, fiberthex: Vehicle) -> None:
+    """An external body force equal to the weight holds a vehicle with idle rotors; a torque spins it."""
+    params = plant_parameters(fiberthex, OPEN, Effects(), initial_position=(0, 0, 5.0), start_in_hover=False)
+    with _start(fmu_path, params) as fmu:
+        fmu.set_external_wrench(np.array([0.0, 0.0, fiberthex.mass * STANDARD_GRAVITY, 0.0, 0.0, 0.0]))
+        for _ in range(250):
+            fmu.step(np.zeros(6), 0.004)
+        assert fmu.get("true_pz") == pytest.approx(5.0, abs=1e-9)
+        assert fmu.get("external.fz") == pytest.approx(fiberthex.mass * STANDARD_GRAVITY)
+        fmu.set_external_wrench(np.array([0.0, 0.0, fiberthex.mass * STANDARD_GRAVITY, 0.0, 0.0, 0.01]))
+        for _ in range(250):  # 1 s of τ_z = 0.01 N m about a principal axis: ω_z = τ t / J_zz
+            fmu.step(np.zeros(6), 0.004)
+        assert fmu.get("true_wz") == pytest.approx(0.01 * 1.0 / fiberthex.inertia_matrix[2, 2], rel=1e-9)

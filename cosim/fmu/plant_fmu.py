@@ -25,7 +25,7 @@ from fmpy.fmi2 import (
 )
 
 from cosim.physics.params import MAX_ROTORS
-from cosim.physics.plant import MEASURED_NAMES, OUTPUT_NAMES
+from cosim.physics.plant import EXTERNAL_NAMES, MEASURED_NAMES, NU, OUTPUT_NAMES
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
@@ -76,16 +76,17 @@ class PlantFMU:
         self._get_real = real_io(_address(dll.fmi2GetReal))
         self._do_step = do_step(_address(dll.fmi2DoStep))
 
-        self.n_inputs = MAX_ROTORS
-        self._in_vr = self._vrs([f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)])
+        self.n_inputs = NU
+        self._in_vr = self._vrs([f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)] + EXTERNAL_NAMES)
         self._out_names = OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
         self._out_vr = self._vrs(self._out_names)
-        self.inputs = np.zeros(MAX_ROTORS)
-        """Commanded rotor forces applied by the next :meth:`advance` (write in place for the fastest path)."""
+        self.inputs = np.zeros(NU)
+        """Inputs applied by the next :meth:`advance`: 8 rotor force commands then the external wrench
+        [F; τ] (body frame, about the declared origin). Write in place for the fastest path."""
         self._out_values = np.zeros(len(self._out_names))
         self.output_index = {n: k for k, n in enumerate(self._out_names)}
         self._c_component = ctypes.c_void_p(self._component)
-        self._c_in = (ctypes.c_void_p(self._in_vr.ctypes.data), ctypes.c_size_t(MAX_ROTORS),
+        self._c_in = (ctypes.c_void_p(self._in_vr.ctypes.data), ctypes.c_size_t(NU),
                       ctypes.c_void_p(self.inputs.ctypes.data))
         self._c_out = (ctypes.c_void_p(self._out_vr.ctypes.data), ctypes.c_size_t(len(self._out_vr)),
                        ctypes.c_void_p(self._out_values.ctypes.data))
@@ -177,8 +178,13 @@ class PlantFMU:
         n = len(commands)
         self.inputs[:n] = commands
         if n < MAX_ROTORS:
-            self.inputs[n:] = 0.0
+            self.inputs[n:MAX_ROTORS] = 0.0
         return self.advance(step_size)
+
+    def set_external_wrench(self, wrench: np.ndarray) -> None:
+        """External [F; τ] (N, N m; body frame, about the declared origin) held from the next step on: for
+        disturbances the plant's own effect library does not model (hardware-in-the-loop, test data)."""
+        self.inputs[MAX_ROTORS:] = wrench
 
     @property
     def outputs(self) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 from cosim.fmu.prng import STREAM_SENSOR, STREAM_TURBULENCE, stream
 from cosim.fmu.variables import BY_NAME
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, PARAM_INDEX, default_vector
-from cosim.physics.plant import INITIAL_NAMES, N_SENSOR_NOISE, NW, build_functions
+from cosim.physics.plant import INITIAL_NAMES, N_SENSOR_NOISE, NU, NW, build_functions
 
 
 class ReferencePlant:
@@ -48,16 +48,20 @@ class ReferencePlant:
         self.x = self.f["mr_init"](self.P, ca.DM(initial))
         self.prox = self.f["mr_proximity"](self.x, self.P, self.D)
         self.time = 0.0
+        self.u = np.zeros(NU)
         self._outputs()
 
     def _outputs(self) -> None:
-        self.outputs = np.asarray(self.f["mr_outputs"](self.x, self.prox, self.P, self.D)).ravel()
+        self.outputs = np.asarray(self.f["mr_outputs"](self.x, self.u, self.prox, self.P, self.D)).ravel()
         noise = ca.DM(self.sensor.normals(N_SENSOR_NOISE))
         self.measured = np.asarray(self.f["mr_measure"](self.x, noise, self.P)).ravel()
 
-    def step(self, commands: np.ndarray, step_size: float) -> None:
-        u = np.zeros(MAX_ROTORS)
+    def step(self, commands: np.ndarray, step_size: float, external: np.ndarray | None = None) -> None:
+        u = np.zeros(NU)
         u[: len(commands)] = commands
+        if external is not None:
+            u[MAX_ROTORS:] = external
+        self.u = u
         n = max(1, math.ceil(step_size / self.step_max - 1e-9))
         h = step_size / n
         for _ in range(n):

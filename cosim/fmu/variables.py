@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from cosim.physics.params import MAX_ROTORS, PARAM_INDEX, PARAMS, ParamSpec
-from cosim.physics.plant import INITIAL_NAMES, MEASURED_NAMES, OUTPUT_NAMES
+from cosim.physics.plant import EXTERNAL_NAMES, INITIAL_NAMES, MEASURED_NAMES, OUTPUT_NAMES
 
 Causality = Literal["parameter", "input", "output"]
 BaseType = Literal["Real", "Integer", "Boolean"]
@@ -56,6 +56,10 @@ def build_variables() -> list[Variable]:
     add("solver_step_max", "Real", "parameter", "fixed", 1.0e-3, "largest internal RK4 step, s (<= 1 ms)", "s")
     for i in range(1, MAX_ROTORS + 1):
         add(f"f_cmd[{i}]", "Real", "input", "continuous", 0.0, f"commanded force of rotor {i}", "N")
+    for name in EXTERNAL_NAMES:
+        add(name, "Real", "input", "continuous", 0.0,
+            "external wrench on the body (body frame, about the declared origin), held over the step",
+            "N" if name[-2] == "f" else "N.m")
     for name in OUTPUT_NAMES:
         add(name, "Real", "output", "continuous", None, "true signal (no noise)")
     for name in MEASURED_NAMES:

@@ -18,7 +18,7 @@ The CasADi functions built here are what the FMU's C code is generated from:
     mr_proximity(x, P, D) -> prox            ground / ceiling / wall wrenches and turbulence weight at x
     mr_step(x, u, w, prox, P, D, h)          one RK4 step (white-noise samples w and prox held), quaternion
         -> (x⁺, prox⁺)                       renormalised, and the proximity terms at x⁺
-    mr_outputs(x, prox, P, D) -> y           true state, rotor forces, each effect's wrench
+    mr_outputs(x, u, prox, P, D) -> y        true state, rotor forces, each effect's wrench
     mr_measure(x, n, P) -> y_meas            measured state from standard-normal samples n
     mr_init(P, s0) -> x0                     state from an initial pose of the declared origin and rotor forces
 """
@@ -39,12 +39,15 @@ from cosim.physics.params import MAX_ROTORS, MAX_WALLS, ParamView, symbolic
 from cosim.physics.rotors import allocation_column, rotor_lag
 
 NX = 13 + MAX_ROTORS + turbulence.N_STATES
-NU = MAX_ROTORS
+N_EXTERNAL = 6  # external wrench input [F; τ], body frame, about the declared origin
+NU = MAX_ROTORS + N_EXTERNAL
 NW = turbulence.N_WHITE
 N_SENSOR_NOISE = 12
 
 POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
-EFFECTS = ["ground", "ceiling", "wall", "turbulence", "drag", "rotor_loss", "force_offset", "com_offset"]
+EFFECTS = [
+    "ground", "ceiling", "wall", "turbulence", "drag", "rotor_loss", "force_offset", "com_offset", "external",
+]
 WRENCH_NAMES = ["fx", "fy", "fz", "tx", "ty", "tz"]
 OUTPUT_NAMES: list[str] = (
     [f"true_{n}" for n in POSE_NAMES]
@@ -52,6 +55,7 @@ OUTPUT_NAMES: list[str] = (
     + [f"{e}.{w}" for e in [*EFFECTS, "effects_total"] for w in WRENCH_NAMES]
 )
 MEASURED_NAMES: list[str] = list(POSE_NAMES)
+EXTERNAL_NAMES: list[str] = [f"ext.{w}" for w in WRENCH_NAMES]
 INITIAL_NAMES: list[str] = [f"initial.{n}" for n in POSE_NAMES] + [
     f"initial.gamma{i}" for i in range(1, MAX_ROTORS + 1)
 ]
@@ -188,14 +192,14 @@ def continuous_dynamics(
     """
     s = StateView(x)
     nominal, effects = live_terms(s, P, weight)
-    effects = _with_com_offset(nominal, {**effects, "proximity": held}, P)
+    effects = _with_com_offset(nominal, {**effects, "proximity": held, "external": u[MAX_ROTORS:]}, P)
     total = nominal + sum(effects.values(), ca.SX.zeros(6))
     R = rigid_body.quat_to_rotation(s.q)
     acc, omega_dot = rigid_body.newton_euler(
         R, s.w, total[0:3], total[3:6], P["mass"], P.inertia(), P["gravity"]
     )
     active = ca.vertcat(*(P.rotor(i, "active") for i in range(MAX_ROTORS)))
-    gamma_dot = active * rotor_lag(s.gamma, u, P["force_min"], P["force_max"], P["rotor_time_constant"])
+    gamma_dot = active * rotor_lag(s.gamma, u[0:MAX_ROTORS], P["force_min"], P["force_max"], P["rotor_time_constant"])
     z_dot = turbulence.filter_derivative(
         s.z, white, h, P["turbulence.lf_corner"], P["turbulence.hf_center"], P["turbulence.hf_bandwidth"]
     )
@@ -238,13 +242,14 @@ def rk4_step(x: ca.SX, u: ca.SX, white: ca.SX, P: ParamView, h: ca.SX, prox: ca.
     return x_next, proximity_vector(x_next, P)
 
 
-def outputs(x: ca.SX, P: ParamView, prox: ca.SX) -> ca.SX:
-    """True state of the declared origin, rotor forces and each effect's wrench (``prox`` evaluated at x)."""
+def outputs(x: ca.SX, u: ca.SX, P: ParamView, prox: ca.SX) -> ca.SX:
+    """True state of the declared origin, rotor forces and each effect's wrench (``prox`` evaluated at x;
+    ``u`` the inputs held over the step that led here, for the external wrench)."""
     s = StateView(x)
     _, origin, origin_velocity = _origin_pose(s, P)
     proximity, weight = _unpack_proximity(prox)
     nominal, live = live_terms(s, P, weight)
-    effects = _with_com_offset(nominal, {**proximity, **live}, P)
+    effects = _with_com_offset(nominal, {**proximity, **live, "external": u[MAX_ROTORS:]}, P)
     total = sum(effects.values(), ca.SX.zeros(6))
     wrenches = [effects[e] for e in EFFECTS] + [total]
     return ca.vertcat(origin, s.q, origin_velocity, s.w, s.gamma, *wrenches)
@@ -291,7 +296,7 @@ def build_functions() -> dict[str, ca.Function]:
     prox = ca.SX.sym("prox", N_PROXIMITY)
     s0 = ca.SX.sym("s0", len(INITIAL_NAMES))
     x_next, prox_next = rk4_step(x, u, w, P, h, prox)
-    exprs = [proximity_vector(x, P), x_next, prox_next, outputs(x, P, prox)]
+    exprs = [proximity_vector(x, P), x_next, prox_next, outputs(x, u, P, prox)]
     reduced, symbols, parametric = ca.extract_parametric(exprs, P.vector)
     D = ca.vertcat(*symbols)
     opts = {"cse": True}
@@ -301,8 +306,8 @@ def build_functions() -> dict[str, ca.Function]:
         "mr_proximity": ca.Function("mr_proximity", [x, Pv, D], [reduced[0]], ["x", "P", "D"], ["prox"], opts),
         "mr_step": ca.Function("mr_step", [x, u, w, prox, Pv, D, h], [reduced[1], reduced[2]],
                                ["x", "u", "w", "prox", "P", "D", "h"], ["x_next", "prox_next"], opts),
-        "mr_outputs": ca.Function("mr_outputs", [x, prox, Pv, D], [reduced[3]], ["x", "prox", "P", "D"], ["y"],
-                                  opts),
+        "mr_outputs": ca.Function("mr_outputs", [x, u, prox, Pv, D], [reduced[3]], ["x", "u", "prox", "P", "D"],
+                                  ["y"], opts),
         "mr_measure": ca.Function("mr_measure", [x, n, Pv], [measure(x, n, P)], ["x", "n", "P"], ["y_meas"], opts),
         "mr_init": ca.Function("mr_init", [Pv, s0], [initial_state(P, s0)], ["P", "s0"], ["x0"], opts),
     }

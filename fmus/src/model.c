@@ -169,9 +169,10 @@ fmi2Status model_after_parameter_change(Instance *inst) { return refresh_params(
 static int compute_outputs(Instance *inst) {
     int k;
     inst->arg[0] = inst->x;
-    inst->arg[1] = inst->prox;
-    inst->arg[2] = inst->P;
-    inst->arg[3] = inst->D;
+    inst->arg[1] = &inst->real[MR_VR_INPUT0];
+    inst->arg[2] = inst->prox;
+    inst->arg[3] = inst->P;
+    inst->arg[4] = inst->D;
     inst->res[0] = &inst->real[MR_VR_OUTPUT0];
     if (!call(inst, mr_outputs, "mr_outputs")) return 0;
     for (k = 0; k < MR_NNOISE; k++) inst->noise[k] = prng_normal(&inst->rng_sensor);
