@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, fmu_tick, master
+from benchmarks import bus_roundtrip, fmu_tick, master, nmpc
 
 
 def main() -> None:
     fmu_tick.main()
     bus_roundtrip.main()
     master.main()
+    nmpc.main()
 
 
 if __name__ == "__main__":

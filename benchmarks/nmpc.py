@@ -1,0 +1,104 @@
+"""NMPC benchmarks (issue #4): solve-time distribution of the nominal NMPC and the DO-NMPC (N = 20) in closed
+loop on the thesis scenario, a 60 s realtime run at 250 Hz with its overrun count, and the DO-NMPC's position
+error medians and ranges against the thesis's table A.4 (DESIGN.md §4).
+
+Targets: nominal solve p50 ≤ 0.5 ms, p99 ≤ 1 ms; zero overruns in the 60 s realtime run; DO-NMPC median better
+than (−1.6, 0.3, −50.1) mm on every axis with a smaller range.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import stats_us, write_result
+from controllers.do_nmpc import DONMPCController
+from controllers.nmpc.controller import NMPCController
+from controllers.runtime import Measurement
+from cosim.config.environment import Environment
+from cosim.fmu.build import ensure_fmu
+from cosim.fmu.parameters import plant_parameters
+from cosim.master.loop import Master, RunOptions
+from cosim.master.recorder import load_ticks
+from cosim.scenario.schema import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+THESIS_DO = {"median_mm": [-1.6, 0.3, -50.1], "range_mm": [101.8, 77.1, 786.7]}
+THESIS_NOMINAL = {"median_mm": [31.8, 22.8, -88.6], "range_mm": [7.4, 8.3, 13.3]}
+
+
+def solve_times(cls: type[NMPCController], ticks: int = 5000) -> dict:
+    """In-process closed loop (plant FMU + controller, no bus), timing each step() exactly as the runtime does."""
+    sc = load_scenario(SCENARIOS / "thesis_nmpc.toml")
+    vehicle, period = sc.vehicle_model, sc.timing.period
+    ctrl = cls(vehicle, period, {})
+    from cosim.fmu.plant_fmu import PlantFMU
+
+    samples = np.empty(ticks, dtype=np.int64)
+    with PlantFMU(ensure_fmu()[0]) as plant:
+        plant.configure(plant_parameters(vehicle, Environment(), sc.effects, initial_position=(0, 0, 1.0), seed=1))
+        plant.initialize()
+        i = plant.output_index["meas_px"]
+        for k in range(ticks):
+            y = plant.outputs[i : i + 13]
+            m = Measurement(k, k * period, y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy(),
+                            np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, period, True)
+            t0 = time.perf_counter_ns()
+            cmd = ctrl.step(m)
+            samples[k] = time.perf_counter_ns() - t0
+            plant.step(cmd, period)
+    s = stats_us(samples[500:])
+    return {k.replace("_us", "_ms"): v / 1000 if k != "n" else v for k, v in s.items()}
+
+
+def _errors(run_dir: Path, skip: float) -> dict:
+    df = load_ticks(run_dir)
+    df = df[df["t"] >= skip]
+    med, rng = [], []
+    for a in "xyz":
+        e = (df[f"true_p{a}"] - df[f"ref_p{a}"]).to_numpy() * 1e3
+        med.append(float(np.median(e)))
+        rng.append(float(e.max() - e.min()))
+    return {"median_mm": med, "range_mm": rng}
+
+
+def realtime_run(name: str, duration: float, runs: Path) -> dict:
+    master = Master(load_scenario(SCENARIOS / f"{name}.toml"), RunOptions(mode="realtime", duration=duration,
+                                                                           runs_dir=runs))
+    manifest = master.run()
+    active = manifest["controllers"]["active"]
+    return {"scenario": name, "duration_s": duration, "overruns": manifest["timing"][active]["overruns"],
+            "timing": manifest["timing"], "errors_after_5s": _errors(master.run_dir, 5.0),
+            "real_time_factor": manifest["real_time_factor"]}
+
+
+def main(duration: float = 60.0) -> dict:
+    nominal, do = solve_times(NMPCController), solve_times(DONMPCController)
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+        rt_nominal = realtime_run("thesis_nmpc", duration, Path(tmp))
+        rt_do = realtime_run("thesis_do_nmpc", duration, Path(tmp))
+    do_err = rt_do["errors_after_5s"]
+    beats = all(abs(m) < abs(t) for m, t in zip(do_err["median_mm"], THESIS_DO["median_mm"])) and all(
+        r < t for r, t in zip(do_err["range_mm"], THESIS_DO["range_mm"]))
+    result = {
+        "description": __doc__.strip().splitlines()[0],
+        "solve_in_process": {"nmpc": nominal, "do_nmpc": do},
+        "realtime": {"nmpc": rt_nominal, "do_nmpc": rt_do},
+        "thesis": {"nmpc": THESIS_NOMINAL, "do_nmpc": THESIS_DO},
+        "targets": {"nmpc_p50_ms": 0.5, "nmpc_p99_ms": 1.0, "overruns": 0},
+        "meets": {"nmpc_p50": nominal["p50_ms"] <= 0.5, "nmpc_p99": nominal["p99_ms"] <= 1.0,
+                  "zero_overruns": rt_nominal["overruns"] == 0, "do_beats_thesis": beats},
+    }
+    path = write_result("nmpc", result)
+    print(f"nmpc: solve p50 {nominal['p50_ms']:.3f} ms p99 {nominal['p99_ms']:.3f} ms; do_nmpc p50 "
+          f"{do['p50_ms']:.3f} p99 {do['p99_ms']:.3f}; {duration:.0f} s realtime overruns: nmpc "
+          f"{rt_nominal['overruns']}, do_nmpc {rt_do['overruns']}; DO medians {np.round(do_err['median_mm'], 2)} mm "
+          f"ranges {np.round(do_err['range_mm'], 1)} mm (beats thesis: {beats}) -> {path}")
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,37 @@
+"""NMPC settings from a scenario's ``params`` table, validated (a typo must not silently use a default)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from cosim.config.errors import ConfigError, format_validation_error
+
+
+class NmpcParams(BaseModel):
+    """Horizon and discretisation (compile time), weights and rate bounds (run time)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    horizon: int = Field(20, ge=2, le=200, description="N shooting intervals")
+    dt: float = Field(0.02, gt=0.0, le=1.0, description="s per shooting interval")
+    substeps: int = Field(1, ge=1, le=10, description="RK4 steps per interval")
+    q_position: tuple[float, float, float] = (300.0, 300.0, 600.0)
+    q_attitude: tuple[float, float, float] = (30.0, 30.0, 30.0)
+    q_velocity: tuple[float, float, float] = (20.0, 20.0, 30.0)
+    q_rate: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    q_force: float = Field(0.05, ge=0.0, description="weight of γ − hover forces")
+    terminal_factor: float = Field(5.0, ge=0.0, description="terminal weight = factor × stage weight")
+    r_rate: float = Field(0.002, gt=0.0, description="weight of γ̇")
+    force_rate_limit: float = Field(120.0, gt=0.0, description="|γ̇| bound, N/s")
+    hpipm_mode: str = Field("speed_abs", pattern="^(speed_abs|speed|balance|robust)$")
+    qp_tol: float = Field(1e-3, gt=0.0, le=1e-1)
+    qp_max_iter: int = Field(30, ge=1, le=200)
+
+
+def parse(model: type[BaseModel], params: dict[str, Any]) -> Any:
+    try:
+        return model(**params)
+    except ValidationError as exc:
+        err = format_validation_error(None, exc)
+        raise ConfigError(err.message, field=f"--params.{err.field}" if err.field else "--params") from None

@@ -1,0 +1,122 @@
+"""The nominal NMPC controller process (thesis §4.1): RTI, multiple shooting, ERK4, hpipm, 250 Hz.
+
+Each tick: measured state → x0 = [p, η, ṗ, ω, γ] (γ is the controller's own commanded force, the integral of
+its input γ̇), a reference trajectory over the horizon (the master's reference extrapolated with its velocity
+and acceleration), one call of the compiled RTI step, and the command γ + h·γ̇₀ for the next period.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from controllers.nmpc.config import NmpcParams, parse
+from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
+from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
+from controllers.runtime import Controller, Measurement
+from cosim.bus.messages import STATUS_FAILED, STATUS_OK
+from cosim.config.vehicle import Vehicle
+from cosim.physics.rigid_body import euler_to_rotation
+
+
+class NMPCController(Controller):
+    name = "nmpc"
+    params_model: type[NmpcParams] = NmpcParams
+
+    def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
+        super().__init__(vehicle, period, params)
+        cfg = parse(self.params_model, params)
+        self.cfg = cfg
+        self.dims = ModelDims(vehicle.n_rotors)
+        self.shape = RtiShape(horizon=cfg.horizon, dt=cfg.dt, substeps=cfg.substeps, hpipm_mode=cfg.hpipm_mode,
+                              max_iter=cfg.qp_max_iter, tol=cfg.qp_tol)
+        self.G = np.array(allocation(vehicle))
+        self.rti = self._compile(vehicle)
+        nx, nu, N = self.dims.nx, self.dims.nu, cfg.horizon
+        self.layout = RtiLayout(nx, nu, N, self.n_model_params)
+        self.s_in, self.s_out = self.layout.slices_in(), self.layout.slices_out()
+        self.z = np.zeros(sum(size for _, size in self.layout.sizes_in()))
+        self.hover = vehicle.hover_forces()
+        q = np.r_[cfg.q_position, cfg.q_attitude, cfg.q_velocity, cfg.q_rate, [cfg.q_force] * nu]
+        self.z[self.s_in["q"]] = q
+        self.z[self.s_in["qN"]] = q * cfg.terminal_factor
+        self.z[self.s_in["r"]] = cfg.r_rate
+        lo, hi = vehicle.force_limits
+        self.z[self.s_in["bounds"]] = [lo, hi, -cfg.force_rate_limit, cfg.force_rate_limit]
+        self.gamma = self.hover.copy()
+        self._tau = np.arange(N + 1) * cfg.dt
+        self._initialised = False
+
+    # --- hooks for the DO- and GP-NMPC ---------------------------------------------------------------------
+    @property
+    def n_model_params(self) -> int:
+        return self.dims.n
+
+    def residual(self) -> Any:
+        return None
+
+    def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
+        """Parameters of the prediction model this tick (the nominal NMPC: no disturbance)."""
+        return np.zeros(self.n_model_params)
+
+    def cache_key(self) -> dict[str, Any]:
+        """What determines the compiled code: the nominal and DO-NMPC share one build (same model, same d)."""
+        return {"model": "nominal", "vehicle": self.vehicle.model_dump(), "shape": self.shape.__dict__,
+                "n_params": self.n_model_params}
+
+    # --- internals -----------------------------------------------------------------------------------------
+    def _compile(self, vehicle: Vehicle) -> ca.Function:
+        phi = discrete_model(continuous_model(vehicle, self.residual()), self.cfg.dt, self.cfg.substeps)
+        rti, self.library = compile_rti(build_rti(phi, self.dims, self.shape, self.n_model_params), self.cache_key())
+        return rti
+
+    def _references(self, m: Measurement, yaw: float) -> np.ndarray:
+        tau = self._tau[None, :]
+        p = m.ref_p[:, None] + m.ref_v[:, None] * tau + 0.5 * m.ref_a[:, None] * tau**2
+        v = m.ref_v[:, None] + m.ref_a[:, None] * tau
+        N1 = len(self._tau)
+        ref_yaw = yaw + np.angle(np.exp(1j * (m.ref_yaw - yaw)))  # nearest equivalent of the reference yaw
+        Xref = np.zeros((self.dims.nx, N1))
+        Xref[0:3], Xref[5], Xref[6:9] = p, ref_yaw, v
+        Xref[12:] = self.hover[:, None]
+        return Xref
+
+    def step(self, m: Measurement) -> np.ndarray:
+        z, s = self.z, self.s_in
+        eta = quaternion_to_euler(m.q)
+        x0 = np.concatenate([m.p, eta, m.v, m.w, self.gamma])
+        if not self._initialised:
+            z[s["X"]] = np.tile(x0, self.cfg.horizon + 1)
+            self._initialised = True
+        z[s["x0"]] = x0
+        z[s["Xref"]] = self._references(m, eta[2]).ravel(order="F")
+        z[s["d"]] = self.model_params(m, eta)
+        try:
+            out = np.asarray(self.rti(z)).ravel()
+        except RuntimeError:
+            # HPIPM failed (the generated code reports any non-zero QP status as failure): hold the plan.
+            self.status = STATUS_FAILED
+            return self.gamma.copy()
+        o = self.s_out
+        z[s["X"]], z[s["U"]] = out[o["X"]], out[o["U"]]
+        z[s["lam_a"]], z[s["lam_x"]] = out[o["lam_a"]], out[o["lam_x"]]
+        u0 = out[o["U"]][: self.dims.nu]
+        lo, hi = self.vehicle.force_limits
+        self.gamma = np.clip(self.gamma + self.period * u0, lo, hi)
+        self.status = STATUS_OK
+        return self.gamma.copy()
+
+
+def _rotation_function() -> ca.Function:
+    eta = ca.SX.sym("eta", 3)
+    return ca.Function("R", [eta], [euler_to_rotation(eta)])
+
+
+_ROTATION = _rotation_function()
+
+
+def euler_to_rotation_np(eta: np.ndarray) -> np.ndarray:
+    """R(η) from the physics source, evaluated numerically."""
+    return np.asarray(_ROTATION(eta))

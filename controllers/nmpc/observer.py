@@ -1,0 +1,53 @@
+"""Wrench disturbance observer (thesis §4.4), estimating the external force and torque on the body.
+
+Both parts are momentum-based residual observers (De Luca & Mattone 2005 for the torque, thesis eq.
+4.38–4.41), which give first-order estimate dynamics ``ŵ̇ = K (w − ŵ)`` without differentiating measured
+velocities:
+
+    f̂ = L [ m v(t) − m v(t0) − ∫ (R G_F γ − m g e_z + f̂) dt ]          (world frame)
+    τ̂ = K [ J ω(t) − J ω(t0) − ∫ (G_τ γ − ω × J ω + τ̂) dt ]            (body frame)
+
+The thesis's force estimator (eq. 4.36) is acceleration-based; the momentum form has the same error
+dynamics (4.37) and avoids amplifying velocity noise by differentiation — our one departure from it.
+The estimate in the body frame, W_B = [Rᵀ f̂; τ̂], is mapped to per-rotor force disturbances d = G⁺ W_B and
+fed to the NMPC's prediction (G (γ + d)); it is held at zero for ``hold_time`` while the observer converges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
+
+
+class WrenchObserver:
+    def __init__(self, vehicle: Vehicle, allocation: np.ndarray, force_gain: float, torque_gain: float) -> None:
+        self.m = vehicle.mass
+        self.J = vehicle.inertia_matrix
+        self.G = allocation
+        self.G_pinv = np.linalg.pinv(allocation)
+        self.L, self.K = force_gain, torque_gain
+        self._started = False
+        self.force_world = np.zeros(3)
+        self.torque_body = np.zeros(3)
+
+    def update(self, R: np.ndarray, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float) -> None:
+        """One observer step with the measured attitude R (body→world), velocity, body rates and applied γ."""
+        wrench = self.G @ gamma
+        momentum, angular = self.m * v, self.J @ w
+        if not self._started:
+            self._p0, self._l0 = momentum.copy(), angular.copy()
+            self._int_f, self._int_t = np.zeros(3), np.zeros(3)
+            self._started = True
+        weight = np.array([0.0, 0.0, self.m * STANDARD_GRAVITY])
+        self._int_f += (R @ wrench[0:3] - weight + self.force_world) * h
+        self._int_t += (wrench[3:6] - np.cross(w, angular) + self.torque_body) * h
+        self.force_world = self.L * (momentum - self._p0 - self._int_f)
+        self.torque_body = self.K * (angular - self._l0 - self._int_t)
+
+    def body_wrench(self, R: np.ndarray) -> np.ndarray:
+        return np.concatenate([R.T @ self.force_world, self.torque_body])
+
+    def rotor_disturbance(self, R: np.ndarray) -> np.ndarray:
+        """Per-rotor force disturbance d with G d = the estimated body wrench (least norm)."""
+        return np.asarray(self.G_pinv @ self.body_wrench(R))

@@ -1,0 +1,239 @@
+"""One real-time-iteration step of the NMPC as a single CasADi Function, code-generated and compiled.
+
+Direct multiple shooting over N intervals of ``dt`` with ERK4 (thesis §4.1); one Gauss–Newton SQP step per
+control tick (RTI): linearise the dynamics along the previous solution, solve the structured QP with HPIPM,
+take the full step. Everything — linearisation, QP assembly, HPIPM, update — is one Function, generated to C
+and compiled with gcc, so a control tick costs one call from Python.
+
+QP variables are the absolute trajectory w = [x0, u0, x1, u1, …, xN] (HPIPM's OCP ordering), constraints the
+linearised gaps x_{k+1} = A_k x_k + B_k u_k + c_k, boxes on γ (state) and γ̇ (input), x0 fixed to the
+measurement. The cost is the thesis's eq. 4.20 with the output y = [p, η, ṗ, ω, γ]: a diagonal least-squares
+tracking term per node, a terminal term and an input term.
+
+Pitfalls of CasADi 3.8.2's HPIPM interface handled here (../shared/notes/nmpc-on-this-machine.md): the QP's
+``lam_a`` output is used (else the MX Function segfaults), ``nu`` has N+1 entries, ``inf`` is 1e3, failures
+are reported by status instead of raising (an iteration-capped QP is accepted), and the five
+``d_ocp_qp_ipm_arg`` fields that generated code leaves uninitialised are set to HPIPM's defaults.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import subprocess
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+from controllers.nmpc.model import ModelDims
+
+REPO = Path(__file__).resolve().parents[2]
+BUILD_DIR = REPO / "build" / "nmpc"
+CFLAGS = ["-O3", "-march=x86-64-v2", "-fPIC", "-shared", "-fno-math-errno"]
+
+
+@dataclass(frozen=True)
+class RtiShape:
+    """What is fixed at compile time (everything else — weights, bounds, references — is a runtime input)."""
+
+    horizon: int = 20  # N shooting intervals
+    dt: float = 0.02  # s per interval
+    substeps: int = 1  # RK4 steps per interval
+    hpipm_mode: str = "speed"
+    max_iter: int = 30
+    tol: float = 1e-6
+    extra_hpipm: tuple[tuple[str, float], ...] = ()  # further HPIPM options, e.g. (("pred_corr", 0),)
+    riccati: str = "square_root"  # or "classical": an HPIPM option CasADi does not expose (set in the C code)
+
+
+def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int) -> ca.Function:
+    """rti(z) -> z⁺ with z = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a, lam_x] packed (see RtiLayout).
+
+    ``q``, ``qN`` (nx) and ``r`` (nu) are diagonal weights; ``bounds`` = [γ_min, γ_max, γ̇_min, γ̇_max];
+    ``d`` (n_params) the model parameters (the per-rotor disturbance of the DO-NMPC).
+    """
+    N, nx, nu, n = shape.horizon, dims.nx, dims.nu, dims.n
+    xs, us, ds = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", n_params)
+    xn = phi(xs, us, ds)
+    lin = ca.Function("lin", [xs, us, ds], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)], {"cse": True})
+    lin_map = lin.map(N, "serial")
+
+    x0 = ca.MX.sym("x0", nx)
+    X = ca.MX.sym("X", nx, N + 1)
+    U = ca.MX.sym("U", nu, N)
+    Xref = ca.MX.sym("Xref", nx, N + 1)
+    q, qN, r = ca.MX.sym("q", nx), ca.MX.sym("qN", nx), ca.MX.sym("r", nu)
+    d = ca.MX.sym("d", n_params)
+    bounds = ca.MX.sym("bounds", 4)
+    n_w = N * (nx + nu) + nx
+    n_g = N * nx
+    lam_a0, lam_x0 = ca.MX.sym("lam_a", n_g), ca.MX.sym("lam_x", n_w)
+
+    Xn, As, Bs = lin_map(X[:, :N], U, ca.repmat(d, 1, N))
+    # Linearised gap rows: A_k x_k + B_k u_k − x_{k+1} = −c_k with c_k = φ(X̄_k, Ū_k) − A_k X̄_k − B_k Ū_k.
+    blocks = []
+    rhs = []
+    eye = ca.MX(ca.DM.eye(nx))
+    for k in range(N):
+        A_k = As[:, k * nx : (k + 1) * nx]
+        B_k = Bs[:, k * nu : (k + 1) * nu]
+        row = []
+        if k > 0:
+            row.append(ca.MX(nx, k * (nx + nu)))
+        row += [A_k, B_k, -eye]
+        tail = n_w - (k + 1) * (nx + nu) - nx
+        if tail > 0:
+            row.append(ca.MX(nx, tail))
+        blocks.append(ca.horzcat(*row))
+        c_k = Xn[:, k] - A_k @ X[:, k] - B_k @ U[:, k]
+        rhs.append(-c_k)
+    A = ca.vertcat(*blocks)
+    g_rhs = ca.vertcat(*rhs)
+
+    # Cost ½ Σ ‖x_k − xref_k‖²_q + ½ ‖x_N − xref_N‖²_qN + ½ Σ ‖u_k‖²_r  →  H diagonal, g = −H w_ref.
+    h_diag = ca.vertcat(*([ca.vertcat(q, r)] * N), qN)
+    w_ref = ca.vertcat(*[ca.vertcat(Xref[:, k], ca.MX.zeros(nu)) for k in range(N)], Xref[:, N])
+    H = ca.diag(h_diag)
+    g = -h_diag * w_ref
+
+    big = 1e3  # HPIPM's "infinity" for unbounded boxes (pitfall 3)
+    inf_x = ca.MX(ca.DM.ones(12) * big)
+    stage_lb = ca.vertcat(-inf_x, ca.repmat(bounds[0], n, 1), ca.repmat(bounds[2], nu, 1))
+    stage_ub = ca.vertcat(inf_x, ca.repmat(bounds[1], n, 1), ca.repmat(bounds[3], nu, 1))
+    lbx = ca.vertcat(x0, bounds[2] * ca.MX.ones(nu), *([stage_lb] * (N - 1)), stage_lb[:nx])
+    ubx = ca.vertcat(x0, bounds[3] * ca.MX.ones(nu), *([stage_ub] * (N - 1)), stage_ub[:nx])
+
+    w_guess = ca.vertcat(*[ca.vertcat(X[:, k], U[:, k]) for k in range(N)], X[:, N])
+    opts: dict[str, Any] = {
+        "N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [0] * (N + 1), "inf": big,
+        "error_on_fail": False,
+        "hpipm": {"mode": shape.hpipm_mode, "warm_start": 1, "iter_max": shape.max_iter,
+                  "res_g_max": shape.tol, "res_b_max": shape.tol, "res_d_max": shape.tol, "res_m_max": shape.tol,
+                  **dict(shape.extra_hpipm)},
+    }
+    solver = ca.conic("qp", "hpipm", {"h": H.sparsity(), "a": A.sparsity()}, opts)
+    sol = solver(h=H, g=g, a=A, lba=g_rhs, uba=g_rhs, lbx=lbx, ubx=ubx, x0=w_guess, lam_a0=lam_a0, lam_x0=lam_x0)
+    w = sol["x"]
+    X_new = ca.horzcat(*[w[k * (nx + nu) : k * (nx + nu) + nx] for k in range(N + 1)])
+    U_new = ca.horzcat(*[w[k * (nx + nu) + nx : (k + 1) * (nx + nu)] for k in range(N)])
+    inputs = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a0, lam_x0]
+    outputs = [X_new, U_new, sol["lam_a"], sol["lam_x"]]
+    # One packed vector in, one out: a single Python -> C crossing per tick (each numpy argument costs µs).
+    z = ca.MX.sym("z", sum(v.numel() for v in inputs))
+    pieces, offset = [], 0
+    for v in inputs:
+        pieces.append(ca.reshape(z[offset : offset + v.numel()], v.shape))
+        offset += v.numel()
+    unpack = ca.Function("unpack", [z], pieces)
+    core = ca.Function("core", inputs, [ca.vertcat(*(ca.vec(o) for o in outputs))])
+    return ca.Function("nmpc_rti", [z], [core(*unpack(z))], ["z"], ["z_next"])
+
+
+@dataclass(frozen=True)
+class RtiLayout:
+    """Offsets of the packed input z = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a, lam_x] and output
+    [X, U, lam_a, lam_x] (column-major matrices), so Python fills and reads slices of one array."""
+
+    nx: int
+    nu: int
+    N: int
+    n_params: int
+
+    def sizes_in(self) -> list[tuple[str, int]]:
+        nx, nu, N = self.nx, self.nu, self.N
+        n_w = N * (nx + nu) + nx
+        return [("x0", nx), ("X", nx * (N + 1)), ("U", nu * N), ("Xref", nx * (N + 1)), ("q", nx), ("qN", nx),
+                ("r", nu), ("d", self.n_params), ("bounds", 4), ("lam_a", N * nx), ("lam_x", n_w)]
+
+    def slices_in(self) -> dict[str, slice]:
+        out, offset = {}, 0
+        for name, size in self.sizes_in():
+            out[name] = slice(offset, offset + size)
+            offset += size
+        return out
+
+    def slices_out(self) -> dict[str, slice]:
+        sizes = dict(self.sizes_in())
+        out, offset = {}, 0
+        for name in ("X", "U", "lam_a", "lam_x"):
+            out[name] = slice(offset, offset + sizes[name])
+            offset += sizes[name]
+        return out
+
+
+# --- code generation, cached by a hash of its inputs -------------------------------------------------------
+_UNINITIALISED = {  # HPIPM's defaults for the fields CasADi's generated code leaves unset (pitfall 8)
+    "dual_gap_max": "1e15", "lam0_min": "1e-16", "t0_min": "1e-16", "t0_init": "2", "update_fact_exit": "0",
+}
+
+
+def _patch_hpipm_arg(source: str) -> str:
+    """Set the uninitialised d_ocp_qp_ipm_arg fields next to CasADi's own option assignments."""
+    pattern = re.compile(r"^(\s*)(\w+)\.hpipm_options\.mode = (\d+);$", re.MULTILINE)
+    if not pattern.search(source):
+        raise RuntimeError("generated NMPC code has no hpipm_options.mode assignment: cannot patch HPIPM options")
+
+    def add(match: re.Match[str]) -> str:
+        indent, prefix = match.group(1), match.group(2)
+        extra = "".join(f"\n{indent}{prefix}.hpipm_options.{k} = {v};" for k, v in _UNINITIALISED.items())
+        return match.group(0) + extra
+
+    source = pattern.sub(add, source)
+    # A capped IPM (status 1, iteration limit) is a fixed computational budget, which is what RTI wants: keep
+    # its iterate instead of failing the whole step (pitfall 7: generated code fails on any non-zero status).
+    status = re.compile(r"if \((\w+)\.return_status!=0\) \{")
+    if not status.search(source):
+        raise RuntimeError("generated NMPC code has no HPIPM status check: cannot patch it")
+    return status.sub(lambda m: f"if ({m.group(1)}.return_status!=0 && {m.group(1)}.return_status!=1) {{", source)
+
+
+def _casadi_dir() -> Path:
+    return Path(ca.__file__).resolve().parent
+
+
+def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tuple[ca.Function, Path]:
+    """Generate C for ``fn``, compile it (once per distinct ``key``), load it; return it and its library."""
+    digest = hashlib.sha256(json.dumps({**key, "casadi": ca.CasadiMeta.version(), "cflags": CFLAGS,
+                                        "src": _source_hash()}, sort_keys=True).encode()).hexdigest()[:16]
+    out = build_dir / digest
+    lib = out / "nmpc_rti.so"
+    if not lib.exists():
+        out.mkdir(parents=True, exist_ok=True)
+        c_file = out / "nmpc_rti.c"
+        cwd = Path.cwd()
+        os.chdir(out)
+        try:
+            fn.generate("nmpc_rti.c", {"with_header": False})
+        finally:
+            os.chdir(cwd)
+        source = _patch_hpipm_arg(c_file.read_text())
+        if key.get("shape", key).get("riccati", "square_root") == "classical":
+            source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
+                            source)
+        c_file.write_text(source)
+        cdir = _casadi_dir()
+        tmp = out / "nmpc_rti.so.partial"
+        cmd = ["gcc", *CFLAGS, "-I", str(cdir / "include"), str(c_file), "-o", str(tmp), "-L", str(cdir),
+               "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
+        result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if result.returncode != 0:
+            raise RuntimeError(f"compiling the NMPC failed:\n{' '.join(cmd)}\n{result.stderr[-4000:]}")
+        (out / "key.json").write_text(json.dumps(key, indent=2, default=str))
+        tmp.replace(lib)
+    return ca.external("nmpc_rti", str(lib)), lib
+
+
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    sources = sorted((REPO / "controllers" / "nmpc").glob("*.py")) + sorted((REPO / "cosim" / "physics").rglob("*.py"))
+    for path in sources:
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def shape_key(shape: RtiShape) -> dict:
+    return asdict(shape)
