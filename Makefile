@@ -9,7 +9,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 FMU := fmus/build/Multirotor.fmu
 
-.PHONY: venv fmu demo test lint bench clean
+.PHONY: venv fmu demo test lint bench thesis clean
 
 # torch==2.13.0 first: the CPU wheel on disk. Any other spec would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -35,6 +35,18 @@ lint: $(STAMP)
 
 test: fmu lint
 	$(VENV)/bin/pytest
+
+# The thesis's comparison (DESIGN.md §4): collect data with the nominal NMPC, train the GP, fly the thesis case
+# under the nominal NMPC, the GP-NMPC and the DO-NMPC, and write one report with tables A.3/A.4, 6.1/6.2, fig. 6.1.
+THESIS_RUNS := runs/thesis
+thesis: fmu
+	rm -rf $(THESIS_RUNS)
+	$(VENV)/bin/cosim run scenarios/thesis_collect.toml --out $(THESIS_RUNS) --run-id collect
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis.pt
+	$(VENV)/bin/cosim run scenarios/thesis_nmpc.toml --out $(THESIS_RUNS) --run-id nmpc
+	$(VENV)/bin/cosim run scenarios/thesis_gp_nmpc.toml --out $(THESIS_RUNS) --run-id gp_nmpc
+	$(VENV)/bin/cosim run scenarios/thesis_do_nmpc.toml --out $(THESIS_RUNS) --run-id do_nmpc
+	$(VENV)/bin/cosim report $(THESIS_RUNS)/nmpc $(THESIS_RUNS)/gp_nmpc $(THESIS_RUNS)/do_nmpc --out $(THESIS_RUNS)/report
 
 bench: fmu
 	$(PY) -m benchmarks.run

@@ -277,6 +277,19 @@ def swap(
                 "(is that controller connected? see events.jsonl)", 1)
 
 
+def _register_optional() -> None:
+    """Commands whose modules import heavy libraries (torch) load them only when invoked."""
+    from cosim.analysis.commands import compare_cmd, report_cmd
+    from cosim.gp.commands import train_gp_cmd
+
+    app.command("train-gp")(train_gp_cmd)
+    app.command("report")(report_cmd)
+    app.command("compare")(compare_cmd)
+
+
+_register_optional()
+
+
 def main() -> None:
     app()
 

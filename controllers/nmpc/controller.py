@@ -33,6 +33,8 @@ class NMPCController(Controller):
         self.shape = RtiShape(horizon=cfg.horizon, dt=cfg.dt, substeps=cfg.substeps, hpipm_mode=cfg.hpipm_mode,
                               max_iter=cfg.qp_max_iter, tol=cfg.qp_tol)
         self.G = np.array(allocation(vehicle))
+        self.vehicle = vehicle
+        self.prepare(cfg)
         self.rti = self._compile(vehicle)
         nx, nu, N = self.dims.nx, self.dims.nu, cfg.horizon
         self.layout = RtiLayout(nx, nu, N, self.n_model_params)
@@ -50,12 +52,12 @@ class NMPCController(Controller):
         self._initialised = False
 
     # --- hooks for the DO- and GP-NMPC ---------------------------------------------------------------------
+    def prepare(self, cfg: NmpcParams) -> None:
+        """Load what the prediction model needs before it is built (the GP-NMPC loads its GP here)."""
+
     @property
     def n_model_params(self) -> int:
         return self.dims.n
-
-    def residual(self) -> Any:
-        return None
 
     def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
         """Parameters of the prediction model this tick (the nominal NMPC: no disturbance)."""
@@ -67,8 +69,12 @@ class NMPCController(Controller):
                 "n_params": self.n_model_params}
 
     # --- internals -----------------------------------------------------------------------------------------
+    def prediction_model(self) -> ca.Function:
+        """φ(x, u, d) over one shooting interval: the nominal rigid body (the GP-NMPC adds its residual)."""
+        return discrete_model(continuous_model(self.vehicle), self.cfg.dt, self.cfg.substeps)
+
     def _compile(self, vehicle: Vehicle) -> ca.Function:
-        phi = discrete_model(continuous_model(vehicle, self.residual()), self.cfg.dt, self.cfg.substeps)
+        phi = self.prediction_model()
         rti, self.library = compile_rti(build_rti(phi, self.dims, self.shape, self.n_model_params), self.cache_key())
         return rti
 

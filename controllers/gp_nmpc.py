@@ -1,0 +1,93 @@
+"""`python -m controllers.gp_nmpc …`: the NMPC whose prediction model adds a learned GP residual (thesis §5.1).
+
+The GP's posterior mean (all outputs together, from :mod:`cosim.gp.model`) is embedded symbolically in the
+discrete dynamics, so the RTI linearisation includes its Jacobian (thesis eq. 5.7, 5.10). It is evaluated once
+per shooting node and held over the interval: the residual accelerations a_res, ω̇_res add
+Δp = ½ a_res dt², Δṗ = a_res dt, Δω = ω̇_res dt to φ(x, u) — M exponentials per output per node instead of
+four times that inside every RK4 stage.
+
+The posterior variance is used too (``blend_variance``): at each tick the variance at the current features
+gives a weight w = exp(−max_i var_i / blend_variance) ∈ (0, 1] that scales the residual over the horizon, so the
+controller falls back toward the nominal model where the GP has seen no data.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from pydantic import Field
+
+from controllers.nmpc.config import NmpcParams
+from controllers.nmpc.controller import NMPCController
+from controllers.nmpc.model import continuous_model, discrete_model
+from controllers.runtime import Measurement, run_controller
+from cosim.gp.model import GPModel, file_sha256, load_gp
+
+
+class GpNmpcParams(NmpcParams):
+    model: str = Field(description="GP model file from `cosim train-gp`")
+    blend_variance: float | None = Field(None, gt=0.0, description="variance scale of the nominal fallback")
+
+
+def _features(names: list[str], x: Any, u: Any) -> Any:
+    pick = []
+    for name in names:
+        if name in ("px", "py", "pz"):
+            pick.append(x["xyz".index(name[1])])
+        elif name.startswith("gamma"):
+            pick.append(x[12 + int(name[5:]) - 1])
+        elif name.startswith("u"):
+            pick.append(u[int(name[1:]) - 1])
+        else:
+            raise ValueError(f"GP feature {name!r} is not an NMPC state or input")
+    return ca.vertcat(*pick)
+
+
+class GPNMPCController(NMPCController):
+    name = "gp_nmpc"
+    params_model = GpNmpcParams
+
+    def prepare(self, cfg: NmpcParams) -> None:
+        assert isinstance(cfg, GpNmpcParams)
+        self.gp_path = Path(cfg.model)
+        self.gp: GPModel = load_gp(self.gp_path, self.vehicle)
+        self._gp_numeric = self.gp.numeric()
+
+    @property
+    def n_model_params(self) -> int:
+        return self.dims.n + 1  # per-rotor disturbance (unused, 0) and the GP weight
+
+    def cache_key(self) -> dict[str, Any]:
+        return {**super().cache_key(), "model": "gp", "gp_sha256": file_sha256(self.gp_path)}
+
+    def prediction_model(self) -> ca.Function:
+        n, nx = self.dims.n, self.dims.nx
+        nominal = discrete_model(continuous_model(self.vehicle), self.cfg.dt, self.cfg.substeps)
+        x, u, d = ca.SX.sym("x", nx), ca.SX.sym("u", n), ca.SX.sym("d", n + 1)
+        mean, _ = self.gp.casadi_mean_and_var(_features(self.gp.feature_names, x, u))
+        res = dict(zip(self.gp.target_names, ca.vertsplit(mean), strict=True))
+        a = ca.vertcat(*(res.get(k, 0) for k in ("ax", "ay", "az")))
+        alpha = ca.vertcat(*(res.get(k, 0) for k in ("alx", "aly", "alz")))
+        w, dt = d[n], self.cfg.dt
+        delta = ca.vertcat(0.5 * a * dt**2, ca.DM.zeros(3), a * dt, alpha * dt, ca.DM.zeros(n))
+        x_next = nominal(x, u, d[:n]) + w * delta
+        return ca.Function("gp_phi", [x, u, d], [x_next], ["x", "u", "d"], ["x_next"])
+
+    def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
+        weight = 1.0
+        cfg = self.cfg
+        assert isinstance(cfg, GpNmpcParams)
+        if cfg.blend_variance is not None:
+            x = np.concatenate([m.p, eta, m.v, m.w, self.gamma])
+            s = np.asarray(_features(self.gp.feature_names, ca.DM(x), ca.DM(np.zeros(self.dims.n)))).ravel()
+            _, var = self._gp_numeric(s)
+            weight = float(np.exp(-float(np.max(np.asarray(var))) / cfg.blend_variance))
+        self.gp_weight = weight
+        return np.concatenate([np.zeros(self.dims.n), [weight]])
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_controller(GPNMPCController))

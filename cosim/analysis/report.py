@@ -1,0 +1,403 @@
+"""``cosim report``: the thesis's per-run tables and figures for one or more runs (tables A.3/A.4, 6.1/6.2,
+fig. 6.1, overruns), as report.md with PNGs and report.json with every number.
+
+Also the run-directory reading shared with :mod:`cosim.analysis.compare`: every problem with the input becomes
+one :class:`AnalysisError` ``<path>: <what>``, which the CLI prints as one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.analysis.spectra import amplitude_spectrum, cumulative_rms, spectrum_summary
+from cosim.analysis.stats import (
+    GROUPS,
+    TITLES,
+    Signals,
+    after_skip,
+    describe_signals,
+    error_signals,
+    missing_columns,
+    overrun_summary,
+    sampling_rate,
+    solve_time_stats,
+)
+
+Progress = Callable[[str], None]
+
+
+class AnalysisError(Exception):
+    """Bad input for ``cosim report`` / ``compare``: the CLI prints ``error: <path>: <what>`` and exits 2."""
+
+    def __init__(self, path: Path | str, what: str) -> None:
+        super().__init__(f"{path}: {what}")
+        self.path, self.what = Path(path), what
+
+
+@dataclass
+class Run:
+    path: Path
+    manifest: dict[str, Any]
+    ticks: Any  # pandas DataFrame, the whole run
+    events: list[dict[str, Any]]
+
+    @property
+    def run_id(self) -> str:
+        return str(self.manifest.get("run_id") or self.path.name)
+
+    @property
+    def active(self) -> str:
+        """The controller active at the start (the manifest's, else the first tick's)."""
+        ctrl = self.manifest.get("controllers") or {}
+        if isinstance(ctrl, dict) and ctrl.get("active"):
+            return str(ctrl["active"])
+        return str(self.ticks["active"].iloc[0]) if "active" in self.ticks.columns and len(self.ticks) else "?"
+
+    @property
+    def scenario(self) -> str:
+        sc = self.manifest.get("scenario") or {}
+        return str(sc.get("name", "?")) if isinstance(sc, dict) else "?"
+
+    @property
+    def deadline_ms(self) -> float:
+        deadline = self.manifest.get("deadline_s") or self.manifest.get("period_s")
+        return float(deadline) * 1e3 if isinstance(deadline, int | float) else float("nan")
+
+    @property
+    def controllers(self) -> list[str]:
+        """Every controller with a ``<name>__solve_ms`` column, in manifest order where known."""
+        listed = [str(c.get("name")) for c in (self.manifest.get("controllers") or {}).get("all", [])
+                  if isinstance(c, dict)]
+        logged = [c[: -len("__solve_ms")] for c in self.ticks.columns if c.endswith("__solve_ms")]
+        return [n for n in listed if n in logged] + [n for n in logged if n not in listed]
+
+
+def load_run(path: Path | str) -> Run:
+    """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise."""
+    from cosim.master.recorder import load_ticks
+
+    path = Path(path)
+    if not path.exists():
+        raise AnalysisError(path, "no such directory")
+    if not path.is_dir():
+        raise AnalysisError(path, "not a run directory (not a directory)")
+    mpath = path / "manifest.json"
+    if not mpath.exists():
+        raise AnalysisError(path, "not a run directory (no manifest.json)")
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise AnalysisError(mpath, f"unreadable manifest ({_short(exc)})") from None
+    if not isinstance(manifest, dict):
+        raise AnalysisError(mpath, "unreadable manifest (not a JSON object)")
+    try:
+        ticks = load_ticks(path)
+    except FileNotFoundError:
+        raise AnalysisError(path, "not a run directory (no ticks.parquet and no ticks.parts/)") from None
+    except Exception as exc:  # pyarrow raises its own types for corrupt files
+        raise AnalysisError(path / "ticks.parquet", f"unreadable ticks ({_short(exc)})") from None
+    missing = missing_columns(list(ticks.columns))
+    if missing:
+        raise AnalysisError(path / "ticks.parquet", f"not a run log: missing columns {', '.join(missing)}")
+    if len(ticks) == 0:
+        raise AnalysisError(path / "ticks.parquet", "no ticks")
+    return Run(path, manifest, ticks, _load_events(path / "events.jsonl"))
+
+
+def _load_events(path: Path) -> list[dict[str, Any]]:
+    """events.jsonl; a torn last line (hard kill mid-write) is dropped, any other bad line is an error."""
+    if not path.exists():
+        return []
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AnalysisError(path, f"unreadable events ({_short(exc)})") from None
+    events = []
+    for k, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            ev = json.loads(line)
+        except ValueError:
+            if k == len(lines) - 1:
+                break
+            raise AnalysisError(path, f"line {k + 1}: not JSON") from None
+        if isinstance(ev, dict):
+            events.append(ev)
+    return events
+
+
+def window(run: Run, skip_s: float) -> Any:
+    """The ticks analysed: after ``skip_s`` of settling; an error when nothing is left."""
+    rows = after_skip(run.ticks, skip_s)
+    if len(rows) < 2:
+        t = run.ticks["t"]
+        raise AnalysisError(run.path, f"no ticks after --skip {skip_s:g} s (the run spans "
+                                      f"{float(t.iloc[-1] - t.iloc[0]):.3g} s)")
+    return rows
+
+
+def labels(runs: Sequence[Run], prefer: Sequence[str] = ("active",)) -> list[str]:
+    """A distinct label per run: the first of ``prefer`` (``active``, ``scenario``) that tells them apart,
+    else the run id (numbered if even those repeat)."""
+    for attr in prefer:
+        names = [str(getattr(r, attr)) for r in runs]
+        if len(set(names)) == len(names):
+            return names
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) == len(ids):
+        return ids
+    return [f"{rid}#{k + 1}" for k, rid in enumerate(ids)]
+
+
+def check_skip(skip_s: float) -> None:
+    if not (math.isfinite(skip_s) and skip_s >= 0):
+        raise AnalysisError("--skip", f"expected a finite number of seconds >= 0, got {skip_s}")
+
+
+def _short(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or type(exc).__name__
+
+
+# --- the report --------------------------------------------------------------------------------------------
+
+NAMES = {"median": "median", "mean": "mean", "iqr": "IQR", "range": "range"}
+SPECTRUM_GROUPS = ("position_error", "orientation_error", "velocity_error", "angular_velocity_error", "thrust")
+
+
+def fmt(v: Any) -> str:
+    """Four significant digits, '—' for missing or non-finite values (markdown cells)."""
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}" if math.isfinite(v) else "—"
+    return str(v).replace("|", "\\|")
+
+
+def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub markdown table (pandas' to_markdown would need the tabulate package)."""
+    lines = ["| " + " | ".join(fmt(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(fmt(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def blocks(parts: Sequence[str]) -> str:
+    """Markdown blocks separated by blank lines (a table right after a paragraph would not render)."""
+    return "\n".join(p.strip("\n") + "\n" for p in parts if p.strip())
+
+
+def stat_rows(stats: dict[str, dict[str, dict[str, dict[str, float]]]], keys: Sequence[str]) -> list[list[Any]]:
+    """Rows (signal, axis, key × run …) of a thesis-style table, over the union of each group's axes."""
+    runs = list(stats)
+    rows: list[list[Any]] = []
+    for group in GROUPS:
+        axes: list[str] = []
+        for r in runs:
+            axes += [a for a in stats[r].get(group, {}) if a not in axes]
+        for k, a in enumerate(axes):
+            row: list[Any] = [f"{TITLES[group]} [{GROUPS[group]}]" if k == 0 else "", a]
+            row += [stats[r].get(group, {}).get(a, {}).get(key) for key in keys for r in runs]
+            rows.append(row)
+    return rows
+
+
+def run_meta(run: Run, label: str, rows: Any, fs: float) -> dict[str, Any]:
+    t = rows["t"].to_numpy(dtype=float)
+    ctrl = run.manifest.get("controllers") or {}
+    return {"label": label, "run_id": run.run_id, "path": str(run.path), "scenario": run.scenario,
+            "mode": run.manifest.get("mode"), "status": run.manifest.get("status"), "active": run.active,
+            "active_at_end": ctrl.get("active_at_end") if isinstance(ctrl, dict) else None,
+            "period_s": run.manifest.get("period_s"), "deadline_s": run.manifest.get("deadline_s"),
+            "sample_rate_hz": round(fs, 6), "ticks_total": len(run.ticks), "ticks_analysed": len(rows),
+            "t_start": float(t[0]), "t_end": float(t[-1])}
+
+
+def solve_times(run: Run) -> dict[str, Any]:
+    """Solve-time statistics over the whole run (deadlines apply from the first tick): the applied command's
+    and each controller's own, shadow proposals included."""
+    deadline = run.deadline_ms
+    out: dict[str, Any] = {"deadline_ms": deadline}
+    if "solve_ms" in run.ticks.columns:
+        out["active"] = solve_time_stats(run.ticks["solve_ms"].to_numpy(dtype=float), deadline)
+    out["controllers"] = {n: solve_time_stats(run.ticks[f"{n}__solve_ms"].to_numpy(dtype=float), deadline)
+                          for n in run.controllers}
+    return out
+
+
+def analyse_run(run: Run, label: str, skip_s: float) -> tuple[dict[str, Any], Signals]:
+    """Everything report.json says about one run, and the signals for the figures."""
+    rows = window(run, skip_s)
+    fs = sampling_rate(rows["t"].to_numpy(dtype=float))
+    signals = error_signals(rows)
+    overruns = overrun_summary(run.manifest, run.events)
+    if "overrun" in run.ticks.columns:
+        overruns["overrun_ticks"] = int(run.ticks["overrun"].to_numpy(dtype=bool).sum())
+    result = {**run_meta(run, label, rows, fs), "stats": describe_signals(signals),
+              "spectra": {g: {a: spectrum_summary(x, fs) for a, x in axes.items()} for g, axes in signals.items()},
+              "solve_time": solve_times(run), "overruns": overruns}
+    return result, signals
+
+
+def spectra_data(signals: dict[str, Signals], group: str, fs: dict[str, float]) -> dict[str, Any]:
+    """Per run and axis: (frequencies, amplitude, cumulative RMS) for :func:`plots.spectra`."""
+    out: dict[str, Any] = {}
+    for label, sig in signals.items():
+        out[label] = {}
+        for a, x in sig.get(group, {}).items():
+            f, amp = amplitude_spectrum(x, fs[label])
+            out[label][a] = (f, amp, cumulative_rms(x, fs[label])[1])
+    return out
+
+
+def write_report(run_dirs: Sequence[Path | str], out: Path | None = None, skip_s: float = 2.0,
+                 progress: Progress | None = None) -> Path:
+    """``cosim report``: tables A.3/A.4, FFT tables 6.1/6.2, solve times (fig. 6.1), overruns; returns the dir."""
+    from cosim.analysis import plots
+
+    step = progress or (lambda _msg: None)
+    check_skip(skip_s)
+    runs = []
+    for d in run_dirs:
+        step(f"loading {d}")
+        runs.append(load_run(d))
+    names = labels(runs)
+    results: list[dict[str, Any]] = []
+    signals: dict[str, Signals] = {}
+    for run, label in zip(runs, names):
+        step(f"analysing {label}")
+        res, sig = analyse_run(run, label, skip_s)
+        results.append(res)
+        signals[label] = sig
+    out = make_out_dir(out if out is not None else default_out(runs))
+    figures: dict[str, str] = {}
+    for group in GROUPS:
+        if any(group in s for s in signals.values()):
+            step(f"box plot {group}")
+            data = {lab: s[group] for lab, s in signals.items() if group in s}
+            figures[f"box_{group}"] = plots.boxplot(out / f"box_{group}.png", TITLES[group],
+                                                    f"{TITLES[group]} [{GROUPS[group]}]", data).name
+    fs = {r["label"]: r["sample_rate_hz"] for r in results}
+    for group in SPECTRUM_GROUPS:
+        step(f"spectra {group}")
+        figures[f"fft_{group}"] = plots.spectra(out / f"fft_{group}.png", TITLES[group], GROUPS[group],
+                                                spectra_data(signals, group, fs)).name
+    step("solve times")
+    hist: dict[str, Any] = {}
+    for run, label in zip(runs, names):
+        prefix = f"{label}: " if len(runs) > 1 else ""
+        if "solve_ms" in run.ticks.columns:
+            hist[f"{prefix}applied"] = run.ticks["solve_ms"].to_numpy(dtype=float)
+        for n in run.controllers:
+            hist[f"{prefix}{n}"] = run.ticks[f"{n}__solve_ms"].to_numpy(dtype=float)
+    deadline = next((r.deadline_ms for r in runs if math.isfinite(r.deadline_ms)), 4.0)
+    figures["solve_ms"] = plots.solve_histogram(out / "solve_ms.png", hist, deadline).name
+    report = {"kind": "report", "generated_utc": _utc_now(), "skip_s": skip_s, "runs": results, "figures": figures}
+    write_json(out / "report.json", report)
+    (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
+    return out
+
+
+def report_markdown(report: dict[str, Any]) -> str:
+    runs = report["runs"]
+    labs = [r["label"] for r in runs]
+    fig = report["figures"]
+    md = [f"# Run report\n\nGenerated {report['generated_utc']}. Statistics and spectra use the true state after "
+          f"the first {report['skip_s']:g} s (settling); solve times and overruns cover the whole run.\n"]
+    md.append("## Runs\n")
+    md.append(md_table(["label", "run id", "scenario", "mode", "status", "active (start → end)", "ticks analysed",
+                        "rate Hz"],
+                       [[r["label"], r["run_id"], r["scenario"], r["mode"], r["status"],
+                         f"{r['active']} → {r['active_at_end']}", r["ticks_analysed"], r["sample_rate_hz"]]
+                        for r in runs]))
+    md.append("\n## Errors and thrust (tables A.3 / A.4)\n\nError = true − reference; orientation error = ZYX "
+              "roll, pitch, yaw − reference yaw; angular-velocity error = body rates (reference 0); thrust = "
+              "applied commanded force f and actual force γ per rotor.\n")
+    stats = {r["label"]: r["stats"] for r in runs}
+    keys = ("median", "mean", "iqr", "range")
+    header = ["signal", "axis", *(f"{NAMES[k]} {lab}" if len(labs) > 1 else NAMES[k] for k in keys for lab in labs)]
+    md.append(md_table(header, stat_rows(stats, keys)))
+    md += [f"\n![{k}]({v})\n" for k, v in fig.items() if k.startswith("box_")]
+    md.append("\n## Frequency analysis (tables 6.1 / 6.2)\n\nOne-sided amplitude spectrum of the mean-removed "
+              "signal (a sine of amplitude A peaks at A), DC ignored; cumulative RMS ends at the signal's std.\n")
+    spec = {r["label"]: r["spectra"] for r in runs}
+    header = ["signal", "axis", *(f"{k} {lab}" if len(labs) > 1 else k
+                                  for k in ("dominant Hz", "peak amplitude") for lab in labs)]
+    md.append(md_table(header, stat_rows(spec, ("dominant_hz", "peak_amplitude"))))
+    md += [f"\n![{k}]({v})\n" for k, v in fig.items() if k.startswith("fft_")]
+    md.append("\n## Solve times (fig. 6.1)\n\n`applied` is the applied command's solve time (`solve_ms`), "
+              "the others each controller's own proposals (`<name>__solve_ms`, shadow mode included).\n")
+    rows = []
+    for r in runs:
+        st = r["solve_time"]
+        entries = ([("applied", st["active"])] if "active" in st else []) + list(st["controllers"].items())
+        rows += [[r["label"], name, s["n"], s["mean"], s["p50"], s["p90"], s["p99"], s["max"], st["deadline_ms"],
+                  100 * s["above_deadline_fraction"]] for name, s in entries]
+    md.append(md_table(["run", "controller", "n", "mean ms", "p50 ms", "p90 ms", "p99 ms", "max ms", "deadline ms",
+                        "% > deadline"], rows))
+    md.append(f"\n![solve times]({fig['solve_ms']})\n")
+    md.append("\n## Overruns\n")
+    md.append(md_table(["run", "overrun events", "overrun ticks", "late commands", "missed cycles", "swaps",
+                        "failovers", "lost", "unresponsive", "invalid commands", "master lag"],
+                       [[r["label"], o["overrun_events"], o.get("overrun_ticks"), o["late_commands"],
+                         o["missed_cycles"], o["swaps"], o["failovers"], o["controller_lost"],
+                         o["controller_unresponsive"], o["invalid_commands"], o["master_lag"]]
+                        for r in runs for o in [r["overruns"]]]))
+    rows = [[r["label"], name, t.get("proposals"), t.get("overruns"), t.get("missed_cycles"), t.get("late"),
+             t.get("invalid")] for r in runs for name, t in r["overruns"]["per_controller"].items()]
+    if rows:
+        md.append("\nPer controller (manifest `timing`):\n\n")
+        md.append(md_table(["run", "controller", "proposals", "overruns", "missed cycles", "late", "invalid"], rows))
+    return blocks(md)
+
+
+# --- output helpers ----------------------------------------------------------------------------------------
+
+def default_out(runs: Sequence[Run]) -> Path:
+    """``<run>/report/`` for one run, ``reports/<timestamp>/`` (in the working directory) for several."""
+    if len(runs) == 1:
+        return runs[0].path / "report"
+    return Path("reports") / time.strftime("%Y%m%d-%H%M%S")
+
+
+def make_out_dir(out: Path) -> Path:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise AnalysisError(out, f"cannot write the report here ({_short(exc)})") from None
+    return out
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.write_text(json.dumps(_finite_json(data), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _finite_json(x: Any) -> Any:
+    """NaN / inf become null, numpy scalars plain numbers: report.json is strict JSON."""
+    if isinstance(x, dict):
+        return {str(k): _finite_json(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite_json(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _utc_now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())

@@ -1,0 +1,1 @@
+"""Gaussian-process residual models for the GP-NMPC: datasets from run logs, training, model files."""

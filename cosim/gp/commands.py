@@ -1,0 +1,72 @@
+"""``cosim train-gp RUN... -o MODEL``: learn the nominal model's residual from run logs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from cosim.config.errors import ConfigError
+from cosim.config.vehicle import Vehicle
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+def _vehicle_of(run: Path) -> Vehicle:
+    manifest = run / "manifest.json"
+    if not manifest.is_file():
+        raise ConfigError("not a run directory (no manifest.json)", path=run)
+    try:
+        return Vehicle.model_validate(json.loads(manifest.read_text())["scenario"]["vehicle_model"])
+    except (KeyError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
+        raise ConfigError(f"manifest has no valid scenario.vehicle_model ({exc})", path=manifest) from None
+
+
+def train_gp_cmd(
+    runs: Annotated[list[Path], typer.Argument(help="run directories (runs/<run_id>) to learn from")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="GP model file to write")],
+    feature_set: Annotated[str, typer.Option(help="position | minimized | extended")] = "position",
+    inducing: Annotated[int, typer.Option(min=4, max=2000, help="inducing points per output")] = 100,
+    iters: Annotated[int, typer.Option(min=1, max=5000, help="Adam iterations per output")] = 150,
+    stride: Annotated[int, typer.Option(min=1, max=100, help="control periods per residual sample")] = 5,
+) -> None:
+    """Train one sparse GP per residual output (held-out RMSE printed) and save the model file."""
+    from cosim.gp.dataset import FEATURE_SETS, build_dataset
+    from cosim.gp.model import save_gp, train_gp
+
+    if feature_set not in FEATURE_SETS:
+        err_console.print(f"error: --feature-set: unknown {feature_set!r} (known: {', '.join(FEATURE_SETS)})")
+        raise typer.Exit(2)
+    try:
+        vehicles = [_vehicle_of(r) for r in runs]
+        if any(v != vehicles[0] for v in vehicles[1:]):
+            raise ConfigError("runs were flown with different vehicles", path=runs[0])
+        data = build_dataset(runs, vehicles[0], feature_set, stride)
+    except (ConfigError, FileNotFoundError, KeyError) as exc:
+        err_console.print(f"error: {exc}")
+        raise typer.Exit(2) from None
+    console.print(f"{len(data.features)} samples, features {data.feature_names}, targets {data.target_names}")
+    with Progress(TextColumn("training"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeRemainingColumn(), console=console, transient=True) as progress:
+        task = progress.add_task("train", total=1.0)
+        try:
+            model, report = train_gp(data, inducing, iters,
+                                     progress=lambda d, t: progress.update(task, completed=d / t))
+        except ValueError as exc:
+            err_console.print(f"error: {exc}")
+            raise typer.Exit(2) from None
+    save_gp(model, output, vehicles[0], runs, feature_set)
+    table = Table(title=f"held-out residual RMS ({report['heldout']} samples)", title_justify="left")
+    for col in ("output", "nominal", "with GP", "reduction"):
+        table.add_column(col, justify="right")
+    for name, before in report["rmse_before"].items():
+        after = report["rmse_after"][name]
+        table.add_row(name, f"{before:.4f}", f"{after:.4f}", f"{100 * (1 - after / before):.0f} %" if before else "-")
+    console.print(table)
+    console.print(f"model: {output}")

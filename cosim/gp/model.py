@@ -1,0 +1,238 @@
+"""Sparse GP residual models: training (gpytorch SGPR, ARD squared-exponential kernel, hyperparameters by
+marginal likelihood), a self-describing model file, and the posterior mean and variance as CasADi
+expressions for the GP-NMPC (all outputs evaluated together, thesis §5.1.2 evaluated them serially).
+
+SGPR (Titsias 2009) with M inducing points Z: the posterior mean is k(s, Z) α + c with
+α = σ⁻² Σ K_ZX y, Σ = (K_ZZ + σ⁻² K_ZX K_XZ)⁻¹, and the variance k(s,s) − k(s,Z)(K_ZZ⁻¹ − Σ) k(Z,s) + σ². Both
+are plain expressions in s, so the NMPC's Jacobians include the GP (thesis eq. 5.10), and the cost of the
+model inside the NMPC depends on M, not on the number of training samples.
+
+Model file (``torch.save`` of a dict, format ``cosim-gp/1``): feature and target names, the vehicle it was
+trained for (its file content hash), the nominal-model hash, the training runs, sample counts, the held-out
+RMSE, and per output the hyperparameters, Z, α, and the matrices for the variance. :func:`load_gp` refuses a
+missing, foreign, stale or mismatched file with a clear error — a model must never be silently not loaded.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cosim.config.errors import ConfigError
+from cosim.config.vehicle import Vehicle
+from cosim.gp.dataset import Dataset
+
+FORMAT = "cosim-gp/1"
+REPO = Path(__file__).resolve().parents[2]
+
+
+def vehicle_hash(vehicle: Vehicle) -> str:
+    return hashlib.sha256(json.dumps(vehicle.model_dump(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def nominal_model_hash() -> str:
+    """Hash of the code defining the nominal model the residual was computed against."""
+    h = hashlib.sha256()
+    for path in [REPO / "controllers" / "nmpc" / "model.py", *sorted((REPO / "cosim" / "physics").rglob("*.py"))]:
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass
+class OutputGP:
+    """One output's trained posterior, in numpy (float64)."""
+
+    name: str
+    Z: np.ndarray  # (M, d) inducing inputs
+    alpha: np.ndarray  # (M,)
+    lengthscale: np.ndarray  # (d,)
+    outputscale: float
+    noise: float
+    mean: float
+    var_matrix: np.ndarray  # (M, M) = K_ZZ⁻¹ − Σ
+
+
+@dataclass
+class GPModel:
+    header: dict[str, Any]
+    outputs: list[OutputGP]
+    x_mean: np.ndarray  # feature normalisation
+    x_std: np.ndarray
+    y_std: np.ndarray  # target scales (each output trained on y / y_std)
+
+    @property
+    def feature_names(self) -> list[str]:
+        return list(self.header["features"])
+
+    @property
+    def target_names(self) -> list[str]:
+        return list(self.header["targets"])
+
+    def casadi_mean_and_var(self, s: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """(posterior means, variances) of every output at features ``s`` (physical units)."""
+        sn = (s - ca.DM(self.x_mean)) / ca.DM(self.x_std)
+        means, variances = [], []
+        for k, out in enumerate(self.outputs):
+            diff = (ca.repmat(sn.T, out.Z.shape[0], 1) - ca.DM(out.Z)) / ca.repmat(ca.DM(out.lengthscale).T,
+                                                                                    out.Z.shape[0], 1)
+            kvec = out.outputscale * ca.exp(-0.5 * ca.sum2(diff**2))
+            means.append((ca.dot(kvec, ca.DM(out.alpha)) + out.mean) * self.y_std[k])
+            var = out.outputscale - ca.dot(kvec, ca.mtimes(ca.DM(out.var_matrix), kvec)) + out.noise
+            variances.append(ca.fmax(var, 0.0) * self.y_std[k] ** 2)
+        return ca.vertcat(*means), ca.vertcat(*variances)
+
+    def numeric(self) -> ca.Function:
+        s = ca.SX.sym("s", len(self.feature_names))
+        mean, var = self.casadi_mean_and_var(s)
+        return ca.Function("gp", [s], [mean, var], {"cse": True})
+
+
+def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fraction: float = 0.2,
+             seed: int = 0, progress: Callable[[int, int], None] | None = None) -> tuple[GPModel, dict[str, Any]]:
+    """Fit one SGPR per output on the first part of the data (time order), report RMSE on the rest."""
+    import torch
+
+    torch.manual_seed(seed)
+    n = len(data.features)
+    if n < 20:
+        raise ValueError(f"only {n} training samples: fly longer runs")
+    split = int(n * (1 - heldout_fraction))
+    order = np.argsort(data.t, kind="stable")
+    X, Y = data.features[order], data.targets[order]
+    x_mean, x_std = X[:split].mean(0), X[:split].std(0) + 1e-6
+    y_std = Y[:split].std(0) + 1e-9
+    Xn = torch.tensor((X - x_mean) / x_std, dtype=torch.float64)
+    outputs: list[OutputGP] = []
+    rmse_before, rmse_after = {}, {}
+    total = len(data.target_names) * iters
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    for k, name in enumerate(data.target_names):
+        y = torch.tensor(Y[:, k] / y_std[k], dtype=torch.float64)
+        xt, yt = Xn[:split], y[:split]
+        z0 = xt[torch.randperm(split)[: min(inducing, split)]].clone()
+        posterior, pred = _fit_output(xt, yt, z0, Xn[split:], iters, tick)
+        Z, alpha, ls, sf2, sn2, c, var_matrix = posterior
+        out = OutputGP(name, Z, alpha, ls, sf2, sn2, c, var_matrix)
+        outputs.append(out)
+        true = Y[split:, k]
+        rmse_before[name] = float(np.sqrt(np.mean(true**2)))
+        rmse_after[name] = float(np.sqrt(np.mean((true - pred * y_std[k]) ** 2)))
+    report = {"samples": n, "train": split, "heldout": n - split, "rmse_before": rmse_before,
+              "rmse_after": rmse_after}
+    header = {"format": FORMAT, "features": data.feature_names, "targets": data.target_names,
+              "inducing": inducing, "iterations": iters,
+              "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **report}
+    return GPModel(header, outputs, x_mean, x_std, y_std), report
+
+
+def _fit_output(xt: Any, yt: Any, z0: Any, x_eval: Any, iters: int, tick: Callable[[], None]) -> tuple[Any, Any]:
+    """Train one SGPR (marginal likelihood, Adam); return its posterior in closed form and predictions."""
+    import gpytorch
+    import torch
+
+    likelihood = gpytorch.likelihoods.GaussianLikelihood()
+    model = _Sgpr(xt, yt, z0, likelihood).double()
+    model.train()
+    likelihood.train()
+    opt = torch.optim.Adam(model.parameters(), lr=0.05)
+    mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
+    for _ in range(iters):
+        opt.zero_grad()
+        loss = -mll(model(xt), yt)
+        loss.backward()
+        opt.step()
+        tick()
+    with torch.no_grad():
+        z = model.covar_module.inducing_points.detach()
+        ls = model.base.base_kernel.lengthscale.detach().reshape(-1)
+        sf2 = float(model.base.outputscale.detach())
+        sn2 = float(likelihood.noise.detach())
+        c = float(model.mean_module.constant.detach())
+        kzz = model.base(z, z).to_dense() + 1e-8 * torch.eye(len(z), dtype=torch.float64)
+        kzx = model.base(z, xt).to_dense()
+        sigma = torch.linalg.inv(kzz + kzx @ kzx.T / sn2)
+        alpha = sigma @ kzx @ (yt - c) / sn2
+        var_matrix = torch.linalg.inv(kzz) - sigma
+        pred = model.base(x_eval, z).to_dense() @ alpha + c
+    return (z.numpy(), alpha.numpy(), ls.numpy(), sf2, sn2, c, var_matrix.numpy()), pred.numpy()
+
+
+def _sgpr_class() -> type:
+    import gpytorch
+
+    class Sgpr(gpytorch.models.ExactGP):
+        """SGPR (Titsias): an exact-GP wrapper around an inducing-point kernel."""
+
+        def __init__(self, x: Any, y: Any, z0: Any, likelihood: Any) -> None:
+            super().__init__(x, y, likelihood)
+            self.mean_module = gpytorch.means.ConstantMean()
+            self.base = gpytorch.kernels.ScaleKernel(gpytorch.kernels.RBFKernel(ard_num_dims=x.shape[1]))
+            self.covar_module = gpytorch.kernels.InducingPointKernel(self.base, inducing_points=z0,
+                                                                     likelihood=likelihood)
+
+        def forward(self, x: Any) -> Any:
+            return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+    return Sgpr
+
+
+def _Sgpr(x: Any, y: Any, z0: Any, likelihood: Any) -> Any:  # noqa: N802 - a class factory, used like a class
+    return _sgpr_class()(x, y, z0, likelihood)
+
+
+def save_gp(model: GPModel, path: Path, vehicle: Vehicle, runs: list[Path], feature_set: str) -> None:
+    import torch
+
+    header = {**model.header, "feature_set": feature_set, "vehicle": vehicle.name,
+              "vehicle_hash": vehicle_hash(vehicle), "nominal_model_hash": nominal_model_hash(),
+              "training_runs": [str(r) for r in runs]}
+    payload = {"header": header, "x_mean": model.x_mean, "x_std": model.x_std, "y_std": model.y_std,
+               "outputs": [out.__dict__ for out in model.outputs]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".partial")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+
+
+def load_gp(path: str | Path, vehicle: Vehicle | None = None, allow_stale: bool = False) -> GPModel:
+    """Load a GP model file, refusing anything that would make the controller silently fly another model."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("GP model file not found", path=path)
+    try:
+        payload = torch.load(path, weights_only=False)
+        header = payload["header"]
+    except Exception as exc:
+        raise ConfigError(f"not a GP model file ({type(exc).__name__}: {exc})", path=path) from None
+    if header.get("format") != FORMAT:
+        raise ConfigError(f"format {header.get('format')!r}, expected {FORMAT!r}", path=path, field="format")
+    if vehicle is not None and header.get("vehicle_hash") != vehicle_hash(vehicle):
+        raise ConfigError(f"trained for vehicle {header.get('vehicle')!r} with different parameters than "
+                          f"{vehicle.name!r}: retrain with this vehicle", path=path, field="vehicle")
+    if not allow_stale and header.get("nominal_model_hash") != nominal_model_hash():
+        raise ConfigError("stale: trained against a different nominal model (the physics or NMPC model changed "
+                          "since); retrain with cosim train-gp", path=path, field="nominal_model_hash")
+    outputs = [OutputGP(**o) for o in payload["outputs"]]
+    return GPModel(header, outputs, np.asarray(payload["x_mean"]), np.asarray(payload["x_std"]),
+                   np.asarray(payload["y_std"]))
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -1,0 +1,88 @@
+"""GP residual learning from real run logs (real gpytorch on small data) and the GP-NMPC in closed loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cosim.config.errors import ConfigError
+from cosim.config.vehicle import Vehicle
+from cosim.gp.dataset import build_dataset
+from cosim.gp.model import load_gp, save_gp, train_gp
+from tests.master_helpers import run, scenario, ticks
+
+OFFSET = {"force_offset": {"enabled": True, "offsets": [0, 0, 2.6, 0, 0, 2.6]}, "noise": {"enabled": True}}
+EXCURSION = {"kind": "waypoints", "points": [[0, 0, 1.0], [0.1, 0.0, 1.05], [0.0, 0.1, 0.95], [0, 0, 1.0]],
+             "segment_time": 1.5}
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    ctrl = [{"name": "nmpc", "module": "controllers.nmpc", "active": True}]
+    sc = scenario(ctrl, duration=5.0, environment="environments/big_room.toml", effects=OFFSET, reference=EXCURSION)
+    _, run_dir = run(sc, tmp_path_factory.mktemp("collect"))
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def gp_file(collected: Path, fiberthex: Vehicle, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    data = build_dataset([collected], fiberthex, "position", stride=5)
+    model, report = train_gp(data, inducing=20, iters=40)
+    assert report["rmse_after"]["az"] < 0.5 * report["rmse_before"]["az"]  # the 2.6 N lift is learned
+    path = tmp_path_factory.mktemp("gp") / "thesis.pt"
+    save_gp(model, path, fiberthex, [collected], "position")
+    return path
+
+
+def test_dataset_residual_is_the_missing_lift(collected: Path, fiberthex: Vehicle) -> None:
+    data = build_dataset([collected], fiberthex, "position", stride=5)
+    assert data.feature_names == ["px", "py", "pz"] and data.target_names[:3] == ["ax", "ay", "az"]
+    expected = 2 * 2.6 * fiberthex.rotors[2].axis[2] / fiberthex.mass  # vertical part of the two offsets / m
+    assert np.median(data.targets[:, 2]) == pytest.approx(expected, rel=0.15)
+
+
+def test_model_file_refuses_missing_foreign_stale_and_mismatched(gp_file: Path, fiberthex: Vehicle,
+                                                                 crazyflie: Vehicle, tmp_path: Path) -> None:
+    model = load_gp(gp_file, fiberthex)
+    assert model.header["training_runs"] and model.header["samples"] > 500
+    with pytest.raises(ConfigError, match="not found"):
+        load_gp(tmp_path / "missing.pt", fiberthex)
+    with pytest.raises(ConfigError, match="vehicle"):
+        load_gp(gp_file, crazyflie)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a model")
+    with pytest.raises(ConfigError, match="not a GP model file"):
+        load_gp(junk, fiberthex)
+    payload = torch.load(gp_file, weights_only=False)
+    payload["header"]["nominal_model_hash"] = "0" * 16
+    stale = tmp_path / "stale.pt"
+    torch.save(payload, stale)
+    with pytest.raises(ConfigError, match="stale"):
+        load_gp(stale, fiberthex)
+
+
+def test_gp_nmpc_removes_much_of_the_nominal_offset(gp_file: Path, tmp_path: Path) -> None:
+    hover = {"kind": "hover", "position": [0.0, 0.0, 1.0]}
+    results = {}
+    for name, module, params in [("nmpc", "controllers.nmpc", {}),
+                                 ("gp_nmpc", "controllers.gp_nmpc", {"model": str(gp_file)})]:
+        ctrl = [{"name": name, "module": module, "active": True, "params": params}]
+        sc = scenario(ctrl, duration=3.0, environment="environments/big_room.toml", effects=OFFSET, reference=hover)
+        manifest, run_dir = run(sc, tmp_path / name)
+        assert manifest["status"] == "completed"
+        df = ticks(run_dir)
+        late = df[df["t"] >= 2.0]
+        results[name] = np.linalg.norm([np.median(late[f"true_p{a}"] - late[f"ref_p{a}"]) for a in "xyz"])
+    assert results["gp_nmpc"] < 0.5 * results["nmpc"], results  # a small GP on 5 s of data: a first step
+
+
+def test_gp_nmpc_with_a_missing_model_exits_2_naming_it(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "controllers.gp_nmpc", "--connect", "tcp/127.0.0.1:1", "--run",
+                           "r", "--params", '{"model": "nope.pt"}'], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "nope.pt" in proc.stderr and "Traceback" not in proc.stderr
