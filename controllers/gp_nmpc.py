@@ -2,7 +2,8 @@
 
 The GP's posterior mean (all outputs together, from :mod:`cosim.gp.model`) is embedded symbolically in the
 discrete dynamics, so the RTI linearisation includes its Jacobian (thesis eq. 5.7, 5.10). It is evaluated once
-per shooting node and held over the interval: the residual accelerations a_res, ω̇_res add
+per shooting node and held over the interval: the residual accelerations a_res (body frame, rotated by R(η)),
+ω̇_res add
 Δp = ½ a_res dt², Δṗ = a_res dt, Δω = ω̇_res dt to φ(x, u) — M exponentials per output per node instead of
 four times that inside every RK4 stage.
 
@@ -25,6 +26,7 @@ from controllers.nmpc.controller import NMPCController
 from controllers.nmpc.model import continuous_model, discrete_model
 from controllers.runtime import Measurement, run_controller
 from cosim.gp.model import GPModel, file_sha256, load_gp
+from cosim.physics.rigid_body import euler_to_rotation
 
 
 class GpNmpcParams(NmpcParams):
@@ -69,7 +71,8 @@ class GPNMPCController(NMPCController):
         x, u, d = ca.SX.sym("x", nx), ca.SX.sym("u", n), ca.SX.sym("d", n + 1)
         mean, _ = self.gp.casadi_mean_and_var(_features(self.gp.feature_names, x, u))
         res = dict(zip(self.gp.target_names, ca.vertsplit(mean), strict=True))
-        a = ca.vertcat(*(res.get(k, 0) for k in ("ax", "ay", "az")))
+        a_body = ca.vertcat(*(res.get(k, 0) for k in ("ax", "ay", "az")))
+        a = euler_to_rotation(x[3:6]) @ a_body  # the GP's translational residual is in the body frame
         alpha = ca.vertcat(*(res.get(k, 0) for k in ("alx", "aly", "alz")))
         w, dt = d[n], self.cfg.dt
         delta = ca.vertcat(0.5 * a * dt**2, ca.DM.zeros(3), a * dt, alpha * dt, ca.DM.zeros(n))

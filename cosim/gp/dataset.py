@@ -5,7 +5,11 @@ commanded forces, u = γ̇ from their differences) and the nominal discrete mode
 physics source) predicts x_{k+s} over a stride of s control periods. The residual is expressed as the
 accelerations the nominal model lacks, which is what the GP-NMPC adds back:
 
-    a_res = (v_{k+s} − φ_v(x_k, u_k)) / (s h)        ω̇_res = (ω_{k+s} − φ_ω(x_k, u_k)) / (s h)
+    a_res = R_kᵀ (v_{k+s} − φ_v(x_k, u_k)) / (s h)    ω̇_res = (ω_{k+s} − φ_ω(x_k, u_k)) / (s h)
+
+The translational residual is expressed in the body frame: what a model lacks about rotors (offsets, losses,
+proximity gains along the thrust axes) turns with the vehicle, so a body-frame residual stays valid when the
+GP-NMPC flies at another attitude than the data was collected at (a world-frame one left a ~1 cm offset).
 
 A stride of a few periods (default 5 = 20 ms, the NMPC's shooting interval) keeps the sensor noise, divided by
 s h, below the effects of interest. Feature sets:
@@ -26,12 +30,21 @@ import pandas as pd
 from controllers.nmpc.model import continuous_model, discrete_model, quaternion_to_euler
 from cosim.config.vehicle import Vehicle
 from cosim.master.recorder import load_ticks
+from cosim.physics.rigid_body import euler_to_rotation
 
 FEATURE_SETS: dict[str, tuple[list[str], list[str]]] = {
     "position": (["px", "py", "pz"], ["ax", "ay", "az", "alx", "aly", "alz"]),
     "minimized": (["px", "py", "pz", "u*"], ["ax", "ay", "az"]),
     "extended": (["px", "py", "pz", "gamma*", "u*"], ["ax", "ay", "az", "alx", "aly", "alz"]),
 }
+
+
+def _rotation_function() -> ca.Function:
+    eta = ca.SX.sym("eta", 3)
+    return ca.Function("R", [eta], [ca.vec(euler_to_rotation(eta))])
+
+
+_ROTATION = _rotation_function()
 
 
 @dataclass
@@ -81,7 +94,9 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "positi
         U_mean = (X[k + stride, 12:] - X[k, 12:]) / (stride * period)
         pred = np.asarray(phi.map(len(k))(X[k].T, U_mean.T, ca.DM.zeros(n, len(k)))).T
         dt = stride * period
-        a_res = (X[k + stride, 6:9] - pred[:, 6:9]) / dt
+        a_world = (X[k + stride, 6:9] - pred[:, 6:9]) / dt
+        R = np.asarray(_ROTATION.map(len(k))(X[k, 3:6].T)).reshape(3, 3, len(k), order="F")
+        a_res = np.einsum("jik,kj->ki", R, a_world)  # R_kᵀ a_k
         al_res = (X[k + stride, 9:12] - pred[:, 9:12]) / dt
         columns = {"px": X[k, 0], "py": X[k, 1], "pz": X[k, 2]}
         columns |= {f"gamma{i + 1}": X[k, 12 + i] for i in range(n)} | {f"u{i + 1}": U[k, i] for i in range(n)}
