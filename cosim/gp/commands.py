@@ -63,10 +63,11 @@ def train_gp_cmd(
             raise typer.Exit(2) from None
     save_gp(model, output, vehicles[0], runs, feature_set)
     table = Table(title=f"held-out residual RMS ({report['heldout']} samples)", title_justify="left")
-    for col in ("output", "nominal", "with GP", "reduction"):
+    for col in ("output", "nominal", "with GP", "reduction", "used by the NMPC"):
         table.add_column(col, justify="right")
     for name, before in report["rmse_before"].items():
         after = report["rmse_after"][name]
-        table.add_row(name, f"{before:.4f}", f"{after:.4f}", f"{100 * (1 - after / before):.0f} %" if before else "-")
+        table.add_row(name, f"{before:.4f}", f"{after:.4f}", f"{100 * (1 - after / before):.0f} %" if before else "-",
+                      "yes" if name in report["used"] else "no (no gain)")
     console.print(table)
     console.print(f"model: {output}")

@@ -58,6 +58,7 @@ class OutputGP:
     noise: float
     mean: float
     var_matrix: np.ndarray  # (M, M) = K_ZZ⁻¹ − Σ
+    used: bool = True  # False: held-out RMSE not improved, left out of the NMPC (its cost, none of its noise)
 
 
 @dataclass
@@ -81,6 +82,10 @@ class GPModel:
         sn = (s - ca.DM(self.x_mean)) / ca.DM(self.x_std)
         means, variances = [], []
         for k, out in enumerate(self.outputs):
+            if not out.used:
+                means.append(ca.SX(0))
+                variances.append(ca.SX(0))
+                continue
             diff = (ca.repmat(sn.T, out.Z.shape[0], 1) - ca.DM(out.Z)) / ca.repmat(ca.DM(out.lengthscale).T,
                                                                                     out.Z.shape[0], 1)
             kvec = out.outputscale * ca.exp(-0.5 * ca.sum2(diff**2))
@@ -96,8 +101,13 @@ class GPModel:
 
 
 def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fraction: float = 0.2,
-             seed: int = 0, progress: Callable[[int, int], None] | None = None) -> tuple[GPModel, dict[str, Any]]:
-    """Fit one SGPR per output on the first part of the data (time order), report RMSE on the rest."""
+             seed: int = 0, progress: Callable[[int, int], None] | None = None,
+             min_gain: float = 0.05) -> tuple[GPModel, dict[str, Any]]:
+    """Fit one SGPR per output on the first part of the data (time order), report RMSE on the rest.
+
+    An output whose held-out RMSE the GP does not reduce by ``min_gain`` is marked unused: it would cost the
+    NMPC M exponentials per node and contribute only noise.
+    """
     import torch
 
     torch.manual_seed(seed)
@@ -127,13 +137,13 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
         z0 = xt[torch.randperm(split)[: min(inducing, split)]].clone()
         posterior, pred = _fit_output(xt, yt, z0, Xn[split:], iters, tick)
         Z, alpha, ls, sf2, sn2, c, var_matrix = posterior
-        out = OutputGP(name, Z, alpha, ls, sf2, sn2, c, var_matrix)
-        outputs.append(out)
         true = Y[split:, k]
         rmse_before[name] = float(np.sqrt(np.mean(true**2)))
         rmse_after[name] = float(np.sqrt(np.mean((true - pred * y_std[k]) ** 2)))
+        used = rmse_after[name] < (1.0 - min_gain) * rmse_before[name]
+        outputs.append(OutputGP(name, Z, alpha, ls, sf2, sn2, c, var_matrix, used))
     report = {"samples": n, "train": split, "heldout": n - split, "rmse_before": rmse_before,
-              "rmse_after": rmse_after}
+              "rmse_after": rmse_after, "used": [o.name for o in outputs if o.used]}
     header = {"format": FORMAT, "features": data.feature_names, "targets": data.target_names,
               "inducing": inducing, "iterations": iters,
               "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **report}
