@@ -27,7 +27,7 @@ fmu: $(STAMP)
 	$(VENV)/bin/cosim build-fmu
 
 demo: fmu
-	$(VENV)/bin/cosim run scenarios/demo.toml --mode realtime
+	$(VENV)/bin/cosim run scenarios/demo.toml --mode realtime --report
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check cosim controllers tests benchmarks

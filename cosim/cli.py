@@ -121,6 +121,7 @@ def run(
     out: Annotated[Path, typer.Option(help="directory that receives runs/<run_id>/")] = Path("runs"),
     run_id: Annotated[str | None, typer.Option(help="run id (default: time-scenario-random)")] = None,
     listen: Annotated[str | None, typer.Option(help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")] = None,
+    report: Annotated[bool, typer.Option(help="also write RUN/report/ (tables and plots)")] = False,
 ) -> None:
     """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -164,6 +165,12 @@ def run(
     _print_run_summary(master.run_dir, manifest, tracking_error(master.run_dir) if manifest["ticks"] else {})
     if manifest["status"] == "interrupted":
         raise typer.Exit(130)
+    if report and manifest["ticks"]:
+        from cosim.analysis.report import write_report
+
+        with console.status("writing the report (tables, box plots, spectra, solve times)…"):
+            path = write_report([master.run_dir])
+        console.print(f"report: {path}")
 
 
 def _print_run_summary(run_dir: Path, manifest: dict, errors: dict) -> None:
