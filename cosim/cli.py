@@ -152,12 +152,12 @@ def run(
     with progress:
         task = progress.add_task(f"{sc.name}", total=1.0, info="starting controllers…")
 
-        def report(done: int, total: int, status: dict) -> None:
+        def on_progress(done: int, total: int, status: dict) -> None:
             progress.update(task, completed=done / total,
                             info=f"t={status['t']:.1f} s active={status['active']} overruns={status['overruns']}")
 
         master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
-                                       progress=report))
+                                       progress=on_progress))
         try:
             manifest = master.run()
         except RunError as exc:
@@ -288,10 +288,12 @@ def _register_optional() -> None:
     """Commands whose modules import heavy libraries (torch) load them only when invoked."""
     from cosim.analysis.commands import compare_cmd, report_cmd
     from cosim.gp.commands import train_gp_cmd
+    from cosim.sweep.commands import sweep_cmd
 
     app.command("train-gp")(train_gp_cmd)
     app.command("report")(report_cmd)
     app.command("compare")(compare_cmd)
+    app.command("sweep")(sweep_cmd)
 
 
 _register_optional()
