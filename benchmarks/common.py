@@ -52,3 +52,12 @@ def write_result(name: str, payload: dict[str, Any]) -> Path:
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps({"benchmark": name, "machine": machine_info(), **payload}, indent=2) + "\n")
     return path
+
+
+def stats_with_samples(samples_ns: np.ndarray, keep: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """:func:`stats_us` plus ``samples_us``: the raw samples in µs (rounded to 1 ns; a fixed-seed random subset
+    of ``keep`` when there are more), from which ``cosim bench compare`` bootstraps confidence intervals."""
+    ns = np.asarray(samples_ns, dtype=float)
+    if ns.size > keep:
+        ns = np.sort(np.random.default_rng(seed).choice(ns, size=keep, replace=False))
+    return {**stats_us(samples_ns), "samples_us": [round(float(x) / 1000.0, 3) for x in ns]}

@@ -1,8 +1,10 @@
-"""Run every benchmark (`make bench`); each writes benchmarks/results/<name>.json."""
+"""Run every benchmark (`make bench`); each writes benchmarks/results/<name>.json, then one line with the
+headline figures is appended to benchmarks/history.jsonl (`cosim bench history` prints it)."""
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, fmu_tick, master, nmpc
+from benchmarks import bus_roundtrip, fmu_tick, identify, master, nmpc
+from benchmarks.common import stats_with_samples, write_result
 
 
 def main() -> None:
@@ -10,6 +12,24 @@ def main() -> None:
     bus_roundtrip.main()
     master.main()
     nmpc.main()
+    identify.main()
+    timing()
+    history()
+
+
+def timing() -> None:
+    """The timing-budget figures (cosim/timing), with raw samples -> benchmarks/results/timing.json."""
+    from cosim.timing import benchmark
+
+    benchmark.main(write_result, stats_with_samples)
+
+
+def history() -> None:
+    """Append this run's headline figures to benchmarks/history.jsonl (append-only)."""
+    from cosim.timing.history import HISTORY, append_history
+
+    line = append_history()
+    print(f"history: {len(line['figures'])} headline figures at {line['commit'][:12]} -> {HISTORY}")
 
 
 if __name__ == "__main__":
