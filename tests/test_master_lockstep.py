@@ -79,7 +79,9 @@ def test_nan_wrong_length_and_garbage_never_reach_the_plant(tmp_path: Path) -> N
     df = ticks(run_dir)
     forces = df[[f"f{i}" for i in range(1, 7)]].to_numpy()
     assert np.isfinite(forces).all()
-    over = sorted(e["tick"] for e in events(run_dir, "overrun"))
+    # (Lockstep also flags valid commands that arrived after the deadline — "would have overrun" — which a loaded
+    # machine produces at random ticks; those were applied. The rejected ones are exactly the injected ticks.)
+    over = sorted(e["tick"] for e in events(run_dir, "overrun") if e["missing"] or e["invalid"])
     assert over == [50, 100, 150]
     for k in over:  # hold policy: the previous applied command again
         np.testing.assert_array_equal(forces[k], forces[k - 1])
