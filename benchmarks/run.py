@@ -3,7 +3,7 @@ headline figures is appended to benchmarks/history.jsonl (`cosim bench history` 
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, fmu_tick, identify, master, nmpc
+from benchmarks import bus_roundtrip, fmu_tick, identify, master, nmpc, sweep
 from benchmarks.common import stats_with_samples, write_result
 
 
@@ -13,6 +13,7 @@ def main() -> None:
     master.main()
     nmpc.main()
     identify.main()
+    sweep.main()
     timing()
     history()
 

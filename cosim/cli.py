@@ -289,11 +289,13 @@ def _register_optional() -> None:
     from cosim.analysis.commands import compare_cmd, report_cmd
     from cosim.gp.commands import train_gp_cmd
     from cosim.sweep.commands import sweep_cmd
+    from cosim.timing.commands import bench_app
 
     app.command("train-gp")(train_gp_cmd)
     app.command("report")(report_cmd)
     app.command("compare")(compare_cmd)
     app.command("sweep")(sweep_cmd)
+    app.add_typer(bench_app, name="bench")  # cosim bench compare | history | set-baseline
 
 
 _register_optional()

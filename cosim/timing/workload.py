@@ -1,0 +1,91 @@
+"""The fixed workloads the timing checks measure: a controller flying the plant FMU in-process (no bus).
+
+:class:`ClosedLoop` steps a controller against the real plant FMU on a scenario's vehicle, environment,
+effects, seed and reference (scenario events are not applied), exactly as ``benchmarks/nmpc.py`` does. Same
+scenario, same controller → the same sequence of measurements, so instruction counts are repeatable and wall
+times compare like with like.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.runtime import Controller, Measurement
+from cosim.config.loading import repo_root
+from cosim.fmu.build import ensure_fmu
+from cosim.fmu.parameters import plant_parameters
+from cosim.fmu.plant_fmu import PlantFMU
+from cosim.scenario.schema import Scenario, load_scenario
+
+
+def load_factory(spec: str) -> type[Controller]:
+    """``"package.module:ClassName"`` → the controller class."""
+    module, sep, attr = spec.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"controller factory must look like 'package.module:ClassName', got {spec!r}")
+    cls = getattr(importlib.import_module(module), attr)
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise TypeError(f"{spec} is not a controllers.runtime.Controller subclass")
+    return cls
+
+
+def resolve(path: str | Path) -> Path:
+    """A path relative to the repository root (absolute paths unchanged)."""
+    p = Path(path)
+    return p if p.is_absolute() else repo_root() / p
+
+
+class ClosedLoop:
+    """``controller`` flying the plant of ``scenario`` in-process; :meth:`measurement` → ``step`` → :meth:`apply`."""
+
+    def __init__(self, controller: Controller, scenario: Scenario, fmu_path: Path | None = None) -> None:
+        self.controller = controller
+        self.scenario = scenario
+        self.period = scenario.timing.period
+        self.reference = scenario.build_reference()
+        self.plant = PlantFMU(fmu_path or ensure_fmu()[0])
+        self.plant.configure(plant_parameters(scenario.vehicle_model, scenario.environment_model, scenario.effects,
+                                              initial_position=scenario.initial_position,
+                                              initial_yaw=scenario.initial_yaw, seed=scenario.seed))
+        self.plant.initialize()
+        self._i = self.plant.output_index["meas_px"]
+        self.tick = 0
+
+    def measurement(self) -> Measurement:
+        y = self.plant.outputs[self._i : self._i + 13].copy()
+        t = self.tick * self.period
+        r = self.reference.at(t)
+        return Measurement(self.tick, t, y[0:3], y[3:7], y[7:10], y[10:13], np.asarray(r.p, dtype=float),
+                           np.asarray(r.v, dtype=float), np.asarray(r.a, dtype=float), float(r.yaw), self.period,
+                           True)
+
+    def apply(self, command: np.ndarray) -> None:
+        self.plant.step(np.asarray(command, dtype=float), self.period)
+        self.tick += 1
+
+    def run(self, ticks: int) -> None:
+        """``ticks`` untimed closed-loop ticks (warm-up)."""
+        for _ in range(ticks):
+            self.apply(self.controller.step(self.measurement()))
+
+    def close(self) -> None:
+        self.plant.close()
+
+    def __enter__(self) -> ClosedLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_loop(factory: str, scenario: str | Path, params: dict[str, Any] | None = None,
+              fmu_path: Path | None = None) -> ClosedLoop:
+    """Build the controller ``factory`` on the scenario's vehicle and period and close the loop around it."""
+    sc = load_scenario(resolve(scenario))
+    cls = load_factory(factory)
+    controller = cls(sc.vehicle_model, sc.timing.period, dict(params or {}))
+    return ClosedLoop(controller, sc, fmu_path)
