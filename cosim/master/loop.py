@@ -501,6 +501,11 @@ class Master:
                 consecutive_missed[active] = 0
                 self._fail_over(f"{active} missed {self.options.unresponsive_after_missed} consecutive deadlines")
             last_applied = np.asarray(applied, dtype=float)
+            # Everything recorded for tick k is at t: copy the true state, rotor forces and effect wrenches before
+            # the step overwrites the output array with the values at t + h.
+            true_t = y[i_true : i_true + 13].copy()
+            gamma_t = y[i_gamma : i_gamma + n].copy()
+            effects_t = y[i_eff : i_eff + 6 * len(EFFECTS)].copy()
             y = plant.step(last_applied, h)
             if realtime:  # standbys may answer until the next tick starts: their proposals belong to tick k
                 live = {c for c in self.names if self.alive[c] and self.responsive[c]}
@@ -513,12 +518,12 @@ class Master:
             f_row[0] = t
             f_row[c_pose : c_pose + 13] = pose
             f_row[c_f : c_f + n] = last_applied
-            f_row[c_true : c_true + 13] = y[i_true : i_true + 13]
+            f_row[c_true : c_true + 13] = true_t
             f_row[col["ref_px"] : col["ref_px"] + 3] = ref_arr[0:3]
             f_row[col["ref_yaw"]] = ref_arr[9]
             f_row[col["ref_vx"] : col["ref_vx"] + 3] = ref_arr[3:6]
-            f_row[c_gamma : c_gamma + n] = y[i_gamma : i_gamma + n]
-            f_row[c_eff : c_eff + 6 * len(EFFECTS)] = y[i_eff : i_eff + 6 * len(EFFECTS)]
+            f_row[c_gamma : c_gamma + n] = gamma_t
+            f_row[c_eff : c_eff + 6 * len(EFFECTS)] = effects_t
             f_row[col["solve_ms"]] = solve_ms
             f_row[col["latency_ms"]] = latency_ms
             f_row[col["wall_lag_ms"]] = wall_lag_ms

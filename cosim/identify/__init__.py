@@ -1,0 +1,42 @@
+"""Model closure from measured flight logs (``cosim identify``): residual → trace → add → report → what is left.
+
+1. :mod:`~cosim.identify.logs` reads a DESIGN.md §3 flight log (CSV, Parquet, a run directory; foreign logs
+   through a mapping file) and validates it; :mod:`~cosim.identify.samples` differentiates it (Savitzky–Golay)
+   and lags the commanded rotor forces; :mod:`~cosim.identify.residual` forms the body-frame force and torque
+   residual of the declared vehicle + environment, excludes ground contact and splits fit / held-out in time.
+2. :mod:`~cosim.identify.library` holds the candidate effects (the plant's own CasADi effect terms with free
+   parameters, plus vehicle faults); :mod:`~cosim.identify.select` fits them and picks the significant ones by
+   greedy forward selection on the held-out part.
+3. :mod:`~cosim.identify.model_file` writes / loads the augmented model (declared environment + identified
+   ``[[effects]]`` + vehicle corrections) and maps it onto the plant FMU's parameters.
+4. :mod:`~cosim.identify.predict` compares declared and augmented models in open-loop prediction;
+   :mod:`~cosim.identify.report` writes the markdown report and figures.
+5. :mod:`~cosim.identify.gp` fits a sparse GP to what no effect explains and saves it for the GP-NMPC.
+
+:func:`~cosim.identify.commands.run_identification` runs it all; :func:`~cosim.identify.commands.identify_cmd`
+is the ``cosim identify`` command.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# Public API, imported lazily: ``import cosim.identify`` (and the CLI) must not pay for torch and matplotlib.
+_EXPORTS = {
+    "commands": ["Outcome", "identify_cmd", "run_identification"],
+    "gp": ["ResidualGP", "fit_residual_gp", "load_residual_gp"],
+    "logs": ["FlightLog", "LogMap", "load_log_map", "read_log"],
+    "model_file": ["AugmentedModel", "augmented_plant_parameters", "augmented_vehicle", "load_model_file",
+                   "model_effects", "model_from_identification", "unrepresented_wrench", "write_model_file"],
+    "residual": ["Residual", "ResidualOptions", "compute_residual"],
+    "select": ["FittedEffect", "Identification", "SelectOptions", "identify"],
+}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'cosim.identify' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"cosim.identify.{_WHERE[name]}"), name)

@@ -1,0 +1,296 @@
+"""The augmented model file: the declared model plus what identification found, loadable by the plant and NMPC.
+
+Format (TOML, ``format = "cosim-augmented-model/1"``)::
+
+    format = "cosim-augmented-model/1"
+    source_log = "runs/…/ticks.parquet"          # provenance (informational)
+    vehicle_file = "scenarios/vehicles/fiberthex.toml"
+    environment_file = "scenarios/environments/ceiling.toml"
+
+    [vehicle]                                    # corrections of the declared vehicle (only what was identified)
+    mass = 2.70                                  # mass_error
+    inertia = [0.04, 0.0422, 0.0827]             # inertia_error (diagonal)
+    rotor_time_constant = 0.045                  # motor_lag
+
+    [environment]                                # an environment file (cosim.config.environment.Environment):
+    floor = { z = 0.0 }                          # the declared geometry, the declared [[effects]] and the
+    ceiling = { z = 2.2 }                        # identified ones (an identified effect replaces a declared one
+    [[environment.effects]]                      # of the same name, rotor and surface)
+    name = "ground"
+    surface = "floor"
+    params = { body_coefficient = 2.98, z_min_ratio = 0.5 }
+
+    [identification]                             # the identification result (DESIGN.md §3), for the record
+    …
+
+:func:`load_model_file` reads it back; :func:`augmented_vehicle`, :func:`model_effects` and
+:func:`augmented_plant_parameters` turn it into what the plant FMU (and the master, via a scenario's
+``[effects]``) takes. Force and torque biases become per-rotor ``force_offset`` values (least squares through G);
+what G cannot make (e.g. a lateral force on a quadrotor) is returned by :func:`unrepresented_wrench`, for the
+FMU's external-wrench input. The plant has one wall-effect parameter set for all walls: the first wall entry
+(the one that explained most) is used.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from cosim.config.effects import Effects
+from cosim.config.environment import DeclaredEffect, Environment
+from cosim.config.errors import ConfigError
+from cosim.config.loading import FiniteFloat, Vec3, load_toml
+from cosim.config.vehicle import Vehicle
+from cosim.fmu.parameters import Value, plant_parameters
+from cosim.identify.select import FittedEffect, Identification
+
+FORMAT: Literal["cosim-augmented-model/1"] = "cosim-augmented-model/1"
+VEHICLE_EFFECTS = ("mass_error", "inertia_error", "motor_lag")
+
+
+class VehicleCorrections(BaseModel):
+    """Identified corrections of the declared vehicle (None: keep the declared value)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mass: FiniteFloat | None = None
+    inertia: Vec3 | None = None
+    rotor_time_constant: FiniteFloat | None = None
+
+
+class AugmentedModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    format: Literal["cosim-augmented-model/1"]
+    source_log: str = ""
+    vehicle_file: str = ""
+    environment_file: str = ""
+    vehicle: VehicleCorrections = VehicleCorrections()
+    environment: Environment
+    identification: dict[str, Any] | None = None
+
+
+def load_model_file(path: str | Path) -> AugmentedModel:
+    """Load and validate an augmented model file (ConfigError naming the file and field on any problem)."""
+    return load_toml(path, AugmentedModel)
+
+
+def _same(a: DeclaredEffect, name: str, rotor: int | None, surface: str | None) -> bool:
+    return a.name == name and a.rotor == rotor and (a.surface is None or surface is None or a.surface == surface)
+
+
+def _effect_entry(e: FittedEffect) -> DeclaredEffect:
+    params = {**e.candidate.fixed, **e.params}
+    return DeclaredEffect(name=e.name, params=params, rotor=e.candidate.rotor, surface=e.candidate.surface)  # type: ignore[arg-type]
+
+
+def model_from_identification(ident: Identification, vehicle_file: str | Path, environment_file: str | Path,
+                              source_log: str | Path) -> AugmentedModel:
+    """The augmented model of an identification: declared environment + identified effects + vehicle fixes."""
+    env = ident.residual.environment
+    effects = list(env.effects)
+    corrections: dict[str, Any] = {}
+    J = np.diag(ident.residual.vehicle.inertia_matrix)
+    declared = [(d.name, d.params) for d in env.effects if d.name in VEHICLE_EFFECTS]
+    for name, params in [*declared, *((e.name, e.params) for e in ident.effects)]:
+        if name == "mass_error" and "mass" in params:
+            corrections["mass"] = params["mass"]
+        elif name == "inertia_error":
+            corrections["inertia"] = tuple(params.get(k, J[i]) for i, k in enumerate(("xx", "yy", "zz")))
+        elif name == "motor_lag" and "time_constant" in params:
+            corrections["rotor_time_constant"] = params["time_constant"]
+    for e in ident.effects:
+        if e.name not in VEHICLE_EFFECTS:
+            entry = _effect_entry(e)
+            effects = [d for d in effects if not _same(d, entry.name, entry.rotor, entry.surface)] + [entry]
+    effects = [d for d in effects if d.name not in VEHICLE_EFFECTS]
+    return AugmentedModel(
+        format=FORMAT, source_log=str(source_log), vehicle_file=str(vehicle_file),
+        environment_file=str(environment_file), vehicle=VehicleCorrections(**corrections),
+        environment=env.model_copy(update={"effects": effects}), identification=ident.to_json(),
+    )
+
+
+def augmented_vehicle(model: AugmentedModel, vehicle: Vehicle) -> Vehicle:
+    """The declared vehicle with the model's corrections (and vehicle-level effects it declares) applied."""
+    update: dict[str, Any] = {}
+    c = model.vehicle
+    J = vehicle.inertia_matrix
+    for e in model.environment.effects:  # vehicle effects declared in the environment's list (hand-written files)
+        if e.name == "mass_error" and "mass" in e.params:
+            update["mass"] = e.params["mass"]
+        if e.name == "motor_lag" and "time_constant" in e.params:
+            update["rotor_time_constant"] = e.params["time_constant"]
+        if e.name == "inertia_error":
+            for k, key in enumerate(("xx", "yy", "zz")):
+                J[k, k] = e.params.get(key, J[k, k])
+    if c.mass is not None:
+        update["mass"] = c.mass
+    if c.rotor_time_constant is not None:
+        update["rotor_time_constant"] = c.rotor_time_constant
+    if c.inertia is not None:
+        J[np.diag_indices(3)] = c.inertia
+    if not np.allclose(J, vehicle.inertia_matrix):
+        update["inertia"] = tuple(tuple(float(x) for x in row) for row in J)
+    return Vehicle.model_validate({**vehicle.model_dump(), **update}) if update else vehicle
+
+
+def _bias_wrench(model: AugmentedModel) -> np.ndarray:
+    w = np.zeros(6)
+    for e in model.environment.effects:
+        if e.name == "force_bias":
+            w[0:3] += [e.params.get(k, 0.0) for k in ("fx", "fy", "fz")]
+        elif e.name == "torque_bias":
+            w[3:6] += [e.params.get(k, 0.0) for k in ("tx", "ty", "tz")]
+    return w
+
+
+def model_effects(model: AugmentedModel, vehicle: Vehicle) -> Effects:
+    """The plant's effect settings (cosim.config.effects.Effects) for the model's effects."""
+    sections: dict[str, dict[str, Any]] = {}
+    efficiency = [1.0] * vehicle.n_rotors
+    for e in model.environment.effects:
+        p = e.params
+        if e.name == "ground":
+            sections["ground"] = {"enabled": True, **{k: p[k] for k in ("body_coefficient", "z_min_ratio") if k in p}}
+        elif e.name == "ceiling":
+            sections["ceiling"] = {"enabled": True, **{k: p[k] for k in ("gain", "d_min_ratio") if k in p}}
+        elif e.name == "wall" and "wall" not in sections:
+            sections["wall"] = {"enabled": True,
+                                **{k: p[k] for k in ("attraction", "thrust_loss", "d_min_ratio") if k in p}}
+        elif e.name == "rotor_loss" and e.rotor is not None and e.rotor <= vehicle.n_rotors:
+            efficiency[e.rotor - 1] = p.get("efficiency", 1.0)
+            sections["rotor_loss"] = {"enabled": True}
+        elif e.name == "com_offset":
+            sections["com_offset"] = {"enabled": True, "offset": [p.get(k, 0.0) for k in ("x", "y", "z")]}
+        elif e.name == "drag_wind":
+            sections["drag"] = {"enabled": True,
+                                "coefficient": [p.get(f"coefficient_{c}", 0.0) for c in "xyz"],
+                                "wind": [p.get(f"wind_{c}", 0.0) for c in "xyz"]}
+    if "rotor_loss" in sections:
+        sections["rotor_loss"]["efficiency"] = efficiency
+    bias = _bias_wrench(model)
+    if np.any(bias != 0.0):
+        offsets = np.linalg.pinv(vehicle.allocation_matrix) @ bias
+        sections["force_offset"] = {"enabled": True, "offsets": [float(x) for x in offsets]}
+    try:
+        return Effects.model_validate(sections)
+    except Exception as exc:
+        raise ConfigError(f"cannot be mapped to plant effect settings ({str(exc).splitlines()[0]})",
+                          field="environment.effects") from None
+
+
+def unrepresented_wrench(model: AugmentedModel, vehicle: Vehicle) -> np.ndarray:
+    """The part of the model's constant force/torque biases that per-rotor force offsets cannot produce."""
+    bias = _bias_wrench(model)
+    G = vehicle.allocation_matrix
+    return bias - G @ (np.linalg.pinv(G) @ bias)
+
+
+def augmented_plant_parameters(model: AugmentedModel, vehicle: Vehicle, **kwargs: Any) -> dict[str, Value]:
+    """Every plant FMU parameter for flying the augmented model (``kwargs`` as for ``plant_parameters``)."""
+    return plant_parameters(augmented_vehicle(model, vehicle), model.environment, model_effects(model, vehicle),
+                            **kwargs)
+
+
+# --- writing -------------------------------------------------------------------------------------------------
+
+
+def vehicle_toml(vehicle: Vehicle) -> str:
+    """A vehicle file (DESIGN.md §3) for ``vehicle``."""
+    lines = [f"name = {_toml_value(vehicle.name)}", f"mass = {_toml_value(float(vehicle.mass))}",
+             f"inertia = {_toml_value([[float(x) for x in row] for row in vehicle.inertia])}",
+             f"rotor_radius = {_toml_value(float(vehicle.rotor_radius))}",
+             f"torque_coefficient = {_toml_value(float(vehicle.torque_coefficient))}",
+             f"rotor_time_constant = {_toml_value(float(vehicle.rotor_time_constant))}",
+             f"force_limits = {_toml_value([float(x) for x in vehicle.force_limits])}"]
+    for r in vehicle.rotors:
+        lines += ["", "[[rotors]]", f"position = {_toml_value([float(x) for x in r.position])}",
+                  f"axis = {_toml_value([float(x) for x in r.axis])}", f"spin = {r.spin}"]
+    return "\n".join(lines) + "\n"
+
+
+def write_plant_files(model: AugmentedModel, vehicle: Vehicle, out_dir: Path) -> dict[str, Path]:
+    """What a scenario needs to fly the augmented plant: ``augmented_vehicle.toml`` (the corrected vehicle, for
+    ``vehicle = ...``) and ``scenario_effects.toml`` (an ``[effects]`` table to paste into a scenario)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    veh = out_dir / "augmented_vehicle.toml"
+    veh.write_text("# The declared vehicle with the identified corrections (cosim identify).\n"
+                   + vehicle_toml(augmented_vehicle(model, vehicle)))
+    effects = model_effects(model, vehicle)
+    rest = [round(float(x), 6) for x in unrepresented_wrench(model, vehicle)]
+    lines = ["# The identified plant effects as a scenario [effects] table (cosim identify); the scenario's own",
+             "# turbulence and noise sections are not part of the model. Constant wrench the rotors cannot make",
+             f"# (external-wrench input, body frame): {rest}", "[effects]"]
+    for name in Effects.model_fields:
+        section = getattr(effects, name)
+        if section.enabled:
+            lines.append(f"{name} = {_toml_value(section.model_dump())}")
+    fx = out_dir / "scenario_effects.toml"
+    fx.write_text("\n".join(lines) + "\n")
+    return {"vehicle": veh, "scenario_effects": fx}
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError("non-finite value")
+        return repr(float(v))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        items = [f"{_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None]
+        return "{ " + ", ".join(items) + " }" if items else "{}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
+def write_model_file(model: AugmentedModel, path: str | Path) -> Path:
+    """Write ``model`` as TOML (what :func:`load_model_file` reads)."""
+    env = model.environment
+    lines = ["# Augmented model written by `cosim identify` (cosim.identify.model_file documents the format).",
+             f"format = {_toml_value(model.format)}", f"source_log = {_toml_value(model.source_log)}",
+             f"vehicle_file = {_toml_value(model.vehicle_file)}",
+             f"environment_file = {_toml_value(model.environment_file)}", "", "[vehicle]"]
+    for k, v in model.vehicle.model_dump().items():
+        if v is not None:
+            lines.append(f"{k} = {_toml_value(v)}")
+    lines += ["", "[environment]", f"floor = {_toml_value(env.floor.model_dump())}"]
+    if env.ceiling is not None:
+        lines.append(f"ceiling = {_toml_value(env.ceiling.model_dump())}")
+    if env.walls:
+        lines.append(f"walls = {_toml_value([w.model_dump() for w in env.walls])}")
+    for e in env.effects:
+        lines += ["", "[[environment.effects]]", f"name = {_toml_value(e.name)}"]
+        if e.rotor is not None:
+            lines.append(f"rotor = {e.rotor}")
+        if e.surface is not None:
+            lines.append(f"surface = {_toml_value(e.surface)}")
+        lines.append(f"params = {_toml_value(e.params)}")
+    if model.identification is not None:
+        ident = model.identification
+        lines += ["", "[identification]"]
+        for k, v in ident.items():
+            if k != "effects":
+                lines.append(f"{k} = {_toml_value(v)}")
+        for e in ident.get("effects", []):
+            lines += ["", "[[identification.effects]]"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in e.items() if v is not None]
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    return out

@@ -1,0 +1,211 @@
+"""The identification report: markdown plus PNG figures (residual against the traced variable, before/after).
+
+Everything shown is computed on the held-out part (the last 30 % of the log) unless a figure says otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import itertools
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from cosim.identify.predict import PredictionError
+from cosim.identify.residual import AXES
+from cosim.identify.select import FittedEffect, Identification
+
+UNITS = {"fx": "N", "fy": "N", "fz": "N", "tx": "N m", "ty": "N m", "tz": "N m"}
+
+
+@dataclass
+class ReportInputs:
+    """What the report shows besides the identification itself."""
+
+    title: str
+    log: str
+    vehicle: str
+    environment: str
+    prediction: dict[str, dict[str, PredictionError]] = field(default_factory=dict)  # model -> attitude -> error
+    gp: dict[str, Any] | None = None
+    closed_loop: dict[str, Any] | None = None
+    files: dict[str, str] = field(default_factory=dict)
+
+
+def dominant_axis(ident: Identification, effect: FittedEffect, idx: np.ndarray) -> int:
+    pred = effect.candidate.evaluate(ident.residual.samples, idx, effect.theta)[0]
+    return int(np.argmax(np.sqrt(np.mean((pred * ident.residual.weights) ** 2, axis=0))))
+
+
+def _binned(x: np.ndarray, y: np.ndarray, bins: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    if len(x) == 0:
+        return np.array([]), np.array([])
+    edges = np.quantile(x, np.linspace(0, 1, bins + 1))
+    centres, means = [], []
+    for lo, hi in itertools.pairwise(edges):
+        m = (x >= lo) & (x <= hi)
+        if m.sum() >= 3:
+            centres.append(float(np.median(x[m])))
+            means.append(float(np.mean(y[m])))
+    return np.array(centres), np.array(means)
+
+
+def evidence_figure(ident: Identification, effect: FittedEffect, path: Path) -> dict[str, Any]:
+    """Residual (on the effect's dominant axis) against its traced variable: before, model, after."""
+    r = ident.residual
+    idx = np.flatnonzero(r.valid)
+    idx = idx[:: max(1, len(idx) // 2500)]
+    axis = dominant_axis(ident, effect, idx)
+    label, fn = effect.candidate.traced
+    x = fn(r.samples)[idx]
+    others = [e for e in ident.effects if e is not effect]
+    before = (r.residual[idx] - ident.prediction(idx, others))[:, axis]  # what is left for this effect to explain
+    pred = effect.candidate.evaluate(r.samples, idx, effect.theta)[0][:, axis]
+    after = before - pred
+    held = r.held[idx]
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    ax.scatter(x[~held], before[~held], s=3, alpha=0.25, color="tab:gray", label="residual (fit part)",
+               rasterized=True)
+    ax.scatter(x[held], before[held], s=3, alpha=0.35, color="tab:blue", label="residual (held out)",
+               rasterized=True)
+    for y, style, name in ((before, "-", "residual, binned mean"), (pred, "--", f"{effect.candidate.key} model"),
+                           (after, ":", "after, binned mean")):
+        bx, by = _binned(x, y)
+        ax.plot(bx, by, style, lw=2, label=name)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel(label)
+    ax.set_ylabel(f"{AXES[axis]} residual [{UNITS[AXES[axis]]}]")
+    ax.set_title(f"{effect.candidate.key}: residual {AXES[axis]} vs {label.split(' [')[0]}")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return {"axis": AXES[axis], "variable": label}
+
+
+def time_figure(ident: Identification, path: Path) -> None:
+    """Held-out residual per axis over time, before and after the identified effects."""
+    r = ident.residual
+    idx = np.flatnonzero(r.held)
+    t = r.samples.t[idx]
+    before = r.residual[idx]
+    after = before - ident.prediction(idx)
+    fig, axes = plt.subplots(6, 1, figsize=(8, 9), sharex=True)
+    for k, ax in enumerate(axes):
+        ax.plot(t, before[:, k], lw=0.8, label="declared model")
+        ax.plot(t, after[:, k], lw=0.8, label="augmented model")
+        ax.set_ylabel(f"{AXES[k]} [{UNITS[AXES[k]]}]", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[0].set_title("held-out residual (measured − model), body frame")
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _fmt(x: float, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{x:.{digits}g}"
+
+
+def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> Path:
+    """``report.md`` and its figures in ``out_dir``; returns the markdown path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    r = ident.residual
+    s = r.samples
+    lines = [f"# Identification: {inputs.title}", "",
+             f"- log: `{inputs.log}` ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s)",
+             f"- declared vehicle: `{inputs.vehicle}`; declared environment: `{inputs.environment}`",
+             f"- free flight: {int(r.valid.sum())} samples (excluded: "
+             + ", ".join(f"{k} {v}" for k, v in r.excluded.items()) + ")",
+             f"- fit part: t < {r.t_split:.2f} s ({int(r.fit.sum())} samples); held out: "
+             f"{r.t_heldout_start:.2f}–{r.t_end:.2f} s ({int(r.held.sum())} samples)",
+             f"- differentiation: Savitzky–Golay, {s.window} samples ({s.window * s.h:.3f} s), order "
+             f"{s.polyorder}, acceleration from {'velocity' if s.force_passes == 1 else 'position'}", ""]
+    lines += ["## Effects found", ""]
+    if not ident.effects:
+        lines += ["No candidate effect is significant: none explains ≥ the threshold share of the held-out residual "
+                  "(see the selection rounds below). The declared model stands; the residual is left to the GP.", ""]
+    else:
+        lines += ["| effect | rotor / surface | parameters (± standard error) | share of held-out residual |",
+                  "|---|---|---|---|"]
+        for e in ident.effects:
+            where = e.candidate.surface or (f"rotor {e.candidate.rotor}" if e.candidate.rotor else "")
+            params = ", ".join(f"{k} = {_fmt(v)} ± {_fmt(se, 2)}" for (k, v), se in zip(e.params.items(), e.stderr))
+            lines.append(f"| {e.name} | {where} | {params} | {e.explained_fraction:.1%} |")
+        lines.append("")
+    lines += ["## Residual before and after (held-out RMS)", "",
+              "| axis | declared model | augmented model | reduction |", "|---|---|---|---|"]
+    for a in AXES:
+        b, af = ident.rmse_before[a], ident.rmse_after[a]
+        red = f"{1 - af / b:.0%}" if b > 0 else "–"
+        lines.append(f"| {a} [{UNITS[a]}] | {_fmt(b)} | {_fmt(af)} | {red} |")
+    lines += ["", f"Unexplained share of the held-out residual (force and torque / arm length, squared): "
+                  f"{ident.unexplained_fraction:.1%}.", "", "![held-out residual](residual_time.png)", ""]
+    time_figure(ident, out_dir / "residual_time.png")
+    if inputs.prediction:
+        lines += ["## Open-loop prediction (from measured states, held-out part)", "",
+                  "| model | attitude | starts | final error x / y / z [mm] | RMS over horizon x / y / z [mm] |",
+                  "|---|---|---|---|---|"]
+        for model, per in inputs.prediction.items():
+            for att, err in per.items():
+                f = " / ".join(f"{1000 * v:.1f}" for v in err.final)
+                mn = " / ".join(f"{1000 * v:.1f}" for v in err.mean)
+                lines.append(f"| {model} | {att} | {err.starts} | {f} | {mn} |")
+        lines += ["", "*simulated*: the whole rigid body integrated open loop; *measured*: attitude and rates reset to "
+                      "the log's at every sample (judges the force model alone).", ""]
+    if ident.effects:
+        lines += ["## Evidence", ""]
+        for e in ident.effects:
+            name = f"evidence_{e.candidate.key.replace('[', '').replace(']', '').replace('@', '_')}.png"
+            info = evidence_figure(ident, e, out_dir / name)
+            lines += [f"### {e.candidate.key}", "",
+                      f"Residual {info['axis']} against {info['variable']} (other chosen effects removed): "
+                      "points are samples, lines binned means.", "", f"![{e.candidate.key}]({name})", ""]
+    lines += ["## Selection rounds", "",
+              "Greedy forward selection on the held-out part: a term is kept if it explains ≥ the threshold share of "
+              "the held-out residual and lowers the fit part's BIC (N_eff = samples × axes / window).", ""]
+    for k, rd in enumerate(ident.rounds, start=1):
+        top = ", ".join(f"{key} {share:.1%} (ΔBIC {dbic:.0f})" for key, share, dbic in rd.scores[:5])
+        verdict = f"**{rd.chosen}** chosen" if rd.chosen else "nothing significant: stop"
+        dropped = f"; dropped {', '.join(rd.dropped)}" if rd.dropped else ""
+        lines.append(f"{k}. {verdict}{dropped} — best candidates: {top}")
+    lines.append("")
+    if inputs.gp is not None:
+        tr = inputs.gp["training"]
+        lines += ["## What is left: residual GP", "",
+                  f"SGPR, {inputs.gp['inducing_points']} inducing points, ARD RBF, features "
+                  f"{', '.join(inputs.gp['features'])}, trained on {tr['points']} fit-part samples.", "",
+                  "| axis | held-out RMS after the effects | after effects + GP mean |", "|---|---|---|"]
+        for a in AXES:
+            if a in tr["heldout_rmse_before"]:
+                lines.append(f"| {a} [{UNITS[a]}] | {_fmt(tr['heldout_rmse_before'][a])} | "
+                             f"{_fmt(tr['heldout_rmse_after'][a])} |")
+        lines.append("")
+    if inputs.closed_loop is not None:
+        loop = inputs.closed_loop
+        lines += ["## Closed loop", "", f"`{loop['scenario']}` flown by the master on the declared and on the "
+                  "augmented plant (the scenario's turbulence, noise and events kept).", "",
+                  "| plant | tracking RMS x / y / z [mm] | RMS difference from the log x / y / z [mm] | run |",
+                  "|---|---|---|---|"]
+        for name in ("declared", "augmented"):
+            entry = loop[name]
+            diff = entry.get("rms_difference_from_log_mm")
+            diff_text = " / ".join(f"{v:.2f}" for v in diff) if diff else "– (other time base)"
+            lines.append(f"| {name} | {' / '.join(f'{v:.1f}' for v in entry['tracking_rms_mm'])} | {diff_text} | "
+                         f"`{entry['run']}` |")
+        lines.append("")
+    if inputs.files:
+        lines += ["## Files", ""] + [f"- {k}: `{v}`" for k, v in inputs.files.items()] + [""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path

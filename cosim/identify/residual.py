@@ -1,0 +1,151 @@
+"""The declared model's prediction error as body-frame force and torque residuals.
+
+    F_res = R^T [ m (a + g e_z) − S(R (G_F γ + F_declared)) ]        (N)
+    τ_res = J ω̇ + ω × J ω − S(G_τ γ + τ_declared)                    (N m)
+
+a and ω̇ come from the Savitzky–Golay derivative (see :mod:`cosim.identify.samples`), S is that filter's exact
+smoother counterpart: the model side is smoothed exactly as the measured side is differentiated, so the fast
+rotor-force jitter of a closed loop cancels instead of showing up as residual. Forces are smoothed in the world
+frame (where the acceleration is differentiated), torques in the body frame (where ω̇ is).
+
+Samples not in free flight are excluded: the filter's half window at both ends; low thrust (total actual rotor
+force < ``min_thrust_ratio`` · m g: idle on the floor, or thrown); contact (the vehicle resting on the floor: when
+the log has idle samples, their median height + ``contact_margin``, or below the floor); and ``guard_s`` plus half
+a window around every excluded sample (the smoothed derivatives there mix in the impact). The remaining samples are
+split in time: the first ``fit_fraction`` of the log fits parameters, the rest is held out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+
+from cosim.config.environment import Environment
+from cosim.config.errors import ConfigError
+from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
+from cosim.identify.library import Candidate, build_library, declared_wrench
+from cosim.identify.logs import FlightLog
+from cosim.identify.samples import Derivative, Samples, build_samples
+
+AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+
+
+@dataclass(frozen=True)
+class ResidualOptions:
+    """How the residual is formed (defaults documented in the module docstring)."""
+
+    window_s: float = 0.2
+    polyorder: int = 2
+    derivative: Derivative = "auto"
+    fit_fraction: float = 0.7
+    min_thrust_ratio: float = 0.25
+    contact_margin: float = 0.01
+    guard_s: float = 0.1
+    #: At most this many (evenly strided) samples per part enter the fits (neighbours within a filter window
+    #: are strongly correlated anyway; the standard errors account for it).
+    max_fit_samples: int = 1500
+
+
+@dataclass
+class Residual:
+    """The residual of one log against the declared model, with its masks and the candidate library."""
+
+    samples: Samples
+    vehicle: Vehicle
+    environment: Environment
+    library: list[Candidate]
+    residual: np.ndarray  # (N, 6)
+    valid: np.ndarray  # (N,) free flight
+    fit: np.ndarray  # (N,) valid and before the split
+    held: np.ndarray  # (N,) valid and after the split
+    t_split: float
+    #: Per-axis weights of the fit: 1 for forces, 1 / arm length for torques (N m -> N).
+    weights: np.ndarray
+    options: ResidualOptions
+    excluded: dict[str, int] = field(default_factory=dict)
+
+    def strided(self, mask: np.ndarray) -> np.ndarray:
+        """Evenly strided indices of ``mask`` (at most ``max_fit_samples``)."""
+        idx = np.flatnonzero(mask)
+        stride = max(1, int(np.ceil(len(idx) / self.options.max_fit_samples)))
+        return idx[::stride]
+
+    @property
+    def correlation_length(self) -> float:
+        """Samples over which residual noise is correlated (the filter window)."""
+        return float(self.samples.window)
+
+    @property
+    def t_end(self) -> float:
+        return float(self.samples.t[self.held][-1]) if self.held.any() else float(self.samples.t[-1])
+
+    @property
+    def t_heldout_start(self) -> float:
+        return float(self.samples.t[self.held][0]) if self.held.any() else self.t_split
+
+
+def arm_length(vehicle: Vehicle) -> float:
+    return float(max(np.linalg.norm(r.position) for r in vehicle.rotors)) or 1.0
+
+
+def _free_flight(samples: Samples, vehicle: Vehicle, env: Environment, options: ResidualOptions
+                 ) -> tuple[np.ndarray, dict[str, int]]:
+    n = len(samples)
+    half = samples.window // 2
+    edge = np.zeros(n, dtype=bool)
+    edge[:half] = edge[n - half :] = True
+    thrust = samples.gamma.sum(axis=1)
+    low = thrust < options.min_thrust_ratio * vehicle.mass * STANDARD_GRAVITY
+    height = samples.p[:, 2] - env.floor.z
+    contact = height <= 0.0
+    if low.any():
+        rest = float(np.median(height[low]))
+        contact |= height < rest + options.contact_margin
+    bad = low | contact
+    guard = round(options.guard_s / samples.h) + half
+    if bad.any() and guard > 0:
+        bad = binary_dilation(bad, structure=np.ones(2 * guard + 1, dtype=bool))
+    valid = ~(bad | edge)
+    return valid, {"edges": int(edge.sum()), "low_thrust": int(low.sum()), "contact": int(contact.sum()),
+                   "guard": int((bad & ~(low | contact)).sum())}
+
+
+def compute_residual(log: FlightLog, vehicle: Vehicle, env: Environment,
+                     options: ResidualOptions | None = None) -> Residual:
+    """Body-frame wrench residual of ``log`` against the declared vehicle and environment (with its effects)."""
+    options = options or ResidualOptions()
+    if log.n_rotors != vehicle.n_rotors:
+        raise ConfigError(f"the log has {log.n_rotors} rotor force column(s) but vehicle {vehicle.name!r} has "
+                          f"{vehicle.n_rotors} rotors", path=log.path, field=f"f{max(log.n_rotors, 1)}")
+    lag = next((e for e in env.effects if e.name == "motor_lag"), None)
+    tau = lag.params.get("time_constant") if lag is not None else None
+    samples = build_samples(log, vehicle, options.window_s, options.polyorder, options.derivative, tau)
+    library = build_library(vehicle, env)
+    G = vehicle.allocation_matrix
+    model = samples.gamma @ G.T + declared_wrench([c for c in library if c.name != "motor_lag"], env, samples)
+    force_world = samples.smooth_force(np.einsum("nij,nj->ni", samples.R, model[:, 0:3]))
+    measured_world = vehicle.mass * (samples.acc_world + np.array([0.0, 0.0, STANDARD_GRAVITY]))
+    f_res = np.einsum("nji,nj->ni", samples.R, measured_world - force_world)
+    J = vehicle.inertia_matrix
+    w = samples.w
+    t_res = samples.wdot @ J.T + np.cross(w, w @ J.T) - samples.smooth(model[:, 3:6])
+    residual = np.hstack([f_res, t_res])
+    valid, excluded = _free_flight(samples, vehicle, env, options)
+    t = samples.t
+    t_split = float(t[0] + options.fit_fraction * (t[-1] - t[0]))
+    fit, held = valid & (t < t_split), valid & (t >= t_split)
+    if fit.sum() < 20 or held.sum() < 20:
+        raise ConfigError(f"too little free flight to identify anything ({int(fit.sum())} fit and "
+                          f"{int(held.sum())} held-out samples after excluding ground contact and low thrust)",
+                          path=log.path)
+    L = arm_length(vehicle)
+    weights = np.array([1.0, 1.0, 1.0, 1.0 / L, 1.0 / L, 1.0 / L])
+    return Residual(samples, vehicle, env, library, residual, valid, fit, held, t_split, weights, options, excluded)
+
+
+def rms(x: np.ndarray) -> dict[str, float]:
+    """Per-axis RMS of an (M, 6) wrench array."""
+    values = np.sqrt(np.mean(x**2, axis=0)) if len(x) else np.zeros(6)
+    return {a: float(v) for a, v in zip(AXES, values)}

@@ -1,0 +1,172 @@
+"""Per-sample signals the residual and the candidate effects are computed from (uniform grid, full rate).
+
+Differentiation is noise-aware: a Savitzky–Golay first-derivative filter D (``scipy.signal.savgol_coeffs``,
+window ``window_s`` seconds, default 0.2 s, polynomial order 2) gives the acceleration from the logged velocity
+(or D applied twice to position when the log has no velocity, or when asked) and the angular acceleration from
+the body rates. A 0.2 s window passes the slow effects we look for (proximity, biases, drag: < 2 Hz) and averages
+the sensor noise down ~30x for a 100 Hz log.
+
+The model side must see the *same* filter, or the fast rotor-force jitter of a closed loop (the attitude loop
+reacting to sensor noise) leaks into the residual as a spurious, ω̇-correlated torque. Summation by parts turns
+D into a smoother: ``D x_k = Σ_j d_j x_{k+j} = Σ_j K_j (x_{k+j+1} − x_{k+j}) / h`` with ``K_j = −h Σ_{i≤j} d_i``
+(a positive kernel summing to 1), so ``D x`` is exactly K applied to the interval-mean derivatives; the model's
+wrench is therefore averaged over each interval (trapezoid) and smoothed with K (twice on the position path).
+
+Rotor forces: the log holds *commanded* forces; the actual ones γ are the first-order lag of the saturated
+command with the vehicle's ``rotor_time_constant`` (exactly the plant's ``γ̇ = (sat(f) − γ)/τ`` for a command
+held over each sample interval), started at the first command.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.ndimage import correlate1d
+from scipy.signal import lfilter, savgol_coeffs
+
+from cosim.config.errors import ConfigError
+from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
+from cosim.identify.logs import FlightLog
+
+#: Relative sample-interval jitter above which the log is resampled onto a uniform grid.
+JITTER_TOLERANCE = 1e-3
+
+Derivative = Literal["auto", "velocity", "position"]
+
+
+def rotation_matrices(q: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) body -> world rotations of unit quaternions (N, 4) in (w, x, y, z) order."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def lagged_forces(commands: np.ndarray, h: float, time_constant: float, limits: tuple[float, float]) -> np.ndarray:
+    """Actual rotor forces γ_k from commands f_k held over [t_k, t_k + h): γ_k = a γ_{k-1} + (1 − a) sat(f_{k-1})."""
+    sat = np.clip(commands, limits[0], limits[1])
+    a = float(np.exp(-h / time_constant))
+    out = lfilter([0.0, 1.0 - a], [1.0, -a], sat - sat[0], axis=0) + sat[0]
+    return np.asarray(out)
+
+
+def window_samples(window_s: float, h: float, polyorder: int) -> int:
+    """Odd Savitzky–Golay window length (samples) for ``window_s`` seconds, at least polyorder + 2."""
+    n = max(round(window_s / h), polyorder + 2)
+    return n if n % 2 == 1 else n + 1
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Uniformly sampled signals, SI units; force-like quantities in the body frame unless named _world."""
+
+    t: np.ndarray  # (N,)
+    h: float  # sample interval
+    p: np.ndarray  # (N, 3) measured position (world)
+    q: np.ndarray  # (N, 4)
+    R: np.ndarray  # (N, 3, 3) body -> world
+    v: np.ndarray  # (N, 3) velocity (world): logged, or the filter's derivative of position
+    w: np.ndarray  # (N, 3) body rates
+    wdot: np.ndarray  # (N, 3) smoothed angular acceleration (body)
+    acc_world: np.ndarray  # (N, 3) smoothed acceleration (world)
+    sf: np.ndarray  # (N, 3) specific force R^T (a + g e_z), body: what the rotors and effects made, per kg
+    f: np.ndarray  # (N, n) commanded rotor forces
+    gamma: np.ndarray  # (N, n) actual rotor forces (lagged, saturated commands)
+    window: int  # Savitzky–Golay window, samples
+    polyorder: int
+    kernel: np.ndarray  # the smoother K matching the derivative filter (module docstring)
+    force_passes: int  # 1: acceleration from velocity; 2: from position (D applied twice)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def n_rotors(self) -> int:
+        return int(self.f.shape[1])
+
+    def smooth(self, x: np.ndarray, passes: int = 1) -> np.ndarray:
+        """Model-side counterpart of the derivative filter: interval means smoothed with K, ``passes`` times."""
+        for _ in range(passes):
+            mid = 0.5 * (x[:-1] + x[1:])
+            x = correlate1d(np.concatenate([mid, mid[-1:]]), self.kernel, axis=0, mode="nearest")
+        return x
+
+    def smooth_force(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`smooth` as the acceleration was differentiated (apply to world-frame forces)."""
+        return self.smooth(x, self.force_passes)
+
+    def smooth_at(self, x: np.ndarray, idx: np.ndarray, passes: int = 1) -> np.ndarray:
+        """:meth:`smooth` evaluated only at samples ``idx`` (the same operator as an explicit kernel over the raw
+        samples: interval means then K is ``w_l = (K_l + K_{l-1}) / 2``; two passes convolve it with itself)."""
+        w = _raw_kernel(self.kernel, passes)
+        half = len(w) // 2
+        rows = np.clip(idx[:, None] + np.arange(-half, half + 1)[None, :], 0, len(x) - 1)
+        return np.tensordot(w, x[rows], axes=([0], [1]))
+
+    def matrix(self) -> np.ndarray:
+        """(ns, N) inputs of the candidate functions: [p, q, v, w, γ, sf, ẇ] per column."""
+        return np.ascontiguousarray(np.hstack([self.p, self.q, self.v, self.w, self.gamma, self.sf, self.wdot]).T)
+
+
+def _raw_kernel(kernel: np.ndarray, passes: int) -> np.ndarray:
+    w = 0.5 * (np.r_[kernel, 0.0] + np.r_[0.0, kernel])
+    out = w
+    for _ in range(passes - 1):
+        out = np.convolve(out, w)
+    return out
+
+
+def _resample(log: FlightLog) -> FlightLog:
+    """Linear interpolation onto a uniform grid at the median interval (quaternions renormalised)."""
+    dt = float(np.median(np.diff(log.t)))
+    t = log.t[0] + dt * np.arange(int(np.floor(log.duration / dt + 1e-9)) + 1)
+
+    def interp(x: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(t, log.t, x[:, j]) for j in range(x.shape[1])])
+
+    q = interp(log.q)
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    extras = {k: np.interp(t, log.t, x) for k, x in log.extras.items()}
+    return FlightLog(log.path, t, interp(log.p), q, None if log.v is None else interp(log.v), interp(log.w),
+                     interp(log.f), extras)
+
+
+def build_samples(log: FlightLog, vehicle: Vehicle, window_s: float = 0.2, polyorder: int = 2,
+                  derivative: Derivative = "auto", rotor_time_constant: float | None = None) -> Samples:
+    """Differentiate, lag and rotate a log into :class:`Samples` (resampling a jittery log first)."""
+    dt = np.diff(log.t)
+    if float(np.max(np.abs(dt - np.median(dt)))) > JITTER_TOLERANCE * float(np.median(dt)):
+        log = _resample(log)
+    h = float(np.median(np.diff(log.t)))
+    n_w = window_samples(window_s, h, polyorder)
+    if n_w >= len(log):
+        raise ConfigError(f"log too short ({len(log)} samples) for a {window_s} s differentiation window",
+                          path=log.path)
+    use_velocity = log.v is not None and derivative in ("auto", "velocity")
+    if derivative == "velocity" and log.v is None:
+        raise ConfigError("no velocity columns vx, vy, vz to differentiate", path=log.path, field="vx")
+    d = savgol_coeffs(n_w, polyorder, deriv=1, delta=h, use="dot")
+    kernel = -h * np.cumsum(d)[:-1]
+
+    def differentiate(x: np.ndarray) -> np.ndarray:
+        return np.asarray(correlate1d(x, d, axis=0, mode="nearest"))
+
+    if use_velocity:
+        assert log.v is not None
+        v = log.v
+        acc = differentiate(v)
+    else:
+        v = differentiate(log.p)
+        acc = differentiate(v)
+    wdot = differentiate(log.w)
+    R = rotation_matrices(log.q)
+    sf_world = acc + np.array([0.0, 0.0, STANDARD_GRAVITY])
+    sf = np.einsum("nji,nj->ni", R, sf_world)
+    tau = rotor_time_constant if rotor_time_constant is not None else vehicle.rotor_time_constant
+    gamma = lagged_forces(log.f, h, tau, vehicle.force_limits)
+    return Samples(log.t, h, log.p, log.q, R, np.asarray(v), log.w, wdot, acc, sf, log.f, gamma, n_w, polyorder,
+                   kernel, 1 if use_velocity else 2)

@@ -1,0 +1,195 @@
+"""Flight logs for the identification tests, made by the real plant FMU under the baseline geometric controller.
+
+Each dataset is a slow excursion (sums of sinusoids with incommensurate periods, so every height or wall distance
+is visited in both the fit and the held-out part) flown with *one* effect the declared vehicle and environment
+files do not mention. Plant effects come from the FMU's own effect library; effects with another functional form
+(exponential decay) are injected through its external-wrench input, computed each tick from the true state.
+
+Rows follow the run-log convention: the measured state at t_k and the command applied over [t_k, t_k + h).
+Besides the DESIGN.md §3 columns a log holds ``truth_fx … truth_tz``: the true effect wrench at t_k (body frame).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from controllers.geometric import GeometricController
+from cosim.config.effects import Effects
+from cosim.config.environment import load_environment
+from cosim.config.vehicle import Vehicle, load_vehicle
+from cosim.fmu.parameters import plant_parameters
+from cosim.fmu.plant_fmu import PlantFMU
+from cosim.physics.plant import POSE_NAMES, WRENCH_NAMES
+
+REPO = Path(__file__).resolve().parents[1]
+VEHICLES = REPO / "scenarios" / "vehicles"
+ENVIRONMENTS = REPO / "scenarios" / "environments"
+
+Trajectory = Callable[[float], np.ndarray]
+#: (true position, rotation body->world, actual rotor forces) -> body wrench [F; τ] about the declared origin.
+External = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def sines(center: tuple[float, float, float], amplitude: tuple[float, float, float],
+          periods: tuple[float, float, float] = (11.0, 13.0, 7.0), phases: tuple[float, float, float] = (0.0, 1.0, 0.0)
+          ) -> Trajectory:
+    c, a = np.array(center), np.array(amplitude)
+    w, ph = 2 * math.pi / np.array(periods), np.array(phases)
+    return lambda t: c + a * np.sin(w * t + ph)
+
+
+ROOM = sines((0.0, 0.0, 1.0), (0.4, 0.4, 0.7))  # z in [0.3, 1.7]
+LOW = sines((0.0, 0.0, 0.95), (0.4, 0.4, 0.7))  # down to 0.25 m: rotors at two radii above the floor
+HIGH = sines((0.0, 0.0, 1.35), (0.4, 0.4, 0.65))  # up to 2.0 m: 0.2 m under a 2.2 m ceiling
+WALL = sines((0.6, 0.0, 1.0), (0.45, 0.3, 0.3), periods=(9.0, 13.0, 7.0))  # x up to 1.05, 0.45 m from x = 1.5
+FAST = sines((0.0, 0.0, 1.0), (0.8, 0.8, 0.6), periods=(6.0, 7.0, 5.0))  # ~1 m/s: drag
+_TRAJECTORIES = {"room": ROOM, "low": LOW, "high": HIGH, "wall": WALL, "fast": FAST}
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What to fly: environment, trajectory, the undeclared effect(s) and their true parameters."""
+
+    name: str
+    environment: str
+    trajectory: str
+    effects: dict[str, Any] = field(default_factory=dict)
+    truth: dict[str, dict[str, float]] = field(default_factory=dict)
+    external: str | None = None
+    true_mass: float | None = None
+    vehicle: str = "fiberthex.toml"
+    duration: float = 40.0
+    rate: float = 100.0
+    seed: int = 7
+
+
+def exp_ground(amplitude: float = 0.3, length: float = 0.2) -> External:
+    """Thrust increase A·T·exp(−h/L) along body z, h the origin's height: not the plant's algebraic law."""
+
+    def wrench(p: np.ndarray, R: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        f = amplitude * gamma.sum() * math.exp(-max(p[2], 0.0) / length)
+        return np.array([0.0, 0.0, f, 0.0, 0.0, 0.0])
+
+    return wrench
+
+
+def exp_wall(point: tuple[float, float, float] = (1.5, 0.0, 0.0), normal: tuple[float, float, float] = (-1.0, 0, 0),
+             amplitude: float = 0.08, length: float = 0.25) -> External:
+    """Pull B·T·exp(−d/L) towards a wall at the origin (no thrust loss, no moment): not the plant's law."""
+    pt, n = np.array(point), np.array(normal)
+
+    def wrench(p: np.ndarray, R: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        d = float((p - pt) @ n)
+        force_world = -amplitude * gamma.sum() * math.exp(-max(d, 0.0) / length) * n
+        return np.concatenate([R.T @ force_world, np.zeros(3)])
+
+    return wrench
+
+
+_EXTERNAL: dict[str, Callable[[], External]] = {"exp_ground": exp_ground, "exp_wall": exp_wall}
+
+SPECS: dict[str, Spec] = {s.name: s for s in [
+    Spec("clean", "ceiling.toml", "room"),
+    Spec("ground", "ceiling.toml", "low", {"ground": {"enabled": True, "body_coefficient": 3.0}},
+         {"ground": {"body_coefficient": 3.0}}),
+    Spec("ceiling", "ceiling.toml", "high", {"ceiling": {"enabled": True, "gain": 0.2}}, {"ceiling": {"gain": 0.2}}),
+    Spec("wall", "wall.toml", "wall", {"wall": {"enabled": True, "attraction": 0.1, "thrust_loss": 0.06}},
+         {"wall": {"attraction": 0.1, "thrust_loss": 0.06}}),
+    Spec("rotor_loss", "ceiling.toml", "room",
+         {"rotor_loss": {"enabled": True, "efficiency": [1.0, 1.0, 0.8, 1.0, 1.0, 1.0]}},
+         {"rotor_loss": {"efficiency": 0.8, "rotor": 3}}),
+    Spec("com_offset", "ceiling.toml", "room",
+         {"com_offset": {"enabled": True, "offset": [0.012, -0.008, 0.0]}}, {"com_offset": {"x": 0.012, "y": -0.008}}),
+    Spec("drag_wind", "ceiling.toml", "fast",
+         {"drag": {"enabled": True, "coefficient": [0.4, 0.4, 0.25], "wind": [1.0, -0.6, 0.0]}},
+         {"drag_wind": {"coefficient_x": 0.4, "coefficient_y": 0.4, "coefficient_z": 0.25, "wind_x": 1.0,
+                        "wind_y": -0.6, "wind_z": 0.0}}),
+    Spec("mass_error", "ceiling.toml", "room", true_mass=2.7, truth={"mass_error": {"mass": 2.7}}),
+    Spec("ground_com", "ceiling.toml", "low",
+         {"ground": {"enabled": True, "body_coefficient": 2.0},
+          "com_offset": {"enabled": True, "offset": [0.010, 0.006, 0.0]}},
+         {"ground": {"body_coefficient": 2.0}, "com_offset": {"x": 0.010, "y": 0.006}}),
+    Spec("exp_ground", "ceiling.toml", "low", truth={"ground": {}}, external="exp_ground"),
+    Spec("exp_wall", "wall.toml", "wall", truth={"wall": {}}, external="exp_wall"),
+]}
+
+
+@dataclass(frozen=True)
+class Dataset:
+    spec: Spec
+    log: Path
+    vehicle: Path
+    environment: Path
+
+    @property
+    def truth(self) -> dict[str, dict[str, float]]:
+        return self.spec.truth
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def fly(spec: Spec, fmu_path: Path, declared: Vehicle | None = None) -> pd.DataFrame:
+    """Fly ``spec`` in-process (FMU + geometric controller at ``rate``); the log as a DataFrame."""
+    vehicle = declared or load_vehicle(VEHICLES / spec.vehicle)
+    env = load_environment(ENVIRONMENTS / spec.environment)
+    effects = Effects.model_validate({**spec.effects, "noise": {"enabled": True}})
+    plant_vehicle = vehicle if spec.true_mass is None else vehicle.model_copy(update={"mass": spec.true_mass})
+    traj = _TRAJECTORIES[spec.trajectory]
+    external = _EXTERNAL[spec.external]() if spec.external else None
+    h = 1.0 / spec.rate
+    steps = round(spec.duration * spec.rate)
+    n = vehicle.n_rotors
+    rows = np.zeros((steps, 1 + 13 + n + 6))
+    controller = GeometricController(vehicle, h)
+    with PlantFMU(fmu_path) as plant:
+        plant.configure(plant_parameters(plant_vehicle, env, effects, initial_position=tuple(traj(0.0)),
+                                         seed=spec.seed))
+        plant.initialize()
+        idx = plant.output_index
+        i_meas, i_true, i_gamma = idx["meas_px"], idx["true_px"], idx["gamma1"]
+        i_total, i_ext = idx["effects_total.fx"], idx["external.fx"]
+        y = plant.outputs
+        for k in range(steps):
+            t = k * h
+            meas = y[i_meas : i_meas + 13].copy()
+            wrench = y[i_total : i_total + 6].copy()
+            if external is not None:
+                true = y[i_true : i_true + 13]
+                ext = external(true[0:3], _rotation(true[3:7]), y[i_gamma : i_gamma + n])
+                plant.set_external_wrench(ext)
+                wrench += ext - y[i_ext : i_ext + 6]  # the output holds the previous step's input
+            f = controller.step(meas[0:3], meas[3:7], meas[7:10], meas[10:13], traj(t))
+            rows[k, 0] = t
+            rows[k, 1:14] = meas
+            rows[k, 14 : 14 + n] = f
+            rows[k, 14 + n :] = wrench
+            y = plant.step(f, h)
+    columns = ["t", *POSE_NAMES, *(f"f{i}" for i in range(1, n + 1)), *(f"truth_{w}" for w in WRENCH_NAMES)]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def make(name: str, fmu_path: Path, out_dir: Path) -> Dataset:
+    spec = SPECS[name]
+    path = out_dir / f"{name}.parquet"
+    if not path.exists():
+        fly(spec, fmu_path).to_parquet(path)
+    return Dataset(spec, path, VEHICLES / spec.vehicle, ENVIRONMENTS / spec.environment)
+
+
+def dataset_dir(base: Path) -> Path:
+    """One directory per test session (``tmp_path_factory.getbasetemp()``), shared by every test module."""
+    path = base / "identify-datasets"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
