@@ -47,6 +47,7 @@ from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageErr
 from cosim.bus.session import check_endpoint, declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+from cosim.sweep.remote import load_tls_entries
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
 _POLL_S = 0.1
@@ -155,6 +156,8 @@ def _parser(cls: type[Controller]) -> _Parser:
     p.add_argument("--idle-timeout", type=_positive_arg, default=30.0, metavar="S",
                    help="exit 0 after this long without a state (default 30)")
     p.add_argument("--verbose", action="store_true", help="print start-up and exit summaries on stderr")
+    p.add_argument("--tls-config", type=Path, default=None, metavar="FILE",
+                   help="Zenoh TLS settings (JSON, `python -m cosim.sweep.remote controller ...`) for tls/ endpoints")
     return p
 
 
@@ -194,6 +197,9 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
         if opts.name == keys.MASTER:
             raise _UsageError(f"argument --name: {keys.MASTER!r} is reserved for the master")
         params = _parse_params(opts.params)
+        tls = load_tls_entries(opts.tls_config) if opts.tls_config is not None else None
+        if any(e.startswith("tls/") for e in opts.connect) and tls is None:
+            raise _UsageError("argument --connect: tls/ endpoints need --tls-config FILE")
         vehicle = load_vehicle(opts.vehicle if opts.vehicle is not None else default_vehicle_path())
         try:
             controller = cls(vehicle, opts.period, params)
@@ -207,7 +213,7 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
         return 2
     except SystemExit as done:  # --help
         return done.code if isinstance(done.code, int) else 0
-    return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose).serve()
+    return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose, tls).serve()
 
 
 # ------------------------------------------------------------------------------------------------ the runtime
@@ -217,8 +223,8 @@ class _Runtime:
     """One controller's session and main loop (see the module doc for the behaviour)."""
 
     def __init__(self, controller: Controller, run: str, name: str, connect: Sequence[str], idle_timeout: float,
-                 verbose: bool) -> None:
-        self.controller, self.run, self.name = controller, run, name
+                 verbose: bool, tls: dict[str, Any] | None = None) -> None:
+        self.controller, self.run, self.name, self.tls = controller, run, name, tls
         self.connect, self.idle_timeout, self.verbose = list(connect), idle_timeout, verbose
         # SimpleQueue: put() is reentrant, so the signal handler may use it too.
         self.queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -268,7 +274,7 @@ class _Runtime:
     # -- lifecycle --
     def serve(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-        session = open_session(connect=self.connect)
+        session = open_session(connect=self.connect, tls=self.tls)
         declared: list[Any] = []
         try:
             run, live = self.run, session.liveliness()

@@ -122,6 +122,7 @@ def run(
     run_id: Annotated[str | None, typer.Option(help="run id (default: time-scenario-random)")] = None,
     listen: Annotated[str | None, typer.Option(help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")] = None,
     report: Annotated[bool, typer.Option(help="also write RUN/report/ (tables and plots)")] = False,
+    tls_config: Annotated[Path | None, typer.Option(help="Zenoh TLS settings (JSON) for a tls/ --listen")] = None,
 ) -> None:
     """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -145,6 +146,9 @@ def run(
         raise _fail(str(exc)) from None
     try:
         sc = load_scenario(scenario)
+        tls = _tls(tls_config)
+        if listen is not None and listen.startswith("tls/") and tls is None:
+            raise ConfigError("a tls/ endpoint needs --tls-config FILE (see docs/remote.md)", field="--listen")
     except ConfigError as exc:
         raise _fail(str(exc)) from None
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
@@ -157,7 +161,7 @@ def run(
                             info=f"t={status['t']:.1f} s active={status['active']} overruns={status['overruns']}")
 
         master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
-                                       progress=on_progress))
+                                       tls=tls, progress=on_progress))
         try:
             manifest = master.run()
         except RunError as exc:
@@ -171,6 +175,12 @@ def run(
         with console.status("writing the report (tables, box plots, spectra, solve times)…"):
             path = write_report([master.run_dir])
         console.print(f"report: {path}")
+
+
+def _tls(path: Path | None) -> dict | None:
+    from cosim.sweep.remote import load_tls_entries
+
+    return load_tls_entries(path) if path is not None else None
 
 
 def _print_run_summary(run_dir: Path, manifest: dict, errors: dict) -> None:
@@ -210,13 +220,13 @@ def _running_manifest(run: str, runs_dir: Path) -> dict:
     return manifest
 
 
-def _query_status(manifest: dict, timeout: float = 2.0) -> dict | None:
+def _query_status(manifest: dict, timeout: float = 2.0, tls: dict | None = None) -> dict | None:
     import json
 
     from cosim.bus.keys import status_key
     from cosim.bus.session import open_session
 
-    session = open_session(connect=[manifest["endpoint"]])
+    session = open_session(connect=[manifest["endpoint"]], tls=tls)
     try:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -234,16 +244,21 @@ def _query_status(manifest: dict, timeout: float = 2.0) -> dict | None:
 def status(
     run: Annotated[str, typer.Argument(help="run id")],
     runs_dir: Annotated[Path, typer.Option(help="where the runs are")] = Path("runs"),
+    tls_config: Annotated[Path | None, typer.Option(help="Zenoh TLS settings (JSON) for a tls/ run")] = None,
 ) -> None:
     """Live tick, active controller and overruns of a running run (or the final numbers of a finished one)."""
     manifest = _running_manifest(run, runs_dir)
+    try:
+        tls = _tls(tls_config)
+    except ConfigError as exc:
+        raise _fail(str(exc)) from None
     if manifest["status"] != "running":
         console.print(f"{run}: {manifest['status']}, {manifest.get('ticks', 0)} ticks, "
                       f"active at end {manifest['controllers'].get('active_at_end')}")
         for name, t in manifest.get("timing", {}).items():
             console.print(f"  {name}: p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, overruns {t['overruns']}")
         return
-    live = _query_status(manifest)
+    live = _query_status(manifest, tls=tls)
     if live is None:
         raise _fail(f"{run}: manifest says running but the master at {manifest['endpoint']} does not answer", 1)
     console.print(f"{run}: tick {live['tick']} (t = {live['t']:.2f} s), active {live['active']}, "
@@ -255,6 +270,7 @@ def swap(
     run: Annotated[str, typer.Argument(help="run id")],
     controller: Annotated[str, typer.Argument(help="controller to make active")],
     runs_dir: Annotated[Path, typer.Option(help="where the runs are")] = Path("runs"),
+    tls_config: Annotated[Path | None, typer.Option(help="Zenoh TLS settings (JSON) for a tls/ run")] = None,
 ) -> None:
     """Make CONTROLLER the active one at the next tick of a running run."""
     from cosim.bus.keys import control_key
@@ -267,13 +283,17 @@ def swap(
     names = [c["name"] for c in manifest["controllers"]["all"]]
     if controller not in names:
         raise _fail(f"controller {controller!r} is not in run {run} (has: {', '.join(names)})")
-    session = open_session(connect=[manifest["endpoint"]])
+    try:
+        tls = _tls(tls_config)
+    except ConfigError as exc:
+        raise _fail(str(exc)) from None
+    session = open_session(connect=[manifest["endpoint"]], tls=tls)
     try:
         pub = session.declare_publisher(control_key(run))
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
             pub.put(encode(ControlMsg(run, 0, 0.0, 1, "swap", {"controller": controller})))
-            live = _query_status(manifest, timeout=0.5)
+            live = _query_status(manifest, timeout=0.5, tls=tls)
             if live is not None and live["active"] == controller:
                 console.print(f"{run}: active controller is now {controller} (tick {live['tick']})")
                 return

@@ -11,26 +11,33 @@ import json
 import re
 import socket
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import zenoh
 
-_ENDPOINT = re.compile(r"tcp/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>[0-9]{1,5})")
+_ENDPOINT = re.compile(r"(?P<proto>tcp|tls)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>[0-9]{1,5})")
 
 
 def check_endpoint(endpoint: str, *, allow_port_zero: bool = False) -> str:
-    """Return ``endpoint`` if it looks like ``tcp/HOST:PORT``; raise ValueError naming the problem otherwise."""
+    """Return ``endpoint`` if it looks like ``tcp/HOST:PORT`` (or ``tls/HOST:PORT``); raise ValueError otherwise."""
     m = _ENDPOINT.fullmatch(endpoint) if isinstance(endpoint, str) else None
     if m is None:
-        raise ValueError(f"invalid endpoint {endpoint!r}: expected tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+        raise ValueError(f"invalid endpoint {endpoint!r}: expected tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447 "
+                         "(or tls/HOST:PORT with TLS settings)")
     port = int(m["port"])
     if not (0 if allow_port_zero else 1) <= port <= 65535:
         raise ValueError(f"invalid endpoint {endpoint!r}: port {port} out of range")
     return endpoint
 
 
-def session_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
-    """Peer-mode config: no multicast scouting, listening/connecting only on the given endpoints."""
+def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
+                   tls: Mapping[str, Any] | None = None) -> zenoh.Config:
+    """Peer-mode config: no multicast scouting, listening/connecting only on the given endpoints.
+
+    ``tls``: Zenoh config entries for ``tls/`` endpoints (``transport/link/tls/...``, built by
+    :func:`cosim.sweep.remote.tls_entries` or read by ``load_tls_entries`` from a ``--tls-config`` file).
+    """
     if isinstance(listen, str) or isinstance(connect, str):
         raise TypeError("listen and connect are sequences of endpoints, not one string")
     listen = [check_endpoint(e, allow_port_zero=True) for e in listen]
@@ -41,13 +48,18 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> z
     # An explicit empty list matters: left unset, a peer listens on tcp/[::]:0 (every interface).
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
+    if any(e.startswith("tls/") for e in [*listen, *connect]) and not tls:
+        raise ValueError("tls/ endpoints need TLS settings (--tls-config FILE; see docs/remote.md)")
+    for path, value in (tls or {}).items():
+        config.insert_json5(path, json.dumps(value))  # zenoh rejects unknown keys: a typo fails loudly here
     return config
 
 
-def open_session(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Session:
+def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (),
+                 tls: Mapping[str, Any] | None = None) -> zenoh.Session:
     """Open a peer session (see module doc). Connecting to an endpoint nobody listens on yet is not an error:
     Zenoh keeps retrying in the background, so a controller may start before the master."""
-    return zenoh.open(session_config(listen, connect))
+    return zenoh.open(session_config(listen, connect, tls))
 
 
 def declare_fast_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

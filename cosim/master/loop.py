@@ -59,6 +59,7 @@ class RunOptions:
     runs_dir: Path = Path("runs")
     run_id: str | None = None
     listen: str | None = None  # tcp/127.0.0.1:PORT; default a free loopback port
+    tls: dict[str, Any] | None = None  # Zenoh TLS entries for a tls/ listen endpoint (remote controllers)
     startup_timeout_s: float = 30.0
     unresponsive_after_missed: int = 25  # realtime: consecutive missed ticks before failing over (100 ms)
     progress: Callable[[int, int, dict[str, Any]], None] | None = None
@@ -134,8 +135,13 @@ class Master:
             raise RunError(f"run directory {self.run_dir} already exists (choose another --run-id)")
         self.run_dir.mkdir(parents=True)
         self.events = EventLog(self.run_dir / "events.jsonl")
-        endpoint = self.options.listen or f"tcp/127.0.0.1:{free_port()}"
+        loopback = f"tcp/127.0.0.1:{free_port()}"
+        endpoint = self.options.listen or loopback
         self.endpoint = endpoint
+        # Controllers the master starts itself always connect over loopback TCP; a user's --listen endpoint
+        # (another interface, TLS) is for controllers on other hosts.
+        listen = [endpoint] if endpoint.startswith("tcp/127.0.0.1:") else [endpoint, loopback]
+        self.local_endpoint = listen[-1]
         self.started_utc = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         fmu_path, _ = ensure_fmu()
         self.fmu_path = fmu_path
@@ -143,12 +149,12 @@ class Master:
         procs: list[ControllerProcess] = []
         in_main = threading.current_thread() is threading.main_thread()  # signals can only be set there
         previous_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm) if in_main else None
-        session = open_session(listen=[endpoint])
+        session = open_session(listen=listen, tls=self.options.tls)
         plant: PlantFMU | None = None
         recorder: TickRecorder | None = None
         try:
             self._declare(session)
-            procs = self._start_controllers(endpoint)
+            procs = self._start_controllers(self.local_endpoint)
             self._await_controllers(procs)
             plant = self._start_plant(fmu_path)
             recorder = self._make_recorder()
