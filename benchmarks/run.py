@@ -3,7 +3,7 @@ headline figures is appended to benchmarks/history.jsonl (`cosim bench history` 
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, fmu_tick, identify, master, nmpc, sweep
+from benchmarks import bus_roundtrip, curves, fmu_tick, identify, master, nmpc, sweep
 from benchmarks.common import stats_with_samples, write_result
 
 
@@ -14,6 +14,7 @@ def main() -> None:
     nmpc.main()
     identify.main()
     sweep.main()
+    curves.main()
     timing()
     history()
 

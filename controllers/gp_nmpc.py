@@ -39,6 +39,8 @@ def _features(names: list[str], x: Any, u: Any) -> Any:
     for name in names:
         if name in ("px", "py", "pz"):
             pick.append(x["xyz".index(name[1])])
+        elif name in ("vx", "vy", "vz"):
+            pick.append(x[6 + "xyz".index(name[1])])
         elif name.startswith("gamma"):
             pick.append(x[12 + int(name[5:]) - 1])
         elif name.startswith("u"):

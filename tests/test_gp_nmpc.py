@@ -86,3 +86,26 @@ def test_gp_nmpc_with_a_missing_model_exits_2_naming_it(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "controllers.gp_nmpc", "--connect", "tcp/127.0.0.1:1", "--run",
                            "r", "--params", '{"model": "nope.pt"}'], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "nope.pt" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_identify_hands_its_residual_gp_to_the_gp_nmpc(collected: Path, fiberthex: Vehicle, tmp_path: Path) -> None:
+    """`cosim identify`'s "what is left" GP, converted to the GP-NMPC's format: same posterior, loads, flies."""
+    from controllers.gp_nmpc import GPNMPCController
+    from cosim.identify import run_identification
+    from cosim.identify.gp import load_residual_gp
+    from tests.master_helpers import SCENARIOS
+
+    outcome = run_identification(collected / "ticks.parquet", SCENARIOS / "vehicles" / "fiberthex.toml",
+                                 SCENARIOS / "environments" / "big_room.toml", out_dir=tmp_path / "id")
+    residual_gp = load_residual_gp(outcome.files["gp"])
+    converted = load_gp(outcome.files["gp_nmpc"], fiberthex)
+    x = np.array([[0.05, 0.0, 1.0, 0.0, 0.01, 0.0], [0.0, 0.08, 1.02, 0.02, 0.0, -0.01]])
+    force, _ = residual_gp.predict(x)
+    for out in converted.outputs:  # compare the whole posterior, including outputs pruned for lack of gain
+        out.used = True
+    f = converted.numeric()
+    accel = np.array([np.asarray(f(row)[0]).ravel() for row in x])
+    J = np.diag(fiberthex.inertia_matrix)
+    scale = np.r_[[fiberthex.mass] * 3, J][: force.shape[1]]
+    np.testing.assert_allclose(accel[:, : force.shape[1]] * scale, force, rtol=1e-6, atol=1e-9)
+    GPNMPCController(fiberthex, 0.004, {"model": str(outcome.files["gp_nmpc"])})  # builds with it

@@ -113,6 +113,9 @@ def run_identification(
                                       inducing=gp_inducing, provenance=provenance)
         files["gp"] = residual_gp.save(out / "residual_gp.json")
         files["gp_weights"] = out / "residual_gp.pt"
+        from cosim.gp.convert import export_for_gp_nmpc  # the same GP in the GP-NMPC's model-file format
+
+        files["gp_nmpc"] = export_for_gp_nmpc(residual_gp, vehicle, out / "residual_gp_nmpc.pt", Path(log_path))
         outcome.gp_header = residual_gp.header
         lap("gp")
     if closed_loop is not None:
