@@ -18,9 +18,8 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import RESULTS, write_result
-from controllers.runtime import Controller, Measurement
+from controllers.runtime import Controller
 from cosim.config.effects import Effects
-from cosim.config.environment import Environment
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
 
 PERIOD = 0.004
@@ -37,26 +36,10 @@ def _stats_ms(samples_ns: np.ndarray) -> dict[str, float]:
 
 
 def solve_times(ctrl: Controller, vehicle: Vehicle, ticks: int = 400, warmup: int = 50) -> dict[str, float]:
-    """benchmarks/nmpc.py's closed loop (plant FMU + controller, hover at (0, 0, 1)) for a constructed controller."""
-    from cosim.fmu.build import ensure_fmu
-    from cosim.fmu.parameters import plant_parameters
-    from cosim.fmu.plant_fmu import PlantFMU
+    """benchmarks/nmpc.py's closed loop on the thesis offset, for an already constructed controller."""
+    from benchmarks.nmpc import step_samples
 
-    effects = Effects.model_validate(OFFSET)
-    samples = np.empty(ticks, dtype=np.int64)
-    with PlantFMU(ensure_fmu()[0]) as plant:
-        plant.configure(plant_parameters(vehicle, Environment(), effects, initial_position=(0, 0, 1.0), seed=1))
-        plant.initialize()
-        i = plant.output_index["meas_px"]
-        for k in range(ticks):
-            y = plant.outputs[i : i + 13]
-            m = Measurement(k, k * PERIOD, y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy(),
-                            np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, PERIOD, True)
-            t0 = time.perf_counter_ns()
-            cmd = ctrl.step(m)
-            samples[k] = time.perf_counter_ns() - t0
-            plant.step(cmd, PERIOD)
-    return _stats_ms(samples[warmup:])
+    return _stats_ms(step_samples(ctrl, vehicle, Effects.model_validate(OFFSET), ticks, PERIOD)[warmup:])
 
 
 def _curve(x_name: str, xs: list[Any], points: list[dict[str, Any]], **extra: Any) -> dict[str, Any]:

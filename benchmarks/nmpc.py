@@ -17,8 +17,10 @@ import numpy as np
 from benchmarks.common import stats_us, write_result
 from controllers.do_nmpc import DONMPCController
 from controllers.nmpc.controller import NMPCController
-from controllers.runtime import Measurement
+from controllers.runtime import Controller, Measurement
+from cosim.config.effects import Effects
 from cosim.config.environment import Environment
+from cosim.config.vehicle import Vehicle
 from cosim.fmu.build import ensure_fmu
 from cosim.fmu.parameters import plant_parameters
 from cosim.master.loop import Master, RunOptions
@@ -30,16 +32,14 @@ THESIS_DO = {"median_mm": [-1.6, 0.3, -50.1], "range_mm": [101.8, 77.1, 786.7]}
 THESIS_NOMINAL = {"median_mm": [31.8, 22.8, -88.6], "range_mm": [7.4, 8.3, 13.3]}
 
 
-def solve_times(cls: type[NMPCController], ticks: int = 5000) -> dict:
-    """In-process closed loop (plant FMU + controller, no bus), timing each step() exactly as the runtime does."""
-    sc = load_scenario(SCENARIOS / "thesis_nmpc.toml")
-    vehicle, period = sc.vehicle_model, sc.timing.period
-    ctrl = cls(vehicle, period, {})
+def step_samples(ctrl: Controller, vehicle: Vehicle, effects: Effects, ticks: int, period: float) -> np.ndarray:
+    """ns per controller step in an in-process closed loop (plant FMU + controller, no bus), hover at (0, 0, 1),
+    timed exactly as the controller runtime times ``step()``."""
     from cosim.fmu.plant_fmu import PlantFMU
 
     samples = np.empty(ticks, dtype=np.int64)
     with PlantFMU(ensure_fmu()[0]) as plant:
-        plant.configure(plant_parameters(vehicle, Environment(), sc.effects, initial_position=(0, 0, 1.0), seed=1))
+        plant.configure(plant_parameters(vehicle, Environment(), effects, initial_position=(0, 0, 1.0), seed=1))
         plant.initialize()
         i = plant.output_index["meas_px"]
         for k in range(ticks):
@@ -50,6 +50,14 @@ def solve_times(cls: type[NMPCController], ticks: int = 5000) -> dict:
             cmd = ctrl.step(m)
             samples[k] = time.perf_counter_ns() - t0
             plant.step(cmd, period)
+    return samples
+
+
+def solve_times(cls: type[NMPCController], ticks: int = 5000) -> dict:
+    """Solve-time statistics (ms) of ``cls`` on the thesis scenario, the first 500 ticks discarded."""
+    sc = load_scenario(SCENARIOS / "thesis_nmpc.toml")
+    vehicle, period = sc.vehicle_model, sc.timing.period
+    samples = step_samples(cls(vehicle, period, {}), vehicle, sc.effects, ticks, period)
     s = stats_us(samples[500:])
     return {k.replace("_us", "_ms"): v / 1000 if k != "n" else v for k, v in s.items()}
 
