@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from cosim.config.effects import Effects
@@ -15,16 +14,11 @@ from cosim.config.environment import load_environment
 from cosim.config.errors import ConfigError
 from cosim.config.loading import repo_root
 from cosim.config.vehicle import default_vehicle_path, load_vehicle
+from cosim.console import console, fail
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Software-in-the-loop co-simulation of multirotors in confined spaces.")
-console = Console()
-err_console = Console(stderr=True)
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(code)
+_fail = fail
 
 
 @app.command("build-fmu")

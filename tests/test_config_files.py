@@ -29,6 +29,7 @@ from cosim.config import (
     load_vehicle,
     repo_root,
 )
+from tests.mutations import config_errors
 
 ROOT = repo_root()
 VEHICLES = sorted((ROOT / "scenarios" / "vehicles").glob("*.toml"))
@@ -243,28 +244,12 @@ def test_missing_and_unreadable_files(tmp_path: Path) -> None:
         load_vehicle("bad\0name.toml")
 
 
-MUTATIONS = ["nan", "inf", "-1", "0", "1e400", '"x"', "true", "[]", "[1.0]", "[[1.0]]", "{}", "{ a = 1 }"]
-
-
 def test_mutated_vehicle_never_raises_anything_but_config_error(tmp_path: Path) -> None:
     """Replace every value of the default vehicle with junk, or drop the line: only ConfigError may escape."""
-    lines = default_vehicle_path().read_text().splitlines()
     target = tmp_path / "mutant.toml"
-    failures = 0
-    for n, line in enumerate(lines):
-        key, sep, _ = line.partition("=")
-        if not sep or line.lstrip().startswith("#"):
-            continue
-        for junk in [*MUTATIONS, None]:
-            mutant = lines.copy()
-            mutant[n] = "" if junk is None else f"{key}= {junk}"
-            target.write_text("\n".join(mutant))
-            try:
-                load_vehicle(target)
-            except ConfigError as err:
-                failures += 1
-                assert str(err).startswith(str(target))
-    assert failures > 100
+    messages = config_errors(default_vehicle_path().read_text().splitlines(), target, load_vehicle, ConfigError)
+    assert all(m.startswith(str(target)) for m in messages)
+    assert len(messages) > 100
 
 
 # --- errors -----------------------------------------------------------------------------------------------

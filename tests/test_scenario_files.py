@@ -28,6 +28,7 @@ from cosim.scenario import (
     scenario_from_dict,
 )
 from cosim.scenario.reference import Hover, Transition
+from tests.mutations import config_errors
 
 ROOT = repo_root()
 SCENARIOS = ROOT / "scenarios"
@@ -334,23 +335,11 @@ def _absolute(text: str) -> str:
 
 def test_mutated_scenario_never_raises_anything_but_config_error(tmp_path: Path) -> None:
     """Replace every value of the demo with junk, or drop the line: only ConfigError may escape."""
-    lines = _absolute((SCENARIOS / "demo.toml").read_text()).splitlines()
     target = tmp_path / "mutant.toml"
-    failures = 0
-    for n, line in enumerate(lines):
-        key, sep, _ = line.partition("=")
-        if not sep or line.lstrip().startswith("#"):
-            continue
-        for junk in [*MUTATIONS, None]:
-            mutant = lines.copy()
-            mutant[n] = "" if junk is None else f"{key}= {junk}"
-            target.write_text("\n".join(mutant))
-            try:
-                load_scenario(target)
-            except ConfigError as err:
-                failures += 1
-                assert str(err).startswith(f"{target}: ") and "\n" not in str(err)
-    assert failures > 200
+    lines = _absolute((SCENARIOS / "demo.toml").read_text()).splitlines()
+    messages = config_errors(lines, target, load_scenario, ConfigError, MUTATIONS)
+    assert all(m.startswith(f"{target}: ") and "\n" not in m for m in messages)
+    assert len(messages) > 200
 
 
 def test_structurally_mangled_scenarios_never_raise_anything_but_config_error(tmp_path: Path) -> None:

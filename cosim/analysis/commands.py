@@ -12,19 +12,15 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.markup import escape
 
 from cosim.analysis.report import AnalysisError
+from cosim.console import console, err_console, fail
 
-console = Console()
-err_console = Console(stderr=True)
 SHOW_PROGRESS_AFTER_S = 1.0
 
 
 def _fail(exc: AnalysisError) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
-    return typer.Exit(2)
+    return fail(str(exc))
 
 
 @contextmanager

@@ -7,15 +7,12 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
-
-console = Console()
-err_console = Console(stderr=True)
+from cosim.console import console, fail
 
 
 def _vehicle_of(run: Path) -> Vehicle:
@@ -41,16 +38,14 @@ def train_gp_cmd(
     from cosim.gp.model import save_gp, train_gp
 
     if feature_set not in FEATURE_SETS:
-        err_console.print(f"error: --feature-set: unknown {feature_set!r} (known: {', '.join(FEATURE_SETS)})")
-        raise typer.Exit(2)
+        raise fail(f"--feature-set: unknown {feature_set!r} (known: {', '.join(FEATURE_SETS)})")
     try:
         vehicles = [_vehicle_of(r) for r in runs]
         if any(v != vehicles[0] for v in vehicles[1:]):
             raise ConfigError("runs were flown with different vehicles", path=runs[0])
         data = build_dataset(runs, vehicles[0], feature_set, stride)
     except (ConfigError, FileNotFoundError, KeyError) as exc:
-        err_console.print(f"error: {exc}")
-        raise typer.Exit(2) from None
+        raise fail(str(exc)) from None
     console.print(f"{len(data.features)} samples, features {data.feature_names}, targets {data.target_names}")
     with Progress(TextColumn("training"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=console, transient=True) as progress:
@@ -59,8 +54,7 @@ def train_gp_cmd(
             model, report = train_gp(data, inducing, iters,
                                      progress=lambda d, t: progress.update(task, completed=d / t))
         except ValueError as exc:
-            err_console.print(f"error: {exc}")
-            raise typer.Exit(2) from None
+            raise fail(str(exc)) from None
     save_gp(model, output, vehicles[0], runs, feature_set)
     table = Table(title=f"held-out residual RMS ({report['heldout']} samples)", title_justify="left")
     for col in ("output", "nominal", "with GP", "reduction", "used by the NMPC"):
