@@ -27,6 +27,9 @@ class NmpcParams(BaseModel):
     hpipm_mode: str = Field("speed_abs", pattern="^(speed_abs|speed|balance|robust)$")
     qp_tol: float = Field(1e-3, gt=0.0, le=1e-1)
     qp_max_iter: int = Field(30, ge=1, le=200)
+    qp_warm_start: int = Field(2, ge=0, le=2, description="HPIPM warm start: 0 none, 1 primal, 2 primal-dual")
+    qp_backend: str = Field("hpipm_direct", pattern="^(hpipm_direct|casadi_conic)$",
+                            description="HPIPM driven directly, or through CasADi's conic plugin")
 
 
 def parse(model: type[BaseModel], params: dict[str, Any]) -> Any:

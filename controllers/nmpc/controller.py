@@ -14,6 +14,7 @@ import numpy as np
 
 from controllers.nmpc.config import NmpcParams, parse
 from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
+from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
 from controllers.runtime import Controller, Measurement
 from cosim.bus.messages import STATUS_FAILED, STATUS_OK
@@ -31,15 +32,17 @@ class NMPCController(Controller):
         self.cfg = cfg
         self.dims = ModelDims(vehicle.n_rotors)
         self.shape = RtiShape(horizon=cfg.horizon, dt=cfg.dt, substeps=cfg.substeps, hpipm_mode=cfg.hpipm_mode,
-                              max_iter=cfg.qp_max_iter, tol=cfg.qp_tol)
+                              max_iter=cfg.qp_max_iter, tol=cfg.qp_tol, warm_start=cfg.qp_warm_start,
+                              backend=cfg.qp_backend)
         self.G = np.array(allocation(vehicle))
         self.vehicle = vehicle
         self.prepare(cfg)
         self.rti = self._compile(vehicle)
         nx, nu, N = self.dims.nx, self.dims.nu, cfg.horizon
-        self.layout = RtiLayout(nx, nu, N, self.n_model_params)
+        self.layout = RtiLayout(nx, nu, N, self.n_model_params, duals=cfg.qp_backend == "casadi_conic")
         self.s_in, self.s_out = self.layout.slices_in(), self.layout.slices_out()
-        self.z = np.zeros(sum(size for _, size in self.layout.sizes_in()))
+        self.z = np.zeros(self.layout.n_in)
+        self.qp_iterations = 0
         self.hover = vehicle.hover_forces()
         q = np.r_[cfg.q_position, cfg.q_attitude, cfg.q_velocity, cfg.q_rate, [cfg.q_force] * nu]
         self.z[self.s_in["q"]] = q
@@ -73,10 +76,15 @@ class NMPCController(Controller):
         """φ(x, u, d) over one shooting interval: the nominal rigid body (the GP-NMPC adds its residual)."""
         return discrete_model(continuous_model(self.vehicle), self.cfg.dt, self.cfg.substeps)
 
-    def _compile(self, vehicle: Vehicle) -> ca.Function:
+    def _compile(self, vehicle: Vehicle) -> ca.Function | DirectRti:
         phi = self.prediction_model()
-        rti, self.library = compile_rti(build_rti(phi, self.dims, self.shape, self.n_model_params), self.cache_key())
-        return rti
+        if self.shape.backend == "hpipm_direct":
+            rti = compile_direct(phi, self.dims, self.shape, self.n_model_params, self.cache_key())
+            self.library = rti.library
+            return rti
+        conic, self.library = compile_rti(build_rti(phi, self.dims, self.shape, self.n_model_params),
+                                          self.cache_key())
+        return conic
 
     def _references(self, m: Measurement, yaw: float) -> np.ndarray:
         tau = self._tau[None, :]
@@ -99,15 +107,24 @@ class NMPCController(Controller):
         z[s["x0"]] = x0
         z[s["Xref"]] = self._references(m, eta[2]).ravel(order="F")
         z[s["d"]] = self.model_params(m, eta)
-        try:
-            out = np.asarray(self.rti(z)).ravel()
-        except RuntimeError:
-            # HPIPM failed (the generated code reports any non-zero QP status as failure): hold the plan.
-            self.status = STATUS_FAILED
-            return self.gamma.copy()
         o = self.s_out
+        if isinstance(self.rti, DirectRti):
+            out = self.rti(z)
+            stats = out[o["stats"]]
+            self.qp_iterations = int(stats[1])
+            if stats[0] >= STATUS_NAN or not np.isfinite(out[o["U"]]).all():
+                self.rti.reset()  # HPIPM diverged: drop its dual warm start and hold the plan
+                self.status = STATUS_FAILED
+                return self.gamma.copy()
+        else:
+            try:
+                out = np.asarray(self.rti(z)).ravel()
+            except RuntimeError:
+                # HPIPM failed (the generated code reports any non-zero QP status as failure): hold the plan.
+                self.status = STATUS_FAILED
+                return self.gamma.copy()
+            z[s["lam_a"]], z[s["lam_x"]] = out[o["lam_a"]], out[o["lam_x"]]
         z[s["X"]], z[s["U"]] = out[o["X"]], out[o["U"]]
-        z[s["lam_a"]], z[s["lam_x"]] = out[o["lam_a"]], out[o["lam_x"]]
         u0 = out[o["U"]][: self.dims.nu]
         lo, hi = self.vehicle.force_limits
         self.gamma = np.clip(self.gamma + self.period * u0, lo, hi)

@@ -48,6 +48,8 @@ class RtiShape:
     tol: float = 1e-6
     extra_hpipm: tuple[tuple[str, float], ...] = ()  # further HPIPM options, e.g. (("pred_corr", 0),)
     riccati: str = "square_root"  # or "classical": an HPIPM option CasADi does not expose (set in the C code)
+    warm_start: int = 2  # direct backend: 0 none, 1 primal, 2 primal and dual (the conic plugin: primal only)
+    backend: str = "hpipm_direct"  # or "casadi_conic": CasADi's conic hpipm plugin (see hpipm_direct.py)
 
 
 def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int) -> ca.Function:
@@ -135,34 +137,49 @@ def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int)
 
 @dataclass(frozen=True)
 class RtiLayout:
-    """Offsets of the packed input z = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a, lam_x] and output
-    [X, U, lam_a, lam_x] (column-major matrices), so Python fills and reads slices of one array."""
+    """Offsets of the packed input z = [x0, X, U, Xref, q, qN, r, d, bounds(, lam_a, lam_x)] and output
+    [X, U, lam_a, lam_x] (conic backend, ``duals``) or [X, U, stats] (direct backend, which keeps its duals),
+    column-major matrices, so Python fills and reads slices of one array."""
 
     nx: int
     nu: int
     N: int
     n_params: int
+    duals: bool = True
 
     def sizes_in(self) -> list[tuple[str, int]]:
         nx, nu, N = self.nx, self.nu, self.N
         n_w = N * (nx + nu) + nx
-        return [("x0", nx), ("X", nx * (N + 1)), ("U", nu * N), ("Xref", nx * (N + 1)), ("q", nx), ("qN", nx),
-                ("r", nu), ("d", self.n_params), ("bounds", 4), ("lam_a", N * nx), ("lam_x", n_w)]
+        sizes = [("x0", nx), ("X", nx * (N + 1)), ("U", nu * N), ("Xref", nx * (N + 1)), ("q", nx), ("qN", nx),
+                 ("r", nu), ("d", self.n_params), ("bounds", 4)]
+        return sizes + ([("lam_a", N * nx), ("lam_x", n_w)] if self.duals else [])
+
+    def sizes_out(self) -> list[tuple[str, int]]:
+        sizes = dict(self.sizes_in())
+        names = ("X", "U", "lam_a", "lam_x") if self.duals else ("X", "U")
+        return [(name, sizes[name]) for name in names] + ([] if self.duals else [("stats", 6)])
+
+    @property
+    def n_in(self) -> int:
+        return sum(size for _, size in self.sizes_in())
+
+    @property
+    def n_out(self) -> int:
+        return sum(size for _, size in self.sizes_out())
 
     def slices_in(self) -> dict[str, slice]:
-        out, offset = {}, 0
-        for name, size in self.sizes_in():
-            out[name] = slice(offset, offset + size)
-            offset += size
-        return out
+        return _slices(self.sizes_in())
 
     def slices_out(self) -> dict[str, slice]:
-        sizes = dict(self.sizes_in())
-        out, offset = {}, 0
-        for name in ("X", "U", "lam_a", "lam_x"):
-            out[name] = slice(offset, offset + sizes[name])
-            offset += sizes[name]
-        return out
+        return _slices(self.sizes_out())
+
+
+def _slices(sizes: list[tuple[str, int]]) -> dict[str, slice]:
+    out, offset = {}, 0
+    for name, size in sizes:
+        out[name] = slice(offset, offset + size)
+        offset += size
+    return out
 
 
 # --- code generation, cached by a hash of its inputs -------------------------------------------------------
@@ -191,15 +208,19 @@ def _patch_hpipm_arg(source: str) -> str:
     return status.sub(lambda m: f"if ({m.group(1)}.return_status!=0 && {m.group(1)}.return_status!=1) {{", source)
 
 
-def _casadi_dir() -> Path:
+def casadi_dir() -> Path:
     return Path(ca.__file__).resolve().parent
+
+
+def build_key(key: dict) -> str:
+    """Directory name of a build: a hash of what determines it (model, shape, toolchain flags, our sources)."""
+    return hashlib.sha256(json.dumps({**key, "casadi": ca.CasadiMeta.version(), "cflags": CFLAGS,
+                                      "src": _source_hash()}, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tuple[ca.Function, Path]:
     """Generate C for ``fn``, compile it (once per distinct ``key``), load it; return it and its library."""
-    digest = hashlib.sha256(json.dumps({**key, "casadi": ca.CasadiMeta.version(), "cflags": CFLAGS,
-                                        "src": _source_hash()}, sort_keys=True).encode()).hexdigest()[:16]
-    out = build_dir / digest
+    out = build_dir / build_key(key)
     lib = out / "nmpc_rti.so"
     if not lib.exists():
         out.mkdir(parents=True, exist_ok=True)
@@ -215,7 +236,7 @@ def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tupl
             source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
                             source)
         c_file.write_text(source)
-        cdir = _casadi_dir()
+        cdir = casadi_dir()
         tmp = out / "nmpc_rti.so.partial"
         cmd = ["gcc", *CFLAGS, "-I", str(cdir / "include"), str(c_file), "-o", str(tmp), "-L", str(cdir),
                "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
@@ -229,7 +250,8 @@ def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tupl
 
 def _source_hash() -> str:
     h = hashlib.sha256()
-    sources = sorted((REPO / "controllers" / "nmpc").glob("*.py")) + sorted((REPO / "cosim" / "physics").rglob("*.py"))
+    sources = (sorted((REPO / "controllers" / "nmpc").glob("*.py")) + sorted((REPO / "controllers" / "nmpc").glob("*.c"))
+               + sorted((REPO / "cosim" / "physics").rglob("*.py")))
     for path in sources:
         h.update(path.read_bytes())
     return h.hexdigest()
