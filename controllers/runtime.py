@@ -47,6 +47,7 @@ from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageErr
 from cosim.bus.session import check_endpoint, declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+from cosim.scheduling import set_process_priority
 from cosim.sweep.remote import load_tls_entries
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
@@ -143,6 +144,16 @@ def _positive_arg(value: str) -> float:
     return x
 
 
+def _priority_arg(value: str) -> int:
+    try:
+        prio = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {value!r}") from None
+    if not 11 <= prio <= 99:
+        raise argparse.ArgumentTypeError(f"must be 11..99 (got {prio})")
+    return prio
+
+
 def _parser(cls: type[Controller]) -> _Parser:
     p = _Parser(prog=f"python -m {cls.__module__}", description=f"Controller process {cls.__name__}.")
     p.add_argument("--connect", action="append", required=True, type=_endpoint_arg, metavar="ENDPOINT",
@@ -156,6 +167,8 @@ def _parser(cls: type[Controller]) -> _Parser:
     p.add_argument("--idle-timeout", type=_positive_arg, default=30.0, metavar="S",
                    help="exit 0 after this long without a state (default 30)")
     p.add_argument("--verbose", action="store_true", help="print start-up and exit summaries on stderr")
+    p.add_argument("--rt-priority", type=_priority_arg, default=None, metavar="1-99",
+                   help="SCHED_FIFO priority while active (standby: 10 lower), where permitted (cosim/scheduling.py)")
     p.add_argument("--tls-config", type=Path, default=None, metavar="FILE",
                    help="Zenoh TLS settings (JSON, `python -m cosim.sweep.remote controller ...`) for tls/ endpoints")
     return p
@@ -213,7 +226,8 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
         return 2
     except SystemExit as done:  # --help
         return done.code if isinstance(done.code, int) else 0
-    return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose, tls).serve()
+    return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose, tls,
+                    opts.rt_priority).serve()
 
 
 # ------------------------------------------------------------------------------------------------ the runtime
@@ -223,8 +237,10 @@ class _Runtime:
     """One controller's session and main loop (see the module doc for the behaviour)."""
 
     def __init__(self, controller: Controller, run: str, name: str, connect: Sequence[str], idle_timeout: float,
-                 verbose: bool, tls: dict[str, Any] | None = None) -> None:
+                 verbose: bool, tls: dict[str, Any] | None = None, rt_priority: int | None = None) -> None:
         self.controller, self.run, self.name, self.tls = controller, run, name, tls
+        self.rt_priority = rt_priority
+        self._priority_active: bool | None = None  # the role the current scheduling priority was set for
         self.connect, self.idle_timeout, self.verbose = list(connect), idle_timeout, verbose
         # SimpleQueue: put() is reentrant, so the signal handler may use it too.
         self.queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -361,8 +377,18 @@ class _Runtime:
             where = f" ({Path(frame.filename).name}:{frame.lineno})"
         self._log(f"tick {tick}: {text}{where} (further identical errors are not printed)")
 
+    def _apply_priority(self, active: bool) -> None:
+        """SCHED_FIFO at --rt-priority while active, 10 lower as a standby (its shadow solves must not delay the
+        active one's); set once per role change, on every thread (Zenoh's included)."""
+        self._priority_active = active
+        assert self.rt_priority is not None
+        applied = set_process_priority(self.rt_priority if active else self.rt_priority - 10)
+        self._log(f"scheduling: {applied} ({'active' if active else 'standby'})")
+
     def _tick(self, state: StateMsg, pub: zenoh.Publisher) -> None:
         c = self.controller
+        if self.rt_priority is not None and (state.active == self.name) != self._priority_active:
+            self._apply_priority(state.active == self.name)
         self.counts["states"] += 1
         self.last_tick, self.last_t = state.tick, state.t
         m = Measurement.from_state(state, self.name)

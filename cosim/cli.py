@@ -117,6 +117,8 @@ def run(
     listen: Annotated[str | None, typer.Option(help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")] = None,
     report: Annotated[bool, typer.Option(help="also write RUN/report/ (tables and plots)")] = False,
     tls_config: Annotated[Path | None, typer.Option(help="Zenoh TLS settings (JSON) for a tls/ --listen")] = None,
+    rt_priority: Annotated[bool, typer.Option(help="realtime mode: SCHED_FIFO for the master and its controllers "
+                                                   "where permitted (see docs/timing.md)")] = True,
 ) -> None:
     """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -155,7 +157,7 @@ def run(
                             info=f"t={status['t']:.1f} s active={status['active']} overruns={status['overruns']}")
 
         master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
-                                       tls=tls, progress=on_progress))
+                                       tls=tls, progress=on_progress, rt_priority=rt_priority))
         try:
             manifest = master.run()
         except RunError as exc:

@@ -25,7 +25,7 @@ class NmpcParams(BaseModel):
     r_rate: float = Field(0.002, gt=0.0, description="weight of γ̇")
     force_rate_limit: float = Field(120.0, gt=0.0, description="|γ̇| bound, N/s")
     hpipm_mode: str = Field("speed_abs", pattern="^(speed_abs|speed|balance|robust)$")
-    qp_tol: float = Field(1e-3, gt=0.0, le=1e-1)
+    qp_tol: float = Field(1e-6, gt=0.0, le=1e-1, description="HPIPM exit tolerance (speed_abs: on μ)")
     qp_max_iter: int = Field(30, ge=1, le=200)
     qp_warm_start: int = Field(2, ge=0, le=2, description="HPIPM warm start: 0 none, 1 primal, 2 primal-dual")
     qp_backend: str = Field("hpipm_direct", pattern="^(hpipm_direct|casadi_conic)$",

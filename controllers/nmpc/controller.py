@@ -13,8 +13,8 @@ import casadi as ca
 import numpy as np
 
 from controllers.nmpc.config import NmpcParams, parse
-from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
 from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
+from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
 from controllers.runtime import Controller, Measurement
 from cosim.bus.messages import STATUS_FAILED, STATUS_OK

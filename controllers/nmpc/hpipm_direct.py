@@ -14,15 +14,13 @@ cached under build/nmpc/<hash of every input> like the conic build.
 from __future__ import annotations
 
 import ctypes
-import os
-import subprocess
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from controllers.nmpc.model import ModelDims
-from controllers.nmpc.rti import BUILD_DIR, CFLAGS, RtiLayout, RtiShape, build_key, casadi_dir
+from controllers.nmpc.rti import BUILD_DIR, RtiLayout, RtiShape, build_key, build_once, generate_c, link_shared
 
 DRIVER = Path(__file__).with_name("hpipm_rti.c")
 N_STATS = 6  # status, iterations, max residuals (stat, eq, ineq, comp)
@@ -91,22 +89,11 @@ def compile_direct(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params:
     out = build_dir / build_key({**key, "backend": "hpipm_direct", "defines": defines,
                                  "driver": DRIVER.read_text()})
     lib = out / "nmpc_rti_direct.so"
-    if not lib.exists():
-        out.mkdir(parents=True, exist_ok=True)
-        cwd = Path.cwd()
-        os.chdir(out)
-        try:
-            linearisation(phi, dims, n_params).generate("nmpc_lin.c", {"with_header": True})
-        finally:
-            os.chdir(cwd)
-        cdir = casadi_dir()
-        tmp = out / "nmpc_rti_direct.so.partial"
-        cmd = ["gcc", *CFLAGS, *(f"-D{k}={v}" for k, v in defines.items()), "-I", str(out), "-I",
-               str(cdir / "include"), str(DRIVER), str(out / "nmpc_lin.c"), "-o", str(tmp), "-L", str(cdir),
-               "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
-        result = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if result.returncode != 0:
-            raise RuntimeError(f"compiling the NMPC failed:\n{' '.join(cmd)}\n{result.stderr[-4000:]}")
+
+    def build() -> None:
+        lin_c = generate_c(linearisation(phi, dims, n_params), out, with_header=True)
+        cmd = link_shared([DRIVER, lin_c], lib, [f"-D{k}={v}" for k, v in defines.items()])
         (out / "key.txt").write_text(" ".join(cmd) + "\n")
-        tmp.replace(lib)
+
+    build_once(lib, build)
     return DirectRti(lib, layout, shape)

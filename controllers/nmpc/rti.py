@@ -18,11 +18,14 @@ are reported by status instead of raising (an iteration-capped QP is accepted), 
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import re
 import subprocess
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -222,36 +225,70 @@ def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tupl
     """Generate C for ``fn``, compile it (once per distinct ``key``), load it; return it and its library."""
     out = build_dir / build_key(key)
     lib = out / "nmpc_rti.so"
-    if not lib.exists():
-        out.mkdir(parents=True, exist_ok=True)
-        c_file = out / "nmpc_rti.c"
-        cwd = Path.cwd()
-        os.chdir(out)
-        try:
-            fn.generate("nmpc_rti.c", {"with_header": False})
-        finally:
-            os.chdir(cwd)
+
+    def build() -> None:
+        c_file = generate_c(fn, out, with_header=False)
         source = _patch_hpipm_arg(c_file.read_text())
         if key.get("shape", key).get("riccati", "square_root") == "classical":
             source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
                             source)
         c_file.write_text(source)
-        cdir = casadi_dir()
-        tmp = out / "nmpc_rti.so.partial"
-        cmd = ["gcc", *CFLAGS, "-I", str(cdir / "include"), str(c_file), "-o", str(tmp), "-L", str(cdir),
-               "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
-        result = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if result.returncode != 0:
-            raise RuntimeError(f"compiling the NMPC failed:\n{' '.join(cmd)}\n{result.stderr[-4000:]}")
+        link_shared([c_file], lib)
         (out / "key.json").write_text(json.dumps(key, indent=2, default=str))
-        tmp.replace(lib)
+
+    build_once(lib, build)
     return ca.external("nmpc_rti", str(lib)), lib
+
+
+@contextmanager
+def _build_lock(out: Path) -> Iterator[None]:
+    """Serialise builds of one directory across processes: a master starts several NMPC processes at once."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def build_once(lib: Path, build: Callable[[], None]) -> None:
+    """Run ``build`` (which must write ``lib``) unless ``lib`` exists; one process builds, the others wait."""
+    if lib.exists():
+        return
+    with _build_lock(lib.parent):
+        if not lib.exists():
+            build()
+
+
+def generate_c(fn: ca.Function, out: Path, with_header: bool) -> Path:
+    """Generate ``<fn.name()>.c`` (and its header) in ``out``; CasADi writes to the working directory."""
+    cwd = Path.cwd()
+    os.chdir(out)
+    try:
+        fn.generate(f"{fn.name()}.c", {"with_header": with_header})
+    finally:
+        os.chdir(cwd)
+    return out / f"{fn.name()}.c"
+
+
+def link_shared(sources: Sequence[Path], lib: Path, extra: Sequence[str] = ()) -> list[str]:
+    """gcc the sources into ``lib`` against the HPIPM and BLASFEO of the casadi wheel; atomic (temp + rename)."""
+    cdir = casadi_dir()
+    tmp = lib.with_name(lib.name + f".partial{os.getpid()}")
+    cmd = ["gcc", *CFLAGS, *extra, "-I", str(lib.parent), "-I", str(cdir / "include"), *map(str, sources),
+           "-o", str(tmp), "-L", str(cdir), "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
+    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise RuntimeError(f"compiling the NMPC failed:\n{' '.join(cmd)}\n{result.stderr[-4000:]}")
+    tmp.replace(lib)
+    return cmd
 
 
 def _source_hash() -> str:
     h = hashlib.sha256()
-    sources = (sorted((REPO / "controllers" / "nmpc").glob("*.py")) + sorted((REPO / "controllers" / "nmpc").glob("*.c"))
-               + sorted((REPO / "cosim" / "physics").rglob("*.py")))
+    nmpc = REPO / "controllers" / "nmpc"
+    sources = sorted(nmpc.glob("*.py")) + sorted(nmpc.glob("*.c")) + sorted((REPO / "cosim" / "physics").rglob("*.py"))
     for path in sources:
         h.update(path.read_bytes())
     return h.hexdigest()

@@ -46,6 +46,7 @@ from cosim.master.timing import ControllerTiming, missed_cycles
 from cosim.physics.plant import EFFECTS, POSE_NAMES, WRENCH_NAMES
 from cosim.scenario.reference import Reference, switch_reference
 from cosim.scenario.schema import Scenario
+from cosim.scheduling import ACTIVE_PRIORITY, MASTER_PRIORITY, STANDBY_PRIORITY, set_process_priority
 
 
 class RunError(RuntimeError):
@@ -63,6 +64,7 @@ class RunOptions:
     startup_timeout_s: float = 30.0
     unresponsive_after_missed: int = 25  # realtime: consecutive missed ticks before failing over (100 ms)
     progress: Callable[[int, int, dict[str, Any]], None] | None = None
+    rt_priority: bool = True  # realtime mode: SCHED_FIFO for the master and its controllers where permitted
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,9 @@ class Master:
         self.scenario = scenario.with_overrides(duration=self.options.duration, mode=self.options.mode)
         timing = self.scenario.timing
         self.mode = timing.mode
+        self._use_rt_priority = self.options.rt_priority and self.mode == "realtime"
+        self.scheduling: dict[str, Any] = {"master": "normal", "controllers": (
+            {"active": ACTIVE_PRIORITY, "standby": STANDBY_PRIORITY} if self._use_rt_priority else "normal")}
         self.period = timing.period
         assert timing.deadline is not None  # the schema fills it with the period
         self.deadline: float = timing.deadline
@@ -156,6 +161,8 @@ class Master:
             self._declare(session)
             procs = self._start_controllers(self.local_endpoint)
             self._await_controllers(procs)
+            if self._use_rt_priority:  # after the children started (they raise themselves once built)
+                self.scheduling["master"] = set_process_priority(MASTER_PRIORITY)
             plant = self._start_plant(fmu_path)
             recorder = self._make_recorder()
             self.status = "running"
@@ -248,7 +255,8 @@ class Master:
                 procs.append(ControllerProcess(c.name, c.module, None, None))
                 continue
             procs.append(start_controller(c.name, c.module, endpoint, self.run_id, self.scenario.vehicle_path,
-                                          self.period, c.params, self.run_dir / "controllers"))
+                                          self.period, c.params, self.run_dir / "controllers",
+                                          rt_priority=ACTIVE_PRIORITY if self._use_rt_priority else None))
         self._procs = procs
         return procs
 
@@ -604,7 +612,7 @@ class Master:
             "run_id": self.run_id, "status": self.status if final else "running",
             "scenario": sc.resolved(), "seed": sc.seed, "mode": self.mode, "period_s": self.period,
             "deadline_s": self.deadline, "overrun_policy": sc.timing.overrun_policy,
-            "endpoint": self.endpoint, "started_utc": self.started_utc,
+            "endpoint": self.endpoint, "started_utc": self.started_utc, "scheduling": self.scheduling,
             "controllers": {"active": sc.active_controller, "active_at_end": self.active,
                             "all": [{"name": c.name, "module": c.module, "params": c.params, "attach": c.attach}
                                     for c in sc.controllers]},

@@ -19,6 +19,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from cosim.scheduling import normal_priority_thread
+
 PARTS_DIR = "ticks.parts"
 
 
@@ -57,7 +59,9 @@ class TickRecorder:
         self._buffers = [_Buffer(*sizes), _Buffer(*sizes)]
         self._current = 0
         self._pending: list[Future[None] | None] = [None, None]
-        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tick-writer")
+        # The writer must not inherit a realtime master's SCHED_FIFO: it would preempt the controllers.
+        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tick-writer",
+                                          initializer=normal_priority_thread)
         self.float_index = {c: k for k, c in enumerate(float_columns)}
         self._part = 0
         self.rows_written = 0
