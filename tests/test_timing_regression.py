@@ -103,9 +103,11 @@ def test_instruction_counts_within_budget(counts: dict[str, float]) -> None:
 def test_instruction_check_catches_a_controller_calling_its_rti_twice(counts: dict[str, float]) -> None:
     checks = instruction_checks(NMPC, counts, label=SLOW_LABEL)
     step = next(c for c in checks if c.figure == "instructions_step")
-    # One more RTI call per step: the step costs about (step + rti) / step ≈ 1.9× as many instructions.
-    expected = (counts["nmpc.step"] + counts["nmpc.rti"]) / counts["nmpc.step"]
-    assert step.ratio is not None and abs(counts[f"{SLOW_LABEL}.step"] / counts["nmpc.step"] - expected) < 0.02
+    # One more RTI call per step costs at least one RTI call on a fixed input: (step + rti) / step ≈ 1.5×. Not an
+    # exact figure: the direct HPIPM backend keeps its dual warm start between calls, so the injected call changes
+    # the state the real one starts from (measured 1.95×).
+    at_least = (counts["nmpc.step"] + 0.9 * counts["nmpc.rti"]) / counts["nmpc.step"]
+    assert step.ratio is not None and counts[f"{SLOW_LABEL}.step"] / counts["nmpc.step"] >= at_least
     with pytest.raises(TimingRegressionError) as exc:
         assert_checks(checks)
     msg = _assert_names(exc.value, SLOW_LABEL, "instructions_step", step.ratio)

@@ -13,8 +13,9 @@ and subtracted):
 
 - controller ``step``: one ``controller.step(m)`` in the closed loop of :mod:`cosim.timing.workload` (Python
   glue and the compiled solver together), averaged over ``ticks`` ticks after ``warmup`` ticks;
-- controller ``rti``: one call of the compiled RTI step (``controller.rti``, a CasADi external) on the packed
-  input ``z`` the controller had after the warm-up, repeated ``rti_calls`` times (identical input, identical work);
+- controller ``rti``: one call of the compiled RTI step (``controller.rti``: linearisation + HPIPM) on the packed
+  input ``z`` the controller had after the warm-up, repeated ``rti_calls`` times (identical input; the first call
+  settles HPIPM's dual warm start, after which the work repeats);
 - ``plant_step``: one :meth:`cosim.fmu.plant_fmu.PlantFMU.step` (fmi2SetReal, fmi2DoStep of 4 ms — four
   internal RK steps with every effect —, fmi2GetReal, and the thin Python wrapper around them: what
   ``benchmarks/fmu_tick.py`` times), over ``ticks`` closed-loop ticks under the baseline geometric controller,
