@@ -53,6 +53,26 @@ class NMPCController(Controller):
         self.gamma = self.hover.copy()
         self._tau = np.arange(N + 1) * cfg.dt
         self._initialised = False
+        self._warm_up()
+
+    def _warm_up(self, solves: int = 3) -> None:
+        """Solve a hover QP a few times before the run, then forget it: the first real tick otherwise pays for
+        cold caches and lazily bound symbols (measured 4.5 ms, an overrun at tick 0 of every realtime run)."""
+        z, s = self.z, self.s_in
+        x0 = np.r_[np.zeros(12), self.hover]
+        z[s["x0"]] = x0
+        z[s["X"]] = np.tile(x0, self.cfg.horizon + 1)
+        z[s["Xref"]] = np.tile(x0, self.cfg.horizon + 1)
+        z[s["d"]] = 0.0
+        for _ in range(solves):
+            try:
+                self.rti(z)
+            except RuntimeError:
+                break
+        for name in ("x0", "X", "U", "Xref", "d", *(("lam_a", "lam_x") if self.layout.duals else ())):
+            z[s[name]] = 0.0
+        if isinstance(self.rti, DirectRti):
+            self.rti.reset()
 
     # --- hooks for the DO- and GP-NMPC ---------------------------------------------------------------------
     def prepare(self, cfg: NmpcParams) -> None:
