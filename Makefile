@@ -9,7 +9,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 FMU := fmus/build/Multirotor.fmu
 
-.PHONY: venv fmu demo test lint bench thesis clean
+.PHONY: venv fmu demo test lint bench thesis beyond clean
 
 # torch==2.13.0 first: the CPU wheel on disk. Any other spec would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -36,17 +36,29 @@ lint: $(STAMP)
 test: fmu lint
 	$(VENV)/bin/pytest
 
-# The thesis's comparison (DESIGN.md §4): collect data with the nominal NMPC, train the GP, fly the thesis case
-# under the nominal NMPC, the GP-NMPC and the DO-NMPC, and write one report with tables A.3/A.4, 6.1/6.2, fig. 6.1.
+# The thesis's comparison (DESIGN.md §4, issue #5 deliverable 3): collect data with the nominal NMPC, train the
+# GP twice — the thesis's "minimized" ([p, u] -> Δp) and "extended" ([p, γ, u] -> [Δp, Δγ]) feature sets —, fly
+# the thesis case under the nominal NMPC, GP-minimized, GP-extended and DO-NMPC, and write one report with
+# tables A.3/A.4, 6.1/6.2, fig. 6.1 (runs/thesis/report/report.md).
 THESIS_RUNS := runs/thesis
 thesis: fmu
 	rm -rf $(THESIS_RUNS)
 	$(VENV)/bin/cosim run scenarios/thesis_collect.toml --out $(THESIS_RUNS) --run-id collect
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis.pt
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_minimized.pt --feature-set minimized --stride 25
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_extended.pt --feature-set extended --stride 25
+	$(PY) -m controllers.gp_nmpc --prebuild build/gp/thesis_minimized.pt build/gp/thesis_extended.pt
 	$(VENV)/bin/cosim run scenarios/thesis_nmpc.toml --out $(THESIS_RUNS) --run-id nmpc
-	$(VENV)/bin/cosim run scenarios/thesis_gp_nmpc.toml --out $(THESIS_RUNS) --run-id gp_nmpc
+	$(VENV)/bin/cosim run scenarios/thesis_gp_minimized.toml --out $(THESIS_RUNS) --run-id gp_minimized
+	$(VENV)/bin/cosim run scenarios/thesis_gp_extended.toml --out $(THESIS_RUNS) --run-id gp_extended
 	$(VENV)/bin/cosim run scenarios/thesis_do_nmpc.toml --out $(THESIS_RUNS) --run-id do_nmpc
-	$(VENV)/bin/cosim report $(THESIS_RUNS)/nmpc $(THESIS_RUNS)/gp_nmpc $(THESIS_RUNS)/do_nmpc --out $(THESIS_RUNS)/report
+	$(VENV)/bin/cosim report $(THESIS_RUNS)/nmpc $(THESIS_RUNS)/gp_minimized $(THESIS_RUNS)/gp_extended \
+		$(THESIS_RUNS)/do_nmpc --out $(THESIS_RUNS)/report
+
+# Past the thesis's limits (issue #5 deliverable 4): erratic proximity disturbances, moving references, the GP's
+# variance, the extended model at full rate — collection, training, evaluation runs and a summary table
+# (runs/beyond/summary.md, benchmarks/results/gp_beyond.json).
+beyond: fmu
+	$(PY) -m benchmarks.gp_beyond
 
 bench: fmu
 	$(PY) -m benchmarks.run

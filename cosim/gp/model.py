@@ -94,6 +94,27 @@ class GPModel:
             variances.append(ca.fmax(var, 0.0) * self.y_std[k] ** 2)
         return ca.vertcat(*means), ca.vertcat(*variances)
 
+    def casadi_latent_ratio(self, s: ca.SX) -> ca.SX:
+        """Per output, the latent (noise-free) posterior variance over the prior variance at ``s``: ≈ 0 where the
+        GP has data, → 1 where it has none (0 for unused outputs). Scale-free, unlike the predictive variance,
+        whose noise term dominates near the data when the targets are noisy."""
+        sn = (s - ca.DM(self.x_mean)) / ca.DM(self.x_std)
+        ratios = []
+        for out in self.outputs:
+            if not out.used:
+                ratios.append(ca.SX(0))
+                continue
+            diff = (ca.repmat(sn.T, out.Z.shape[0], 1) - ca.DM(out.Z)) / ca.repmat(ca.DM(out.lengthscale).T,
+                                                                                    out.Z.shape[0], 1)
+            kvec = out.outputscale * ca.exp(-0.5 * ca.sum2(diff**2))
+            latent = out.outputscale - ca.dot(kvec, ca.mtimes(ca.DM(out.var_matrix), kvec))
+            ratios.append(ca.fmin(ca.fmax(latent / out.outputscale, 0.0), 1.0))
+        return ca.vertcat(*ratios)
+
+    def numeric_latent_ratio(self) -> ca.Function:
+        s = ca.SX.sym("s", len(self.feature_names))
+        return ca.Function("gp_ratio", [s], [self.casadi_latent_ratio(s)], {"cse": True})
+
     def numeric(self) -> ca.Function:
         s = ca.SX.sym("s", len(self.feature_names))
         mean, var = self.casadi_mean_and_var(s)
@@ -157,6 +178,9 @@ def _fit_output(xt: Any, yt: Any, z0: Any, x_eval: Any, iters: int, tick: Callab
 
     likelihood = gpytorch.likelihoods.GaussianLikelihood()
     model = _Sgpr(xt, yt, z0, likelihood).double()
+    # Start the constant mean at the targets' mean: a residual is often mostly an offset (a constant force) that
+    # Adam would otherwise take most of its iterations to reach, leaving the kernel to fake it locally.
+    model.mean_module.initialize(constant=float(yt.mean()))
     model.train()
     likelihood.train()
     opt = torch.optim.Adam(model.parameters(), lr=0.05)

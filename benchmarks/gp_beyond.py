@@ -1,0 +1,346 @@
+"""GP-NMPC past the thesis's stated limits (issue #5 deliverable 4, thesis §7.2), by one command (`make beyond`).
+
+Per case: data-collection runs under the nominal NMPC (other seeds than the evaluation), `cosim train-gp` on
+them (the same code, in-process), then the evaluation scenario flown once per controller (each alone and active,
+lockstep), RMS position error per axis and 3-D after ``SKIP_S``; each case gets a `cosim report`.
+
+- (a) erratic proximity disturbances: ``small_room`` (hover near a wall and the ceiling), ``wall_hover``;
+- (b) moving references: ``circle`` (a slow circle past the four walls of the small room), ``wall_pass``;
+- (c) the GP's variance: ``blend`` — a GP trained near the wall only, flown out to where it has no data, with
+  the raw mean and blended back to the nominal model by the latent variance (``blend_ratio``);
+- (d) the extended model ([p, γ, u] → [a_res, ω̇_res]) at full rate: a 60 s realtime run at 250 Hz in the small
+  room, solve time p50 / p99 and overruns from the run manifest.
+
+Writes runs/beyond/<case>/… (run logs, report/), runs/beyond/summary.md, build/gp/beyond_*.pt and
+benchmarks/results/gp_beyond.json. Issue target for (a), (b): GP-NMPC 3-D RMS at least 30 % below the nominal's
+and below the DO-NMPC's. Lockstep runs are deterministic (seeded plant), so the accuracy figures do not depend on
+the machine's load; the realtime run's overruns do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from benchmarks.common import write_result
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = REPO / "scenarios"
+SKIP_S = 2.0  # s of settling left out of every statistic (the DO-NMPC holds its estimate for 1 s)
+TARGET_REDUCTION = 0.30  # issue #5: GP-NMPC RMS at least 30 % below the nominal NMPC's
+
+Step = Callable[[str, float], None]  # (what, fraction of the current step done)
+
+
+@dataclass(frozen=True)
+class Model:
+    """A GP model file trained on a case's collection runs."""
+
+    file: str  # under build/gp/
+    feature_set: str = "position"
+    inducing: int = 100
+    iters: int = 150
+    stride: int = 25  # control periods per residual sample: 0.1 s, so the sensor noise / (s h) stays small
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    part: str  # "a" | "b" | "c" | "d"
+    collect: tuple[str, ...]  # collection scenarios (nominal NMPC)
+    evaluate: str  # evaluation scenario, listing every controller flown
+    models: tuple[Model, ...]
+    controllers: tuple[str, ...]  # names in the evaluation scenario, each flown alone
+    mode: str = "lockstep"
+    duration: float | None = None  # s; None: the scenario's
+    title: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+CASES: tuple[Case, ...] = (
+    Case("small_room", "a", ("beyond_small_room_collect",), "beyond_small_room",
+         (Model("beyond_small_room.pt"),), ("nmpc", "do_nmpc", "gp_nmpc"),
+         title="hover near wall1 and the ceiling of the small room"),
+    Case("wall_hover", "a", ("beyond_wall_hover_collect",), "beyond_wall_hover",
+         (Model("beyond_wall_hover.pt"),), ("nmpc", "do_nmpc", "gp_nmpc"),
+         title="hover 0.6 m from a wall, then 0.45 m"),
+    Case("circle", "b", ("beyond_circle_collect",), "beyond_circle",
+         (Model("beyond_circle.pt"),), ("nmpc", "do_nmpc", "gp_nmpc"),
+         title="slow circle past the four walls of the small room"),
+    Case("wall_pass", "b", ("beyond_wall_pass_collect",), "beyond_wall_pass",
+         (Model("beyond_wall_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc"),
+         title="pass along a wall and back"),
+    Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
+         (Model("beyond_blend.pt"),), ("nmpc", "gp_nmpc", "gp_blend"),
+         title="GP with data near the wall only, flown 1.2 m out and back"),
+    Case("full_rate", "d", ("beyond_small_room_collect",), "beyond_small_room",
+         (Model("beyond_small_room_extended.pt", feature_set="extended"),), ("gp_extended",),
+         mode="realtime", duration=60.0, title="extended GP-NMPC, 60 s realtime at 250 Hz, small room"),
+)
+
+
+def scenario_for(name: str, controller: str, mode: str, duration: float | None, models_dir: Path,
+                 overrides: dict[str, Any] | None = None) -> Any:
+    """The scenario ``scenarios/<name>.toml`` with ``controller`` its only (active) controller; GP model paths
+    are taken relative to ``models_dir`` (by file name), so a test can point them at its own models."""
+    from cosim.scenario.schema import scenario_from_dict
+
+    path = SCENARIOS / f"{name}.toml"
+    data = tomllib.loads(path.read_text())
+    ctrls = [c for c in data.get("controllers", []) if c.get("name") == controller]
+    if not ctrls:
+        known = ", ".join(c.get("name", "?") for c in data.get("controllers", []))
+        raise ValueError(f"{path}: no controller {controller!r} (known: {known})")
+    ctrl = {**ctrls[0], "active": True, "params": dict(ctrls[0].get("params", {}))}
+    if "model" in ctrl["params"]:
+        ctrl["params"]["model"] = str(models_dir / Path(ctrl["params"]["model"]).name)
+    data["controllers"] = [ctrl]
+    data.setdefault("timing", {})["mode"] = mode
+    if duration is not None:
+        data["duration"] = duration
+        data["events"] = [e for e in data.get("events", []) if e["at"] <= duration]
+    data.update(overrides or {})
+    return scenario_from_dict(data, base_dir=SCENARIOS, path=path)
+
+
+def fly(sc: Any, runs_dir: Path, run_id: str, step: Step) -> tuple[dict[str, Any], Path]:
+    """One run through the real master (controller processes, FMU); returns (manifest, run directory)."""
+    from cosim.master.loop import Master, RunOptions
+
+    shutil.rmtree(runs_dir / run_id, ignore_errors=True)
+    master = Master(sc, RunOptions(runs_dir=runs_dir, run_id=run_id, startup_timeout_s=180.0,
+                                   progress=lambda done, total, _status: step(run_id, done / total)))
+    manifest = master.run()
+    if manifest.get("status") != "completed":
+        raise RuntimeError(f"{master.run_dir}: run ended {manifest.get('status')!r}")
+    return manifest, master.run_dir
+
+
+def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str, Any]:
+    """`cosim train-gp RUNS -o OUT --feature-set … --inducing … --iters … --stride …`, in-process."""
+    from cosim.gp.commands import _vehicle_of
+    from cosim.gp.dataset import build_dataset
+    from cosim.gp.model import save_gp, train_gp
+
+    vehicle = _vehicle_of(runs[0])
+    data = build_dataset(list(runs), vehicle, model.feature_set, model.stride)
+    gp, report = train_gp(data, model.inducing, model.iters,
+                          progress=lambda d, t: step(f"train {out.name}", d / t))
+    save_gp(gp, out, vehicle, list(runs), model.feature_set)
+    return {"file": str(out), "feature_set": model.feature_set, "inducing": model.inducing,
+            "stride": model.stride, "features": data.feature_names, **report}
+
+
+def errors(run_dir: Path, skip_s: float = SKIP_S) -> dict[str, Any]:
+    """RMS / median / max |e| of the true position error (mm) per axis and 3-D after ``skip_s``."""
+    from cosim.master.recorder import load_ticks
+
+    df = load_ticks(run_dir)
+    df = df[df["t"] >= skip_s]
+    if df.empty:
+        raise ValueError(f"{run_dir}: no ticks after {skip_s} s")
+    e = np.column_stack([(df[f"true_p{a}"] - df[f"ref_p{a}"]).to_numpy() for a in "xyz"]) * 1e3
+    return {"rms_mm": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))],
+            "rms3d_mm": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
+            "median_mm": [float(v) for v in np.median(e, axis=0)],
+            "max3d_mm": float(np.max(np.linalg.norm(e, axis=1))), "ticks": len(df)}
+
+
+def timing(manifest: dict[str, Any], controller: str) -> dict[str, Any]:
+    t = manifest["timing"][controller]
+    return {k: t.get(k) for k in ("p50_ms", "p99_ms", "max_ms", "overruns", "missed_cycles", "late")} | {
+        "real_time_factor": manifest.get("real_time_factor")}
+
+
+def blend_weights(run_dir: Path, model_file: Path, blend_ratio: float, near_x: float) -> dict[str, float]:
+    """The blending weight w the GP-NMPC computes, evaluated offline along a flown trajectory, near the wall
+    (x ≥ ``near_x``) and away from it."""
+    import casadi as ca
+
+    from controllers.gp_nmpc import _features
+    from cosim.gp.model import load_gp
+    from cosim.master.recorder import load_ticks
+
+    gp = load_gp(model_file)
+    ratio = gp.numeric_latent_ratio()
+    df = load_ticks(run_dir)
+    df = df[df["t"] >= SKIP_S]
+    x = np.zeros(18)
+    w = []
+    for row in df[["px", "py", "pz"]].to_numpy()[::25]:
+        x[:3] = row
+        s = np.asarray(_features(gp.feature_names, ca.DM(x), ca.DM(np.zeros(6)))).ravel()
+        w.append(float(np.exp(-((float(np.max(np.asarray(ratio(s)))) / blend_ratio) ** 2))))
+    px = df["px"].to_numpy()[::25]
+    wa = np.asarray(w)
+    return {"near_wall_mean_w": float(wa[px >= near_x].mean()), "away_mean_w": float(wa[px < near_x].mean())}
+
+
+def region_errors(run_dir: Path, near_x: float) -> dict[str, float]:
+    """3-D RMS (mm) of the position error with the reference near the wall (x ≥ ``near_x``) and away from it."""
+    from cosim.master.recorder import load_ticks
+
+    df = load_ticks(run_dir)
+    df = df[df["t"] >= SKIP_S]
+    e2 = sum(((df[f"true_p{a}"] - df[f"ref_p{a}"]).to_numpy() * 1e3) ** 2 for a in "xyz")
+    near = df["ref_px"].to_numpy() >= near_x
+    return {"near_rms3d_mm": float(np.sqrt(e2[near].mean())), "away_rms3d_mm": float(np.sqrt(e2[~near].mean()))}
+
+
+def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, collect_duration: float | None = None,
+             eval_duration: float | None = None, inducing: int | None = None, iters: int | None = None,
+             trained: dict[str, Path] | None = None, report: bool = True) -> dict[str, Any]:
+    """Collect, train and evaluate one case; returns its JSON entry. The keyword arguments shorten it (tests)."""
+    from controllers.gp_nmpc import prebuild
+
+    out = runs_root / case.name
+    out.mkdir(parents=True, exist_ok=True)
+    trained = trained if trained is not None else {}
+    collected = []
+    for name in case.collect:
+        if name in trained:  # the same collection run serves several cases
+            collected.append(trained[name])
+            continue
+        sc = scenario_for(name, "nmpc", "lockstep", collect_duration, models_dir)
+        _, run_dir = fly(sc, out, f"collect_{name.removeprefix('beyond_').removesuffix('_collect')}", step)
+        trained[name] = run_dir
+        collected.append(run_dir)
+    models = []
+    for m in case.models:
+        m = Model(m.file, m.feature_set, inducing or m.inducing, iters or m.iters, m.stride)
+        models.append(train(collected, m, models_dir / m.file, step))
+        step(f"compile {m.file}", 0.0)
+        prebuild([str(models_dir / m.file)])  # gcc of a large GP can exceed the master's start-up timeout
+    duration = eval_duration if eval_duration is not None else case.duration
+    runs: dict[str, Any] = {}
+    for ctrl in case.controllers:
+        sc = scenario_for(case.evaluate, ctrl, case.mode, duration, models_dir)
+        manifest, run_dir = fly(sc, out, ctrl, step)
+        runs[ctrl] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, ctrl)}
+    result: dict[str, Any] = {"part": case.part, "title": case.title, "evaluate": case.evaluate,
+                              "mode": case.mode, "collect": [str(c) for c in collected], "models": models,
+                              "runs": runs}
+    if "nmpc" in runs:
+        nominal = runs["nmpc"]["rms3d_mm"]
+        for r in runs.values():
+            r["reduction_vs_nominal"] = 1.0 - r["rms3d_mm"] / nominal
+    if "gp_nmpc" in runs and "nmpc" in runs:
+        gp = runs["gp_nmpc"]["rms3d_mm"]
+        result["meets"] = {"gp_30pct_below_nominal": gp <= (1 - TARGET_REDUCTION) * runs["nmpc"]["rms3d_mm"]}
+        if "do_nmpc" in runs:
+            result["meets"]["gp_below_do"] = gp < runs["do_nmpc"]["rms3d_mm"]
+    if case.part == "c":
+        ctrl_params = {c["name"]: c.get("params", {}) for c in
+                       tomllib.loads((SCENARIOS / f"{case.evaluate}.toml").read_text())["controllers"]}
+        near_x = 0.9
+        for ctrl in runs:
+            runs[ctrl] |= region_errors(Path(runs[ctrl]["run"]), near_x)
+        ratio = float(ctrl_params["gp_blend"]["blend_ratio"])
+        result["blend"] = {"blend_ratio": ratio, "near_x": near_x,
+                           **blend_weights(Path(runs["gp_blend"]["run"]), models_dir / case.models[0].file, ratio,
+                                           near_x)}
+    if report:
+        step(f"report {case.name}", 0.0)
+        from cosim.analysis.report import write_report  # `cosim report RUN… --out DIR --skip S`
+
+        write_report([out / c for c in case.controllers], out / "report", SKIP_S)
+        result["report"] = str(out / "report" / "report.md")
+    return result
+
+
+def _f(v: float, digits: int = 2) -> str:
+    return f"{v:.{digits}f}"
+
+
+def summary_markdown(results: dict[str, Any]) -> str:
+    """The summary table: RMS per axis and 3-D per case and controller, % vs nominal, the blend and timing."""
+    lines = ["# GP-NMPC past the thesis (issue #5 deliverable 4)", "",
+             f"Position error = true − reference, after the first {SKIP_S:g} s; RMS in mm. Reduction: of the 3-D "
+             "RMS against the nominal NMPC's. Lockstep runs are deterministic (seeded plant).", "",
+             "| part | case | controller | RMS x | RMS y | RMS z | RMS 3-D | vs nominal | solve p50 ms | p99 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, case in results["cases"].items():
+        for ctrl, r in case["runs"].items():
+            red = r.get("reduction_vs_nominal")
+            lines.append(f"| {case['part']} | {name} | {ctrl} | " + " | ".join(_f(v) for v in r["rms_mm"])
+                         + f" | {_f(r['rms3d_mm'])} | {'-' if red is None else f'{-100 * red:+.0f} %'}"
+                         f" | {_f(r['timing']['p50_ms'], 3)} | {_f(r['timing']['p99_ms'], 3)} |")
+    lines += ["", "| case | GP 3-D RMS ≥ 30 % below nominal | GP below DO-NMPC |", "|---|---|---|"]
+    for name, case in results["cases"].items():
+        if "meets" in case:
+            m = case["meets"]
+            lines.append(f"| {name} | {'yes' if m['gp_30pct_below_nominal'] else 'no'} | "
+                         f"{'yes' if m.get('gp_below_do') else 'no' if 'gp_below_do' in m else '-'} |")
+    if "blend" in results["cases"]:
+        c = results["cases"]["blend"]
+        b = c["blend"]
+        lines += ["", f"(c) variance blending (blend_ratio = {b['blend_ratio']:g}): mean weight w near the wall "
+                      f"(x ≥ {b['near_x']:g} m) {b['near_wall_mean_w']:.2f}, away from it {b['away_mean_w']:.2f}.", "",
+                  "| controller | 3-D RMS near the wall | 3-D RMS away from it | 3-D RMS all |", "|---|---|---|---|"]
+        for ctrl, r in c["runs"].items():
+            lines.append(f"| {ctrl} | {_f(r['near_rms3d_mm'])} | {_f(r['away_rms3d_mm'])} | {_f(r['rms3d_mm'])} |")
+    if "full_rate" in results["cases"]:
+        c = results["cases"]["full_rate"]
+        for ctrl, r in c["runs"].items():
+            t = r["timing"]
+            m = c["models"][0]
+            lines += ["", f"(d) {ctrl} ({m['feature_set']}: {len(m['features'])} features, outputs used "
+                          f"{m['used']}, {m['inducing']} inducing points, trained on {m['train']} samples), "
+                          f"{c['mode']}: solve p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, max "
+                          f"{t['max_ms']:.3f} ms, overruns {t['overruns']}, missed cycles {t['missed_cycles']}, "
+                          f"real-time factor {t['real_time_factor']:.3f}; 3-D RMS {r['rms3d_mm']:.2f} mm."]
+    lines += ["", "Per-case reports (`cosim report`): " + ", ".join(
+        f"[{n}]({Path(c['report']).relative_to(Path(results['runs_dir']))})"
+        for n, c in results["cases"].items() if "report" in c), ""]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument("--cases", nargs="*", default=[c.name for c in CASES],
+                        help="cases to run (default: all): " + ", ".join(c.name for c in CASES))
+    parser.add_argument("--runs-dir", type=Path, default=REPO / "runs" / "beyond")
+    parser.add_argument("--models-dir", type=Path, default=REPO / "build" / "gp")
+    args = parser.parse_args(argv)
+    known = {c.name: c for c in CASES}
+    unknown = [c for c in args.cases if c not in known]
+    if unknown:
+        parser.error(f"unknown case(s) {', '.join(unknown)} (known: {', '.join(known)})")
+    console = Console()
+    results: dict[str, Any] = {"description": __doc__.strip().splitlines()[0], "skip_s": SKIP_S,
+                               "runs_dir": str(args.runs_dir), "cases": {}}
+    trained: dict[str, Path] = {}
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[what]}"),
+                  TimeElapsedColumn(), console=console) as progress:
+        overall = progress.add_task("beyond", total=len(args.cases), what="")
+        current = progress.add_task("", total=1.0, what="")
+
+        def step(what: str, frac: float) -> None:
+            progress.update(current, completed=frac, what=what)
+
+        for name in args.cases:
+            progress.update(current, description=name)
+            results["cases"][name] = run_case(known[name], args.runs_dir, args.models_dir, step, trained=trained)
+            progress.advance(overall)
+            for ctrl, r in results["cases"][name]["runs"].items():
+                console.print(f"{name}: {ctrl:12s} RMS {np.round(r['rms_mm'], 2)} mm, 3-D {r['rms3d_mm']:.2f} mm")
+    md = summary_markdown(results)
+    args.runs_dir.mkdir(parents=True, exist_ok=True)
+    (args.runs_dir / "summary.md").write_text(md)
+    path = write_result("gp_beyond", results)
+    console.print(md, markup=False, highlight=False)
+    console.print(f"summary: {args.runs_dir / 'summary.md'}; results: {path}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
