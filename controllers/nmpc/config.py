@@ -16,11 +16,15 @@ class NmpcParams(BaseModel):
     horizon: int = Field(20, ge=2, le=200, description="N shooting intervals")
     dt: float = Field(0.02, gt=0.0, le=1.0, description="s per shooting interval")
     substeps: int = Field(1, ge=1, le=10, description="RK4 steps per interval")
-    q_position: tuple[float, float, float] = (300.0, 300.0, 600.0)
+    q_position: tuple[float, float, float] = (3000.0, 3000.0, 6000.0)
     q_attitude: tuple[float, float, float] = (30.0, 30.0, 30.0)
     q_velocity: tuple[float, float, float] = (20.0, 20.0, 30.0)
     q_rate: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    q_force: float = Field(0.05, ge=0.0, description="weight of γ − hover forces")
+    output: str = Field("thesis", pattern="^(thesis|states)$",
+                        description="tracked output: thesis eq. 4.19 [p, η, ṗ, p̈, ω, ω̇], or the states (γ − hover)")
+    q_acceleration: tuple[float, float, float] = (1.0, 1.0, 1.0)  # output "thesis": weight of p̈
+    q_angular_acceleration: tuple[float, float, float] = (0.01, 0.01, 0.01)  # output "thesis": weight of ω̇
+    q_force: float = Field(0.05, ge=0.0, description="output \"states\": weight of γ − hover forces")
     terminal_factor: float = Field(5.0, ge=0.0, description="terminal weight = factor × stage weight")
     r_rate: float = Field(0.002, gt=0.0, description="weight of γ̇")
     force_rate_limit: float = Field(120.0, gt=0.0, description="|γ̇| bound, N/s")

@@ -15,9 +15,11 @@ import numpy as np
 from controllers.nmpc.config import NmpcParams, parse
 from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
 from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
+from controllers.nmpc.output import state_output, thesis_output
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
 from controllers.runtime import Controller, Measurement
 from cosim.bus.messages import STATUS_FAILED, STATUS_OK
+from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.physics.rigid_body import euler_to_rotation
 
@@ -39,12 +41,16 @@ class NMPCController(Controller):
         self.prepare(cfg)
         self.rti = self._compile(vehicle)
         nx, nu, N = self.dims.nx, self.dims.nu, cfg.horizon
-        self.layout = RtiLayout(nx, nu, N, self.n_model_params, duals=cfg.qp_backend == "casadi_conic")
+        self.layout = self.rti.layout if isinstance(self.rti, DirectRti) else RtiLayout(nx, nu, N, self.n_model_params)
         self.s_in, self.s_out = self.layout.slices_in(), self.layout.slices_out()
         self.z = np.zeros(self.layout.n_in)
         self.qp_iterations = 0
         self.hover = vehicle.hover_forces()
-        q = np.r_[cfg.q_position, cfg.q_attitude, cfg.q_velocity, cfg.q_rate, [cfg.q_force] * nu]
+        if cfg.output == "thesis":  # y = [p, η, ṗ, p̈, ω, ω̇] (eq. 4.19)
+            q = np.r_[cfg.q_position, cfg.q_attitude, cfg.q_velocity, cfg.q_acceleration, cfg.q_rate,
+                      cfg.q_angular_acceleration]
+        else:  # y = x = [p, η, ṗ, ω, γ]
+            q = np.r_[cfg.q_position, cfg.q_attitude, cfg.q_velocity, cfg.q_rate, [cfg.q_force] * nu]
         self.z[self.s_in["q"]] = q
         self.z[self.s_in["qN"]] = q * cfg.terminal_factor
         self.z[self.s_in["r"]] = cfg.r_rate
@@ -62,14 +68,14 @@ class NMPCController(Controller):
         x0 = np.r_[np.zeros(12), self.hover]
         z[s["x0"]] = x0
         z[s["X"]] = np.tile(x0, self.cfg.horizon + 1)
-        z[s["Xref"]] = np.tile(x0, self.cfg.horizon + 1)
+        z[s["Yref"]] = 0.0
         z[s["d"]] = 0.0
         for _ in range(solves):
             try:
                 self.rti(z)
             except RuntimeError:
                 break
-        for name in ("x0", "X", "U", "Xref", "d", *(("lam_a", "lam_x") if self.layout.duals else ())):
+        for name in ("x0", "X", "U", "Yref", "d", *(("lam_a", "lam_x") if self.layout.duals else ())):
             z[s[name]] = 0.0
         if isinstance(self.rti, DirectRti):
             self.rti.reset()
@@ -89,33 +95,47 @@ class NMPCController(Controller):
     def cache_key(self) -> dict[str, Any]:
         """What determines the compiled code: the nominal and DO-NMPC share one build (same model, same d)."""
         return {"model": "nominal", "vehicle": self.vehicle.model_dump(), "shape": self.shape.__dict__,
-                "n_params": self.n_model_params}
+                "n_params": self.n_model_params, "output": self.cfg.output}
 
     # --- internals -----------------------------------------------------------------------------------------
     def prediction_model(self) -> ca.Function:
         """φ(x, u, d) over one shooting interval: the nominal rigid body (the GP-NMPC adds its residual)."""
         return discrete_model(continuous_model(self.vehicle), self.cfg.dt, self.cfg.substeps)
 
+    def output_model(self) -> ca.Function:
+        """y(x, u, d), the tracked output: eq. 4.19's accelerations from the same continuous model as φ (the
+        GP-NMPC adds its residual to them too), or the states themselves."""
+        if self.cfg.output == "states":
+            return state_output(self.dims.nx, self.n_model_params, self.dims.nu)
+        return thesis_output(continuous_model(self.vehicle))
+
     def _compile(self, vehicle: Vehicle) -> ca.Function | DirectRti:
         phi = self.prediction_model()
         if self.shape.backend == "hpipm_direct":
-            rti = compile_direct(phi, self.dims, self.shape, self.n_model_params, self.cache_key())
+            rti = compile_direct(phi, self.output_model(), self.dims, self.shape, self.n_model_params,
+                                 self.cache_key())
             self.library = rti.library
             return rti
+        if self.cfg.output != "states":
+            raise ConfigError('qp_backend "casadi_conic" tracks the states only: set output = "states"',
+                              field="--params.output")
         conic, self.library = compile_rti(build_rti(phi, self.dims, self.shape, self.n_model_params),
                                           self.cache_key())
         return conic
 
     def _references(self, m: Measurement, yaw: float) -> np.ndarray:
+        """y_ref over the horizon: the master's reference extrapolated with its velocity and acceleration."""
         tau = self._tau[None, :]
         p = m.ref_p[:, None] + m.ref_v[:, None] * tau + 0.5 * m.ref_a[:, None] * tau**2
         v = m.ref_v[:, None] + m.ref_a[:, None] * tau
-        N1 = len(self._tau)
         ref_yaw = yaw + np.angle(np.exp(1j * (m.ref_yaw - yaw)))  # nearest equivalent of the reference yaw
-        Xref = np.zeros((self.dims.nx, N1))
-        Xref[0:3], Xref[5], Xref[6:9] = p, ref_yaw, v
-        Xref[12:] = self.hover[:, None]
-        return Xref
+        Yref = np.zeros((self.layout.ny or self.dims.nx, len(self._tau)))
+        Yref[0:3], Yref[5], Yref[6:9] = p, ref_yaw, v
+        if self.cfg.output == "thesis":
+            Yref[9:12] = m.ref_a[:, None]  # p̈ (ω and ω̇ references 0)
+        else:
+            Yref[12:] = self.hover[:, None]
+        return Yref
 
     def step(self, m: Measurement) -> np.ndarray:
         z, s = self.z, self.s_in
@@ -125,7 +145,7 @@ class NMPCController(Controller):
             z[s["X"]] = np.tile(x0, self.cfg.horizon + 1)
             self._initialised = True
         z[s["x0"]] = x0
-        z[s["Xref"]] = self._references(m, eta[2]).ravel(order="F")
+        z[s["Yref"]] = self._references(m, eta[2]).ravel(order="F")
         z[s["d"]] = self.model_params(m, eta)
         o = self.s_out
         if isinstance(self.rti, DirectRti):

@@ -28,13 +28,30 @@ MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 STATUS_NAN = 3  # HPIPM: NaN in the solution; 1 (iteration cap) and 2 (minimum step) still give an iterate
 
 
-def linearisation(phi: ca.Function, dims: ModelDims, n_params: int) -> ca.Function:
-    """lin(x, u, d) -> (x⁺, A, B): one shooting interval and its Jacobians (CSE'd SX, generated to C)."""
+def linearisation(phi: ca.Function, output: ca.Function, dims: ModelDims, n_params: int) -> list[ca.Function]:
+    """The per-node QP data, generated to C with the sparsity of the model exploited:
+
+    nmpc_lin(x̄, ū, d, y_ref, w) -> (x⁺, A, B, Q, S, R_y, q, r_y) for the shooting nodes and
+    nmpc_out(x̄, ū, d, y_ref, w) -> (Q, q) for the terminal one: φ and its Jacobians, and the Gauss–Newton cost of
+    ½‖y(x̄, ū) + C δx + D δu − y_ref‖²_W in absolute variables (C = ∂y/∂x, D = ∂y/∂u, e = y − y_ref − C x̄ − D ū):
+    Q = CᵀWC, S = DᵀWC, R_y = DᵀWD, q = CᵀWe, r_y = DᵀWe. Dense outputs: the driver reads column-major full
+    matrices. One SX graph with CSE, so y and φ share their common terms (a GP mean is evaluated once per node).
+    At k = 0, where x̄ = x0 is a constant, the driver adds back S x0 to r_y (there is no C δx term)."""
+    ny = output.size1_out(0)
     x, u, d = ca.SX.sym("x", dims.nx), ca.SX.sym("u", dims.nu), ca.SX.sym("d", n_params)
-    xn = phi(x, u, d)
-    # dense outputs: HPIPM reads column-major full matrices (a sparse Jacobian would be written as its nonzeros)
-    return ca.Function("nmpc_lin", [x, u, d], [ca.densify(xn), ca.densify(ca.jacobian(xn, x)),
-                                               ca.densify(ca.jacobian(xn, u))], {"cse": True})
+    yref, w = ca.SX.sym("yref", ny), ca.SX.sym("w", ny)
+    xn, y = phi(x, u, d), output(x, u, d)
+    C, D = ca.jacobian(y, x), ca.jacobian(y, u)
+    W = ca.diag(w)
+    e = y - yref - C @ x - D @ u
+    cost = [C.T @ W @ C, D.T @ W @ C, D.T @ W @ D, C.T @ (w * e), D.T @ (w * e)]
+    args = [x, u, d, yref, w]
+    lin = ca.Function("nmpc_lin", args, [ca.densify(v) for v in (xn, ca.jacobian(xn, x), ca.jacobian(xn, u),
+                                                                   *cost)], {"cse": True})
+    # The terminal node has no input variable: ū is a constant there, so e has no D ū term.
+    e_terminal = y - yref - C @ x
+    out = ca.Function("nmpc_out", args, [ca.densify(cost[0]), ca.densify(C.T @ (w * e_terminal))], {"cse": True})
+    return [lin, out]
 
 
 class DirectRti:
@@ -80,18 +97,19 @@ class DirectRti:
             self._handle = ctypes.c_void_p(0)
 
 
-def compile_direct(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int, key: dict,
-                   build_dir: Path = BUILD_DIR) -> DirectRti:
-    """Generate, compile (once per distinct input) and load the direct RTI step."""
-    layout = RtiLayout(dims.nx, dims.nu, shape.horizon, n_params, duals=False)
-    defines = {"RTI_N": shape.horizon, "RTI_NX": dims.nx, "RTI_NU": dims.nu, "RTI_NP": n_params,
+def compile_direct(phi: ca.Function, output: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int,
+                   key: dict, build_dir: Path = BUILD_DIR) -> DirectRti:
+    """Generate, compile (once per distinct input) and load the direct RTI step tracking ``output``."""
+    ny = output.size1_out(0)
+    layout = RtiLayout(dims.nx, dims.nu, shape.horizon, n_params, duals=False, ny=ny)
+    defines = {"RTI_N": shape.horizon, "RTI_NX": dims.nx, "RTI_NU": dims.nu, "RTI_NY": ny, "RTI_NP": n_params,
                "RTI_NBX": dims.n, "RTI_IBX0": 12}
     out = build_dir / build_key({**key, "backend": "hpipm_direct", "defines": defines,
                                  "driver": DRIVER.read_text()})
     lib = out / "nmpc_rti_direct.so"
 
     def build() -> None:
-        lin_c = generate_c(linearisation(phi, dims, n_params), out, with_header=True)
+        lin_c = generate_c(linearisation(phi, output, dims, n_params), out, "nmpc_lin", with_header=True)
         cmd = link_shared([DRIVER, lin_c], lib, [f"-D{k}={v}" for k, v in defines.items()])
         (out / "key.txt").write_text(" ".join(cmd) + "\n")
 

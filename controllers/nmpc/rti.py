@@ -140,20 +140,23 @@ def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int)
 
 @dataclass(frozen=True)
 class RtiLayout:
-    """Offsets of the packed input z = [x0, X, U, Xref, q, qN, r, d, bounds(, lam_a, lam_x)] and output
+    """Offsets of the packed input z = [x0, X, U, Yref, q, qN, r, d, bounds(, lam_a, lam_x)] and output
     [X, U, lam_a, lam_x] (conic backend, ``duals``) or [X, U, stats] (direct backend, which keeps its duals),
-    column-major matrices, so Python fills and reads slices of one array."""
+    column-major matrices, so Python fills and reads slices of one array. ``ny`` is the size of the tracked
+    output (the conic backend tracks the states: ny = nx)."""
 
     nx: int
     nu: int
     N: int
     n_params: int
     duals: bool = True
+    ny: int = 0  # 0: nx
 
     def sizes_in(self) -> list[tuple[str, int]]:
         nx, nu, N = self.nx, self.nu, self.N
+        ny = self.ny or nx
         n_w = N * (nx + nu) + nx
-        sizes = [("x0", nx), ("X", nx * (N + 1)), ("U", nu * N), ("Xref", nx * (N + 1)), ("q", nx), ("qN", nx),
+        sizes = [("x0", nx), ("X", nx * (N + 1)), ("U", nu * N), ("Yref", ny * (N + 1)), ("q", ny), ("qN", ny),
                  ("r", nu), ("d", self.n_params), ("bounds", 4)]
         return sizes + ([("lam_a", N * nx), ("lam_x", n_w)] if self.duals else [])
 
@@ -227,7 +230,7 @@ def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tupl
     lib = out / "nmpc_rti.so"
 
     def build() -> None:
-        c_file = generate_c(fn, out, with_header=False)
+        c_file = generate_c(fn, out, "nmpc_rti", with_header=False)
         source = _patch_hpipm_arg(c_file.read_text())
         if key.get("shape", key).get("riccati", "square_root") == "classical":
             source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
@@ -261,15 +264,13 @@ def build_once(lib: Path, build: Callable[[], None]) -> None:
             build()
 
 
-def generate_c(fn: ca.Function, out: Path, with_header: bool) -> Path:
-    """Generate ``<fn.name()>.c`` (and its header) in ``out``; CasADi writes to the working directory."""
-    cwd = Path.cwd()
-    os.chdir(out)
-    try:
-        fn.generate(f"{fn.name()}.c", {"with_header": with_header})
-    finally:
-        os.chdir(cwd)
-    return out / f"{fn.name()}.c"
+def generate_c(fns: ca.Function | Sequence[ca.Function], out: Path, name: str, with_header: bool) -> Path:
+    """Generate ``<name>.c`` holding ``fns`` (and its header) in ``out``."""
+    gen = ca.CodeGenerator(f"{name}.c", {"with_header": with_header})
+    for fn in [fns] if isinstance(fns, ca.Function) else fns:
+        gen.add(fn)
+    gen.generate(f"{out}/")
+    return out / f"{name}.c"
 
 
 def link_shared(sources: Sequence[Path], lib: Path, extra: Sequence[str] = ()) -> list[str]:
