@@ -1,0 +1,29 @@
+"""The DO-NMPC's force observer is the thesis's acceleration-based estimator (eq. 4.36) with the
+backward-difference acceleration, step for step (controllers/nmpc/observer.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.nmpc.controller import euler_to_rotation_np
+from controllers.nmpc.model import allocation
+from controllers.nmpc.observer import WrenchObserver
+from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
+
+
+def test_momentum_form_equals_eq_4_36_with_backward_difference_acceleration(fiberthex: Vehicle) -> None:
+    G = np.asarray(allocation(fiberthex))
+    L, h, m = 4.0, 0.004, fiberthex.mass
+    obs = WrenchObserver(fiberthex, G, force_gain=L, torque_gain=4.0)
+    rng = np.random.default_rng(2)
+    f_hat = np.zeros(3)
+    v_prev: np.ndarray | None = None
+    for _ in range(500):
+        # R and γ of tick k: the attitude measured now and the force applied over the last period
+        R = euler_to_rotation_np(rng.normal(size=3) * 0.1)
+        v, w, gamma = rng.normal(size=3), rng.normal(size=3) * 0.2, 4.5 + rng.normal(size=6)
+        obs.update(R, v, w, gamma, h)
+        acc = np.zeros(3) if v_prev is None else (v - v_prev) / h  # p̈ ≈ (v_k − v_{k−1}) / h, 0 at the start
+        f_hat = f_hat + h * L * (m * acc + m * STANDARD_GRAVITY * np.array([0, 0, 1.0]) - R @ G[0:3] @ gamma - f_hat)
+        v_prev = v
+        np.testing.assert_allclose(obs.force_world, f_hat, rtol=1e-9, atol=1e-9)
