@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import math
 import queue
@@ -226,6 +227,10 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
         return 2
     except SystemExit as done:  # --help
         return done.code if isinstance(done.code, int) else 0
+    # Everything built so far (casadi, torch, the compiled solver, a GP) lives for the whole run: move it out of
+    # the collector's reach. A full collection over it took 40-100 ms in a GP-NMPC process (25 missed deadlines).
+    gc.collect()
+    gc.freeze()
     return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose, tls,
                     opts.rt_priority).serve()
 

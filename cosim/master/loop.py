@@ -17,6 +17,7 @@ Clock policies (``mode``):
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import math
 import queue
@@ -167,7 +168,12 @@ class Master:
             recorder = self._make_recorder()
             self.status = "running"
             self.events.write("start", tick=0, t=0.0, mode=self.mode, active=self.active, endpoint=endpoint)
-            self._loop(plant, recorder)
+            gc.collect()
+            gc.freeze()  # the loop's long-lived objects out of the collector's reach (a full pass: tens of ms)
+            try:
+                self._loop(plant, recorder)
+            finally:
+                gc.unfreeze()  # a master embedded in a longer-lived process (tests, sweeps) gives them back
             if self.status == "running":
                 self.status = "completed"
         except KeyboardInterrupt:
