@@ -48,7 +48,7 @@ from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageErr
 from cosim.bus.session import check_endpoint, declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
-from cosim.scheduling import set_process_priority
+from cosim.scheduling import realtime_gil, role_cpus, set_process_priority
 from cosim.sweep.remote import load_tls_entries
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
@@ -308,7 +308,7 @@ class _Runtime:
             declared.append(live.declare_token(keys.alive_key(run, self.name)))  # last: see module doc
             if self.verbose:
                 self._log(f"ready: run {run}, connecting to {', '.join(self.connect)}")
-            with contextlib.suppress(_Terminate):
+            with contextlib.suppress(_Terminate), realtime_gil(self.rt_priority is not None):
                 self._loop(pub, status_pub)
         finally:
             for entity in reversed(declared):
@@ -387,7 +387,7 @@ class _Runtime:
         active one's); set once per role change, on every thread (Zenoh's included)."""
         self._priority_active = active
         assert self.rt_priority is not None
-        applied = set_process_priority(self.rt_priority if active else self.rt_priority - 10)
+        applied = set_process_priority(self.rt_priority if active else self.rt_priority - 10, role_cpus(active))
         self._log(f"scheduling: {applied} ({'active' if active else 'standby'})")
 
     def _tick(self, state: StateMsg, pub: zenoh.Publisher) -> None:

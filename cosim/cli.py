@@ -147,8 +147,11 @@ def run(
             raise ConfigError("a tls/ endpoint needs --tls-config FILE (see docs/remote.md)", field="--listen")
     except ConfigError as exc:
         raise _fail(str(exc)) from None
+    # Redrawing holds the GIL: in realtime, 2 Hz (rich's default 10 Hz put a miss every 100 ms on a 2-core machine).
+    realtime = (mode or sc.timing.mode) == "realtime"
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                        TimeRemainingColumn(), console=console, transient=True)
+                        TimeRemainingColumn(), console=console, transient=True,
+                        refresh_per_second=2 if realtime else 10)
     with progress:
         task = progress.add_task(f"{sc.name}", total=1.0, info="starting controllers…")
 

@@ -4,22 +4,31 @@ Why: on a small machine a neighbour's burst (a compiler, a test suite, a second 
 its deadline; under SCHED_FIFO our processes preempt ordinary ones. The master ranks above the active controller,
 which ranks above the standbys (they only shadow). Linux's RT throttling (95 % of each second by default) keeps
 a runaway from locking the machine. Without the privilege (CAP_SYS_NICE) the run continues at normal priority and
-the manifest says so. Background threads (the Parquet writer) put themselves back to SCHED_OTHER.
+the manifest says so.
+
+Only the calling thread and threads Python does not know (Zenoh's Rust threads) are raised: Python's own
+background threads (the Parquet writer, a progress display) stay at normal priority, and the GIL switch interval
+is cut to 0.2 ms (:func:`realtime_gil`), since a background thread holding the GIL delays the loop by up to the
+interval (5 ms by default: measured as 100 ms-periodic misses while a progress bar redrew at 10 Hz).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import sys
+import threading
+from collections.abc import Iterator
 
 MASTER_PRIORITY = 50
 ACTIVE_PRIORITY = 40
 STANDBY_PRIORITY = 30  # the runtime derives it as the active priority − 10
 
 
-def set_process_priority(priority: int | None) -> str:
-    """Every thread of this process (and threads it starts later) to SCHED_FIFO ``priority``; None: back to
-    SCHED_OTHER. Returns what was applied, e.g. ``"SCHED_FIFO 40"`` or why nothing was."""
+def set_process_priority(priority: int | None, cpus: set[int] | None = None) -> str:
+    """This thread and the process's non-Python threads (and threads they start later) to SCHED_FIFO
+    ``priority`` (None: back to SCHED_OTHER) and, if given, onto ``cpus``. Returns what was applied, e.g.
+    ``"SCHED_FIFO 40 on CPU 1"`` or why not."""
     if not hasattr(os, "sched_setscheduler"):
         return "normal (no SCHED_FIFO on this platform)"
     policy, value = (os.SCHED_FIFO, priority) if priority else (os.SCHED_OTHER, 0)
@@ -27,14 +36,46 @@ def set_process_priority(priority: int | None) -> str:
         tids = [int(t) for t in os.listdir("/proc/self/task")]
     except OSError:
         tids = [0]
-    for tid in tids:
+    me = threading.get_native_id()
+    background = {t.native_id for t in threading.enumerate() if t.native_id is not None and t.native_id != me}
+    for tid in (t for t in tids if t not in background):
         try:
             os.sched_setscheduler(tid, policy, os.sched_param(value))
+            if cpus:
+                os.sched_setaffinity(tid, cpus)
         except ProcessLookupError:  # the thread ended meanwhile
             continue
         except PermissionError:
             return "normal (SCHED_FIFO not permitted: needs CAP_SYS_NICE)"
-    return f"SCHED_FIFO {priority}" if priority else "normal"
+        except OSError:  # a CPU set this machine does not have: keep the priority, drop the pinning
+            cpus = None
+    where = f" on CPU {','.join(map(str, sorted(cpus)))}" if cpus else ""
+    return (f"SCHED_FIFO {priority}" if priority else "normal") + where
+
+
+def _machine_cpus() -> list[int]:
+    try:
+        return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    except OSError:
+        return []
+
+
+_CPUS = _machine_cpus()  # at import, before this process pins itself anywhere
+
+
+def role_cpus(active: bool) -> set[int] | None:
+    """Where a realtime run's processes go: the active controller alone on the last CPU, the master and the
+    standbys on the others (a standby's shadow solve then never shares a core with the active one). None on a
+    single CPU."""
+    available = _CPUS
+    if len(available) < 2 or os.environ.get("COSIM_PIN", "1") == "0":
+        return None
+    return {available[-1]} if active else set(available[:-1])
+
+
+def restore_normal_scheduling() -> None:
+    """Back to SCHED_OTHER on every CPU this process started with (after a run inside a longer-lived process)."""
+    set_process_priority(None, set(_CPUS) or None)
 
 
 def normal_priority_thread() -> None:
@@ -42,3 +83,19 @@ def normal_priority_thread() -> None:
     if hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+GIL_SWITCH_S = 2e-4
+
+
+@contextlib.contextmanager
+def realtime_gil(enabled: bool = True) -> Iterator[None]:
+    """A short GIL switch interval for the duration (restored after): a thread waiting for the GIL gets it within
+    0.2 ms instead of 5 ms."""
+    previous = sys.getswitchinterval()
+    if enabled:
+        sys.setswitchinterval(GIL_SWITCH_S)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)

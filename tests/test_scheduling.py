@@ -1,31 +1,38 @@
 """Realtime runs put the master and its controllers under SCHED_FIFO where permitted (cosim/scheduling.py): every
-thread of a process, the active controller above the standbys, re-ranked on a swap, and lockstep left alone."""
+thread of a process, the active controller above the standbys and alone on the last CPU, re-ranked on a swap,
+and lockstep left alone."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from tests.master_helpers import run, scenario
 
 PROBE = textwrap.dedent("""
-    import os, threading, time
+    import _thread, os, threading, time
     from cosim.scheduling import set_process_priority
     stop = threading.Event()
-    worker = threading.Thread(target=stop.wait)  # started before: must be raised too
-    worker.start()
+    python_thread = threading.Thread(target=stop.wait)  # a Python background thread: stays normal
+    python_thread.start()
+    foreign = []
+    _thread.start_new_thread(lambda: (foreign.append(threading.get_native_id()), stop.wait()), ())
+    while not foreign:  # a thread threading does not know, as Zenoh's Rust threads: raised
+        time.sleep(0.001)
     applied = set_process_priority(20)
-    tids = [int(t) for t in os.listdir("/proc/self/task")]
-    fifo = all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in tids)
-    prio = {os.sched_getparam(t).sched_priority for t in tids}
+    policy = lambda tid: os.sched_getscheduler(tid)
+    raised = [policy(t) == os.SCHED_FIFO for t in (threading.get_native_id(), foreign[0])]
+    kept = policy(python_thread.native_id) == os.SCHED_OTHER
     back = set_process_priority(None)
-    other = all(os.sched_getscheduler(t) == os.SCHED_OTHER for t in tids)
+    other = policy(threading.get_native_id()) == os.SCHED_OTHER and policy(foreign[0]) == os.SCHED_OTHER
     stop.set()
-    print(applied, "|", len(tids), fifo, sorted(prio), "|", back, other)
+    print(applied, "|", all(raised), kept, "|", back, other)
 """)
 
 
@@ -34,7 +41,7 @@ def _fifo_permitted() -> bool:
     return subprocess.run([sys.executable, "-c", probe], capture_output=True, check=False).returncode == 0
 
 
-def test_priority_applies_to_every_thread_and_can_be_dropped_again() -> None:
+def test_priority_raises_the_caller_and_foreign_threads_not_python_helpers_and_drops_again() -> None:
     out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1]).stdout.strip()
     if not _fifo_permitted():
@@ -42,24 +49,29 @@ def test_priority_applies_to_every_thread_and_can_be_dropped_again() -> None:
         return
     applied, threads, restored = (part.strip() for part in out.split("|"))
     assert applied == "SCHED_FIFO 20"
-    n, fifo, prio = threads.split(" ", 2)
-    assert int(n) >= 2 and fifo == "True" and prio == "[20]"
+    assert threads == "True True"  # main and foreign threads raised, the Python background thread kept normal
     assert restored == "normal True"
 
 
 @pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO needs CAP_SYS_NICE on this machine")
 def test_realtime_run_ranks_master_active_and_standby_and_re_ranks_on_swap(tmp_path: Path) -> None:
-    two = [{"name": "pid", "module": "controllers.geometric", "active": True},
+    two: list[dict[str, Any]] = [{"name": "pid", "module": "controllers.geometric", "active": True},
            {"name": "stiff", "module": "controllers.geometric"}]
     sc = scenario(two, duration=1.5, timing={"period": 0.004, "mode": "realtime"},
                   events=[{"at": 0.8, "action": "swap", "controller": "stiff"}])
+    cpus = sorted(os.sched_getaffinity(0))
     manifest, run_dir = run(sc, tmp_path)
     assert manifest["status"] == "completed"
-    assert manifest["scheduling"] == {"master": "SCHED_FIFO 50", "controllers": {"active": 40, "standby": 30}}
+    # the master ran in this process: its priority and pinning are given back afterwards
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER and sorted(os.sched_getaffinity(0)) == cpus
+    last, others = (f" on CPU {cpus[-1]}", f" on CPU {','.join(map(str, cpus[:-1]))}") if len(cpus) > 1 else ("", "")
+    assert manifest["scheduling"] == {"master": f"SCHED_FIFO 50{others}",
+                                      "controllers": {"active": 40, "standby": 30}}
     logs = {name: (run_dir / "controllers" / f"{name}.log").read_text() for name in ("pid", "stiff")}
-    assert "scheduling: SCHED_FIFO 40 (active)" in logs["pid"] and "SCHED_FIFO 30 (standby)" in logs["pid"]
+    active, standby = f"SCHED_FIFO 40{last} (active)", f"SCHED_FIFO 30{others} (standby)"
+    assert f"scheduling: {active}" in logs["pid"] and standby in logs["pid"]
     stiff = logs["stiff"]
-    assert stiff.index("SCHED_FIFO 30 (standby)") < stiff.index("SCHED_FIFO 40 (active)")  # raised on the swap
+    assert stiff.index(standby) < stiff.index(active)  # raised (and moved to the active CPU) on the swap
 
 
 def test_lockstep_and_opt_out_stay_at_normal_priority(tmp_path: Path) -> None:

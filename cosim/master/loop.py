@@ -47,7 +47,15 @@ from cosim.master.timing import ControllerTiming, missed_cycles
 from cosim.physics.plant import EFFECTS, POSE_NAMES, WRENCH_NAMES
 from cosim.scenario.reference import Reference, switch_reference
 from cosim.scenario.schema import Scenario
-from cosim.scheduling import ACTIVE_PRIORITY, MASTER_PRIORITY, STANDBY_PRIORITY, set_process_priority
+from cosim.scheduling import (
+    ACTIVE_PRIORITY,
+    MASTER_PRIORITY,
+    STANDBY_PRIORITY,
+    realtime_gil,
+    restore_normal_scheduling,
+    role_cpus,
+    set_process_priority,
+)
 
 
 class RunError(RuntimeError):
@@ -163,7 +171,7 @@ class Master:
             procs = self._start_controllers(self.local_endpoint)
             self._await_controllers(procs)
             if self._use_rt_priority:  # after the children started (they raise themselves once built)
-                self.scheduling["master"] = set_process_priority(MASTER_PRIORITY)
+                self.scheduling["master"] = set_process_priority(MASTER_PRIORITY, role_cpus(active=False))
             plant = self._start_plant(fmu_path)
             recorder = self._make_recorder()
             self.status = "running"
@@ -171,7 +179,8 @@ class Master:
             gc.collect()
             gc.freeze()  # the loop's long-lived objects out of the collector's reach (a full pass: tens of ms)
             try:
-                self._loop(plant, recorder)
+                with realtime_gil(self.mode == "realtime"):
+                    self._loop(plant, recorder)
             finally:
                 gc.unfreeze()  # a master embedded in a longer-lived process (tests, sweeps) gives them back
             if self.status == "running":
@@ -186,6 +195,8 @@ class Master:
         finally:
             if in_main:
                 signal.signal(signal.SIGTERM, previous_sigterm)
+            if self.scheduling["master"] != "normal":  # a master embedded in a longer-lived process gives it back
+                restore_normal_scheduling()
             with contextlib.suppress(Exception):
                 self._publish_control("stop", {})
             stop_controllers(procs)
