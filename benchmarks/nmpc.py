@@ -53,11 +53,11 @@ def step_samples(ctrl: Controller, vehicle: Vehicle, effects: Effects, ticks: in
     return samples
 
 
-def solve_times(cls: type[NMPCController], ticks: int = 5000) -> dict:
+def solve_times(cls: type[NMPCController], ticks: int = 5000, params: dict | None = None) -> dict:
     """Solve-time statistics (ms) of ``cls`` on the thesis scenario, the first 500 ticks discarded."""
     sc = load_scenario(SCENARIOS / "thesis_nmpc.toml")
     vehicle, period = sc.vehicle_model, sc.timing.period
-    samples = step_samples(cls(vehicle, period, {}), vehicle, sc.effects, ticks, period)
+    samples = step_samples(cls(vehicle, period, params or {}), vehicle, sc.effects, ticks, period)
     s = stats_us(samples[500:])
     return {k.replace("_us", "_ms"): v / 1000 if k != "n" else v for k, v in s.items()}
 
@@ -83,11 +83,36 @@ def realtime_run(name: str, duration: float, runs: Path) -> dict:
             "real_time_factor": manifest["real_time_factor"]}
 
 
+GP_MODEL = Path("build/gp/thesis_minimized.pt")  # written by `make thesis`
+
+
+def gp_figures(duration: float, runs: Path) -> dict:
+    """Issue #5's timing targets for the GP-NMPC on the thesis case (solve p99 ≤ 2 ms, zero overruns in 60 s
+    realtime), with the model `make thesis` trains; reported as skipped, with the reason, when it is missing or
+    stale."""
+    from controllers.gp_nmpc import GPNMPCController
+    from cosim.config.errors import ConfigError
+    from cosim.gp.model import load_gp
+
+    try:
+        gp = load_gp(GP_MODEL)
+    except ConfigError as err:
+        return {"skipped": f"{err} (run `make thesis` first)"}
+    return {"model": str(GP_MODEL), "training_samples": gp.header.get("train"),
+            "features": gp.feature_names, "outputs": gp.target_names,
+            "solve_in_process": solve_times(GPNMPCController, params={"model": str(GP_MODEL)}),
+            "realtime": realtime_run("thesis_gp_minimized", duration, runs)}
+
+
 def main(duration: float = 60.0) -> dict:
+    from cosim.timing.jitter import wake_jitter
+
     nominal, do = solve_times(NMPCController), solve_times(DONMPCController)
+    jitter = wake_jitter(10.0)  # the platform's own floor under the overrun counts below
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         rt_nominal = realtime_run("thesis_nmpc", duration, Path(tmp))
         rt_do = realtime_run("thesis_do_nmpc", duration, Path(tmp))
+        gp = gp_figures(duration, Path(tmp))
     do_err = rt_do["errors_after_5s"]
     beats = all(abs(m) < abs(t) for m, t in zip(do_err["median_mm"], THESIS_DO["median_mm"])) and all(
         r < t for r, t in zip(do_err["range_mm"], THESIS_DO["range_mm"]))
@@ -95,16 +120,26 @@ def main(duration: float = 60.0) -> dict:
         "description": __doc__.strip().splitlines()[0],
         "solve_in_process": {"nmpc": nominal, "do_nmpc": do},
         "realtime": {"nmpc": rt_nominal, "do_nmpc": rt_do},
+        "gp_nmpc": gp,
+        "platform_wake_jitter": jitter,
         "thesis": {"nmpc": THESIS_NOMINAL, "do_nmpc": THESIS_DO},
         "targets": {"nmpc_p50_ms": 0.5, "nmpc_p99_ms": 1.0, "overruns": 0},
         "meets": {"nmpc_p50": nominal["p50_ms"] <= 0.5, "nmpc_p99": nominal["p99_ms"] <= 1.0,
                   "zero_overruns": rt_nominal["overruns"] == 0, "do_beats_thesis": beats},
     }
     path = write_result("nmpc", result)
+    print(f"platform: a sleeping {jitter['policy']} thread woke p99 {jitter['p99_ms']:.2f} ms, p99.9 "
+          f"{jitter['p999_ms']:.2f} ms late, {jitter['stalls_over_2ms']} stalls > 2 ms in 10 s")
     print(f"nmpc: solve p50 {nominal['p50_ms']:.3f} ms p99 {nominal['p99_ms']:.3f} ms; do_nmpc p50 "
           f"{do['p50_ms']:.3f} p99 {do['p99_ms']:.3f}; {duration:.0f} s realtime overruns: nmpc "
           f"{rt_nominal['overruns']}, do_nmpc {rt_do['overruns']}; DO medians {np.round(do_err['median_mm'], 2)} mm "
           f"ranges {np.round(do_err['range_mm'], 1)} mm (beats thesis: {beats}) -> {path}")
+    if "skipped" in gp:
+        print(f"gp_nmpc: skipped: {gp['skipped']}")
+    else:
+        g, rt = gp["solve_in_process"], gp["realtime"]
+        print(f"gp_nmpc: solve p50 {g['p50_ms']:.3f} ms p99 {g['p99_ms']:.3f} ms; {duration:.0f} s realtime "
+              f"overruns {rt['overruns']}")
     return result
 
 

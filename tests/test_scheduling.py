@@ -89,3 +89,14 @@ def test_bad_rt_priority_argument_is_one_line_and_exit_2() -> None:
                           cwd=Path(__file__).resolve().parents[1])
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--rt-priority" in proc.stderr and "11..99" in proc.stderr
+
+
+def test_wake_jitter_measures_lateness_and_restores_the_policy() -> None:
+    from cosim.timing.jitter import wake_jitter
+
+    before = os.sched_getscheduler(0)
+    j = wake_jitter(seconds=0.3, period_s=0.002)
+    assert os.sched_getscheduler(0) == before
+    assert 0.0 <= j["p50_ms"] <= j["p99_ms"] <= j["p999_ms"] <= j["max_ms"]
+    assert j["policy"] == ("SCHED_FIFO 50" if _fifo_permitted() else "normal")
+    assert isinstance(j["stalls_over_2ms"], int) and 0 <= j["stalls_over_2ms"] <= 150
