@@ -28,6 +28,7 @@ import contextlib
 import gc
 import json
 import math
+import os
 import queue
 import signal
 import sys
@@ -246,6 +247,7 @@ class _Runtime:
         self.controller, self.run, self.name, self.tls = controller, run, name, tls
         self.rt_priority = rt_priority
         self._priority_active: bool | None = None  # the role the current scheduling priority was set for
+        self._hot = False  # poll the queue instead of sleeping (see _next)
         self.connect, self.idle_timeout, self.verbose = list(connect), idle_timeout, verbose
         # SimpleQueue: put() is reentrant, so the signal handler may use it too.
         self.queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -324,7 +326,7 @@ class _Runtime:
         last_state = time.monotonic()
         while self.stop_reason is None:
             try:
-                batch = [self.queue.get(timeout=_POLL_S)]
+                batch = [self._next()]
             except queue.Empty:
                 batch = []
             while True:  # drain: everything already queued is handled now
@@ -382,12 +384,37 @@ class _Runtime:
             where = f" ({Path(frame.filename).name}:{frame.lineno})"
         self._log(f"tick {tick}: {text}{where} (further identical errors are not printed)")
 
+    def _next(self) -> tuple[str, Any]:
+        """The next queued item, or queue.Empty after _POLL_S. The active controller of a realtime run, alone on
+        its own CPU, polls instead of sleeping: a vCPU that halts between ticks comes back with cold caches and
+        runs the next solve ~1.5× slower (measured: step p50 0.72 ms after a 3.3 ms sleep, 0.46 ms when the core
+        stayed busy; sleeping 2.6 ms and spinning the last 0.7 ms did not help: 0.55 ms). It polls at normal
+        priority — a SCHED_FIFO spinner uses up the kernel's RT budget (95 %) and is throttled for 50 ms every
+        second — and is raised again for the solve; Zenoh's receiving threads stay SCHED_FIFO and preempt it."""
+        if not self._hot:
+            return self.queue.get(timeout=_POLL_S)
+        give_up = time.monotonic() + _POLL_S
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            while True:
+                try:
+                    return self.queue.get_nowait()
+                except queue.Empty:
+                    if time.monotonic() > give_up:
+                        raise
+                    os.sched_yield()  # releases the GIL for the callbacks
+        finally:
+            assert self.rt_priority is not None
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+
     def _apply_priority(self, active: bool) -> None:
         """SCHED_FIFO at --rt-priority while active, 10 lower as a standby (its shadow solves must not delay the
         active one's); set once per role change, on every thread (Zenoh's included)."""
         self._priority_active = active
         assert self.rt_priority is not None
-        applied = set_process_priority(self.rt_priority if active else self.rt_priority - 10, role_cpus(active))
+        cpus = role_cpus(active)
+        applied = set_process_priority(self.rt_priority if active else self.rt_priority - 10, cpus)
+        self._hot = active and cpus is not None and "SCHED_FIFO" in applied  # a core of its own: poll it
         self._log(f"scheduling: {applied} ({'active' if active else 'standby'})")
 
     def _tick(self, state: StateMsg, pub: zenoh.Publisher) -> None:

@@ -6,10 +6,14 @@ which ranks above the standbys (they only shadow). Linux's RT throttling (95 % o
 a runaway from locking the machine. Without the privilege (CAP_SYS_NICE) the run continues at normal priority and
 the manifest says so.
 
-Only the calling thread and threads Python does not know (Zenoh's Rust threads) are raised: Python's own
-background threads (the Parquet writer, a progress display) stay at normal priority, and the GIL switch interval
-is cut to 0.2 ms (:func:`realtime_gil`), since a background thread holding the GIL delays the loop by up to the
-interval (5 ms by default: measured as 100 ms-periodic misses while a progress bar redrew at 10 Hz).
+The calling thread and Zenoh's runtime threads (by name: ``rx-0``, ``tx-0``, ``net-0``, …) get the priority;
+every other thread — Python's own helpers (the Parquet writer, a progress display), Arrow's and jemalloc's
+(``jemalloc_bg_thd`` purging memory at the loop's priority caused misses every 250 ticks) — gets
+BACKGROUND_OFFSET less: still above a standby
+controller sharing their CPU, because a background thread that holds the GIL and is preempted would block the
+master's loop behind it (priority inversion through the GIL: measured as misses every 250 ticks, the writer's
+period). The GIL switch interval is cut to 0.2 ms (:func:`realtime_gil`), since a thread holding the GIL delays
+the loop by up to the interval (5 ms by default: 100 ms-periodic misses while a progress bar redrew at 10 Hz).
 """
 
 from __future__ import annotations
@@ -23,12 +27,22 @@ from collections.abc import Iterator
 MASTER_PRIORITY = 50
 ACTIVE_PRIORITY = 40
 STANDBY_PRIORITY = 30  # the runtime derives it as the active priority − 10
+BACKGROUND_OFFSET = 5  # helper threads of a raised process: this much below it
+ZENOH_THREADS = ("rx-", "tx-", "net-", "acc-", "app-")  # zenoh 1.x runtime pools (tokio worker names)
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm") as fh:
+            return fh.read().strip()
+    except OSError:
+        return ""
 
 
 def set_process_priority(priority: int | None, cpus: set[int] | None = None) -> str:
-    """This thread and the process's non-Python threads (and threads they start later) to SCHED_FIFO
-    ``priority`` (None: back to SCHED_OTHER) and, if given, onto ``cpus``. Returns what was applied, e.g.
-    ``"SCHED_FIFO 40 on CPU 1"`` or why not."""
+    """This thread and Zenoh's to SCHED_FIFO ``priority``, every other thread of the process BACKGROUND_OFFSET
+    below (threads started later inherit from their creator); None: all back to SCHED_OTHER. If given, onto
+    ``cpus``. Returns what was applied, e.g. ``"SCHED_FIFO 40 on CPU 1"`` or why not."""
     if not hasattr(os, "sched_setscheduler"):
         return "normal (no SCHED_FIFO on this platform)"
     policy, value = (os.SCHED_FIFO, priority) if priority else (os.SCHED_OTHER, 0)
@@ -37,10 +51,11 @@ def set_process_priority(priority: int | None, cpus: set[int] | None = None) -> 
     except OSError:
         tids = [0]
     me = threading.get_native_id()
-    background = {t.native_id for t in threading.enumerate() if t.native_id is not None and t.native_id != me}
-    for tid in (t for t in tids if t not in background):
+    for tid in tids:
         try:
-            os.sched_setscheduler(tid, policy, os.sched_param(value))
+            critical = tid == me or _thread_name(tid).startswith(ZENOH_THREADS)
+            offset = 0 if critical or not priority else BACKGROUND_OFFSET
+            os.sched_setscheduler(tid, policy, os.sched_param(value - offset))
             if cpus:
                 os.sched_setaffinity(tid, cpus)
         except ProcessLookupError:  # the thread ended meanwhile
@@ -78,11 +93,14 @@ def restore_normal_scheduling() -> None:
     set_process_priority(None, set(_CPUS) or None)
 
 
-def normal_priority_thread() -> None:
-    """Thread initializer: the calling thread back to SCHED_OTHER (lowering never needs a privilege)."""
-    if hasattr(os, "sched_setscheduler"):
+def background_priority_thread() -> None:
+    """Thread initializer for a helper thread started by a raised thread (it inherits its SCHED_FIFO priority):
+    BACKGROUND_OFFSET below it (lowering never needs a privilege)."""
+    if hasattr(os, "sched_getscheduler"):
         with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            if os.sched_getscheduler(0) == os.SCHED_FIFO:
+                prio = os.sched_getparam(0).sched_priority
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, prio - BACKGROUND_OFFSET)))
 
 
 GIL_SWITCH_S = 2e-4

@@ -62,7 +62,7 @@ def _wait_for_manifest(path: Path, timeout: float = 60.0) -> dict:
 def _wait_running(runs: Path, run_id: str, min_tick: int = 100) -> None:
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        parts = list((runs / run_id / "ticks.parts").glob("part-*.parquet")) if (runs / run_id).exists() else []
+        parts = list((runs / run_id / "ticks.parts").glob("part-*.rows")) if (runs / run_id).exists() else []
         if parts:
             return
         time.sleep(0.05)

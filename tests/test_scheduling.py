@@ -16,21 +16,28 @@ import pytest
 from tests.master_helpers import run, scenario
 
 PROBE = textwrap.dedent("""
-    import _thread, os, threading, time
+    import _thread, ctypes, os, threading, time
     from cosim.scheduling import set_process_priority
     stop = threading.Event()
-    python_thread = threading.Thread(target=stop.wait)  # a Python background thread: stays normal
+    python_thread = threading.Thread(target=stop.wait)  # any other thread (a Python helper): 5 below
     python_thread.start()
     foreign = []
-    _thread.start_new_thread(lambda: (foreign.append(threading.get_native_id()), stop.wait()), ())
-    while not foreign:  # a thread threading does not know, as Zenoh's Rust threads: raised
+
+    def zenoh_like():  # named like a Zenoh runtime thread: raised with the caller
+        ctypes.CDLL(None).prctl(15, b"rx-probe", 0, 0, 0)  # PR_SET_NAME
+        foreign.append(threading.get_native_id())
+        stop.wait()
+
+    _thread.start_new_thread(zenoh_like, ())
+    while not foreign:
         time.sleep(0.001)
     applied = set_process_priority(20)
     policy = lambda tid: os.sched_getscheduler(tid)
     raised = [policy(t) == os.SCHED_FIFO for t in (threading.get_native_id(), foreign[0])]
-    kept = policy(python_thread.native_id) == os.SCHED_OTHER
+    helper = python_thread.native_id
+    kept = policy(helper) == os.SCHED_FIFO and os.sched_getparam(helper).sched_priority == 15
     back = set_process_priority(None)
-    other = policy(threading.get_native_id()) == os.SCHED_OTHER and policy(foreign[0]) == os.SCHED_OTHER
+    other = all(policy(t) == os.SCHED_OTHER for t in (threading.get_native_id(), foreign[0], helper))
     stop.set()
     print(applied, "|", all(raised), kept, "|", back, other)
 """)
@@ -41,7 +48,7 @@ def _fifo_permitted() -> bool:
     return subprocess.run([sys.executable, "-c", probe], capture_output=True, check=False).returncode == 0
 
 
-def test_priority_raises_the_caller_and_foreign_threads_not_python_helpers_and_drops_again() -> None:
+def test_priority_raises_caller_and_foreign_threads_python_helpers_a_bit_less_and_drops_again() -> None:
     out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1]).stdout.strip()
     if not _fifo_permitted():
@@ -49,7 +56,7 @@ def test_priority_raises_the_caller_and_foreign_threads_not_python_helpers_and_d
         return
     applied, threads, restored = (part.strip() for part in out.split("|"))
     assert applied == "SCHED_FIFO 20"
-    assert threads == "True True"  # main and foreign threads raised, the Python background thread kept normal
+    assert threads == "True True"  # main and foreign threads at 20, the Python background thread at 15
     assert restored == "normal True"
 
 
@@ -97,6 +104,7 @@ def test_wake_jitter_measures_lateness_and_restores_the_policy() -> None:
     before = os.sched_getscheduler(0)
     j = wake_jitter(seconds=0.3, period_s=0.002)
     assert os.sched_getscheduler(0) == before
-    assert 0.0 <= j["p50_ms"] <= j["p99_ms"] <= j["p999_ms"] <= j["max_ms"]
+    p50, p99, p999, worst = (float(j[k]) for k in ("p50_ms", "p99_ms", "p999_ms", "max_ms"))
+    assert 0.0 <= p50 <= p99 <= p999 <= worst
     assert j["policy"] == ("SCHED_FIFO 50" if _fifo_permitted() else "normal")
     assert isinstance(j["stalls_over_2ms"], int) and 0 <= j["stalls_over_2ms"] <= 150

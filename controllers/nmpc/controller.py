@@ -62,23 +62,27 @@ class NMPCController(Controller):
         self._warm_up()
 
     def _warm_up(self, solves: int = 3) -> None:
-        """Solve a hover QP a few times before the run, then forget it: the first real tick otherwise pays for
-        cold caches and lazily bound symbols (measured 4.5 ms, an overrun at tick 0 of every realtime run)."""
+        """Solve the hover QP a few times before the run and keep HPIPM's duals from it: the first real tick
+        otherwise pays for a cold interior-point start, cold caches and lazily bound symbols (measured 2.5–4.5 ms,
+        an overrun at tick 0 of every realtime run). The trajectory is re-initialised at the first measurement."""
         z, s = self.z, self.s_in
         x0 = np.r_[np.zeros(12), self.hover]
+        yref = np.zeros((self.layout.ny or self.dims.nx, self.cfg.horizon + 1))
+        if self.cfg.output == "states":
+            yref[12:] = self.hover[:, None]
         z[s["x0"]] = x0
         z[s["X"]] = np.tile(x0, self.cfg.horizon + 1)
-        z[s["Yref"]] = 0.0
+        z[s["Yref"]] = yref.ravel(order="F")
         z[s["d"]] = 0.0
         for _ in range(solves):
             try:
-                self.rti(z)
+                out = np.asarray(self.rti(z)).ravel()
             except RuntimeError:
                 break
-        for name in ("x0", "X", "U", "Yref", "d", *(("lam_a", "lam_x") if self.layout.duals else ())):
+            if self.layout.duals:
+                z[s["lam_a"]], z[s["lam_x"]] = out[self.s_out["lam_a"]], out[self.s_out["lam_x"]]
+        for name in ("x0", "X", "U", "Yref", "d"):
             z[s[name]] = 0.0
-        if isinstance(self.rti, DirectRti):
-            self.rti.reset()
 
     # --- hooks for the DO- and GP-NMPC ---------------------------------------------------------------------
     def prepare(self, cfg: NmpcParams) -> None:

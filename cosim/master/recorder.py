@@ -1,9 +1,13 @@
 """Run logs: ``runs/<run_id>/`` with ticks.parquet, events.jsonl and manifest.json (DESIGN.md §3).
 
-Ticks are buffered and written every second of simulated time as a self-contained Parquet part
-(``ticks.parts/part-NNNNNN.parquet``), so a hard kill loses at most one second; a clean close merges the parts
-into ``ticks.parquet``. Events are appended and flushed line by line. The manifest is written at start
-(status "running", so ``cosim status`` can find the run's endpoint) and rewritten at the end.
+Ticks are buffered and written every second of simulated time as a raw part (``ticks.parts/part-NNNNNN.*``:
+the float, int and bool blocks as native arrays, the string columns as tab-separated lines, described by
+``ticks.parts/schema.json``), so a hard kill loses at most one second; a clean close converts the parts into
+``ticks.parquet``. Raw, not Parquet, while the loop runs: encoding Parquet in the master's process cost the
+realtime loop a missed deadline at every flush (Arrow's and jemalloc's threads, the GIL: 11 of 11 misses in a
+30 s run fell on flush ticks, none without flushing); a raw part is four plain writes. Events are appended and
+flushed line by line. The manifest is written at start (status "running", so ``cosim status`` can find the
+run's endpoint) and rewritten at the end.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from cosim.scheduling import normal_priority_thread
+from cosim.scheduling import background_priority_thread
 
 PARTS_DIR = "ticks.parts"
 
@@ -59,19 +63,19 @@ class TickRecorder:
         self._buffers = [_Buffer(*sizes), _Buffer(*sizes)]
         self._current = 0
         self._pending: list[Future[None] | None] = [None, None]
-        # The writer must not inherit a realtime master's SCHED_FIFO: it would preempt the controllers.
+        # Under a realtime master's SCHED_FIFO the writer runs just below the loop (cosim/scheduling.py).
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tick-writer",
-                                          initializer=normal_priority_thread)
+                                          initializer=background_priority_thread)
         self.float_index = {c: k for k, c in enumerate(float_columns)}
         self._part = 0
         self.rows_written = 0
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """The first Parquet write initialises codecs (~200 ms here): pay that before the first tick."""
-        tmp = self.parts / ".warm-up.parquet"
-        pq.write_table(pa.table({"x": pa.array([0.0])}), tmp, use_dictionary=False, compression="zstd")
-        tmp.unlink()
+        """Write the parts' schema (what load_ticks needs after a hard kill) before the first tick."""
+        schema = {"float": self.float_columns, "int": self.int_columns, "bool": self.bool_columns,
+                  "str": self.str_columns}
+        (self.parts / "schema.json").write_text(json.dumps(schema))
 
     def row(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Views of the next row (floats prefilled with NaN, ints and bools zero) to fill in place."""
@@ -101,35 +105,56 @@ class TickRecorder:
 
     def _write_part(self, buf: _Buffer, part: int) -> None:
         n = buf.n
-        arrays = [pa.array(buf.i[:n, k]) for k in range(len(self.int_columns))]
-        arrays += [pa.array(buf.f[:n, k]) for k in range(len(self.float_columns))]
-        arrays += [pa.array(buf.b[:n, k]) for k in range(len(self.bool_columns))]
-        arrays += [pa.array(col) for col in buf.s]
-        names = self.int_columns + self.float_columns + self.bool_columns + self.str_columns
-        table = pa.Table.from_arrays(arrays, names=names)
-        tmp = self.parts / f".part-{part:06d}.parquet.tmp"
-        pq.write_table(table, tmp, use_dictionary=False, compression="zstd")
-        os.replace(tmp, self.parts / f"part-{part:06d}.parquet")  # a part is either whole or absent
+        stem = self.parts / f"part-{part:06d}"
+        for suffix, block in ((".f64", buf.f[:n]), (".i64", buf.i[:n]), (".bool", buf.b[:n])):
+            np.ascontiguousarray(block).tofile(stem.with_suffix(suffix))
+        rows = stem.with_suffix(".rows.tmp")
+        rows.write_text("\n".join("\t".join(row) for row in zip(*buf.s, strict=True)))
+        os.replace(rows, stem.with_suffix(".rows"))  # last: a part without its .rows file does not exist
         self.rows_written += n
         buf.clear()
 
     def close(self) -> Path:
-        """Flush, wait for the writer and merge the parts into ticks.parquet (then remove the parts)."""
+        """Flush, wait for the writer and convert the parts into ticks.parquet (then remove the parts)."""
         self.flush()
         self._writer.shutdown(wait=True)
         for pending in self._pending:
             if pending is not None:
                 pending.result()
         out = self.run_dir / "ticks.parquet"
-        parts = sorted(self.parts.glob("part-*.parquet"))
-        if parts:
+        tables = list(_raw_tables(self.parts))
+        if tables:
             tmp = out.with_suffix(".parquet.tmp")
-            with pq.ParquetWriter(tmp, pq.read_schema(parts[0]), use_dictionary=False, compression="zstd") as w:
-                for part in parts:
-                    w.write_table(pq.read_table(part))
+            with pq.ParquetWriter(tmp, tables[0].schema, use_dictionary=False, compression="zstd") as w:
+                for table in tables:
+                    w.write_table(table)
             os.replace(tmp, out)
         shutil.rmtree(self.parts, ignore_errors=True)
         return out
+
+
+def _raw_tables(parts: Path) -> Any:
+    """The raw parts of a run, in order, as Arrow tables (columns: ints, floats, bools, strings)."""
+    schema_file = parts / "schema.json"
+    if not schema_file.exists():
+        return
+    schema = json.loads(schema_file.read_text())
+    for rows in sorted(parts.glob("part-*.rows")):
+        stem = rows.with_suffix("")
+        floats = np.fromfile(stem.with_suffix(".f64"), dtype=np.float64)
+        n = floats.size // max(1, len(schema["float"]))
+        blocks = {"float": floats, "int": np.fromfile(stem.with_suffix(".i64"), dtype=np.int64),
+                  "bool": np.fromfile(stem.with_suffix(".bool"), dtype=bool)}
+        arrays, names = [], []
+        for kind in ("int", "float", "bool"):
+            cols = schema[kind]
+            block = blocks[kind].reshape(n, len(cols))
+            arrays += [pa.array(block[:, k]) for k in range(len(cols))]
+            names += cols
+        fields = [line.split("\t") for line in rows.read_text().split("\n")] if n else []
+        arrays += [pa.array([f[k] for f in fields], type=pa.string()) for k in range(len(schema["str"]))]
+        names += schema["str"]
+        yield pa.Table.from_arrays(arrays, names=names)
 
 
 def load_ticks(run_dir: str | Path) -> Any:
@@ -140,10 +165,10 @@ def load_ticks(run_dir: str | Path) -> Any:
     merged = run_dir / "ticks.parquet"
     if merged.exists():
         return pd.read_parquet(merged)
-    parts = sorted((run_dir / PARTS_DIR).glob("part-*.parquet"))
-    if not parts:
+    tables = list(_raw_tables(run_dir / PARTS_DIR))
+    if not tables:
         raise FileNotFoundError(f"{run_dir}: no ticks.parquet and no parts: not a run directory?")
-    return pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    return pa.concat_tables(tables).to_pandas()
 
 
 class EventLog:
