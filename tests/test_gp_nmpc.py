@@ -109,3 +109,33 @@ def test_identify_hands_its_residual_gp_to_the_gp_nmpc(collected: Path, fiberthe
     scale = np.r_[[fiberthex.mass] * 3, J][: force.shape[1]]
     np.testing.assert_allclose(accel[:, : force.shape[1]] * scale, force, rtol=1e-6, atol=1e-9)
     GPNMPCController(fiberthex, 0.004, {"model": str(outcome.files["gp_nmpc"])})  # builds with it
+
+
+def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: Path, fmu_path: Path,
+                                                                       fiberthex: Vehicle) -> None:
+    """The GP knows the 2.6 N on rotors 3 and 6; 1 N more on rotor 1 is new. The observer sees both, and only the
+    new part may reach the prediction as a per-rotor disturbance (nothing counted twice)."""
+    from controllers.gp_do_nmpc import GPDONMPCController
+    from controllers.nmpc.model import quaternion_to_euler
+    from controllers.runtime import Measurement
+    from cosim.config.effects import Effects
+    from cosim.config.environment import Environment
+    from cosim.fmu.parameters import plant_parameters
+    from cosim.fmu.plant_fmu import PlantFMU
+
+    period = 0.004
+    ctrl = GPDONMPCController(fiberthex, period, {"model": str(gp_file), "hold_time": 0.5})
+    effects = Effects(**{"force_offset": {"enabled": True, "offsets": [1.0, 0, 2.6, 0, 0, 2.6]}})
+    with PlantFMU(fmu_path) as plant:
+        plant.configure(plant_parameters(fiberthex, Environment(), effects, initial_position=(0, 0, 1.0)))
+        plant.initialize()
+        i = plant.output_index["meas_px"]
+        for k in range(1000):  # 4 s
+            y = plant.outputs[i : i + 13]
+            m = Measurement(k, k * period, y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy(),
+                            np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, period, True)
+            plant.step(ctrl.step(m), period)
+        d = ctrl.model_params(m, quaternion_to_euler(m.q))[:6]
+    assert abs(d[0] - 1.0) < 0.35, d  # the new 1 N on rotor 1, from the observer
+    assert abs(d[2]) < 0.8 and abs(d[5]) < 0.8, d  # the GP's 2.6 N on rotors 3 and 6 is not fed again
+    assert np.linalg.norm(m.p - [0, 0, 1.0]) < 0.01  # and it holds position

@@ -1,0 +1,67 @@
+"""`python -m controllers.gp_do_nmpc …`: the GP-NMPC with the DO-NMPC's observer on what the GP leaves.
+
+Past the thesis, which compared the two separately: the GP predicts the part of the disturbance that depends on
+where the vehicle is (ground, ceiling, wall) — ahead of time, over the horizon —, the observer (thesis §4.4)
+estimates the rest (turbulence, anything the GP has not seen) from the measured motion. Only the rest is fed
+to the prediction as per-rotor disturbances: the observer sees the total external wrench, and the GP's share at
+the current state (its posterior mean, times the blending weight) is subtracted, so nothing is counted twice.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from controllers.do_nmpc import DoNmpcParams
+from controllers.gp_nmpc import GPNMPCController, GpNmpcParams, _features
+from controllers.nmpc.controller import euler_to_rotation_np
+from controllers.nmpc.observer import WrenchObserver
+from controllers.runtime import Measurement, run_controller
+from cosim.config.vehicle import Vehicle
+
+
+class GpDoNmpcParams(GpNmpcParams, DoNmpcParams):
+    """The GP-NMPC's parameters and the observer's (gains, hold time)."""
+
+
+class GPDONMPCController(GPNMPCController):
+    name = "gp_do_nmpc"
+    params_model = GpDoNmpcParams  # type: ignore[assignment]  # mypy rejects the two-base subclass here
+
+    def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
+        super().__init__(vehicle, period, params)
+        cfg = self.cfg
+        assert isinstance(cfg, GpDoNmpcParams)
+        self.observer = WrenchObserver(vehicle, self.G, cfg.force_gain, cfg.torque_gain)
+        self._t0: float | None = None
+        names = self.gp.target_names
+        self._acc_rows = [names.index(k) if k in names else -1 for k in ("ax", "ay", "az")]
+        self._alpha_rows = [names.index(k) if k in names else -1 for k in ("alx", "aly", "alz")]
+
+    def _gp_wrench(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
+        """The GP's body wrench at the current state: [m a_res (body); J α_res]."""
+        x = np.concatenate([m.p, eta, m.v, m.w, self.gamma])
+        s = np.asarray(_features(self.gp.feature_names, ca.DM(x), ca.DM(np.zeros(self.dims.n)))).ravel()
+        mean = np.asarray(self._gp_numeric(s)[0]).ravel()
+        acc = np.array([mean[i] if i >= 0 else 0.0 for i in self._acc_rows])
+        alpha = np.array([mean[i] if i >= 0 else 0.0 for i in self._alpha_rows])
+        return np.concatenate([self.vehicle.mass * acc, self.vehicle.inertia_matrix @ alpha])
+
+    def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
+        params = super().model_params(m, eta)  # [0 (n), GP weight]
+        R = euler_to_rotation_np(eta)
+        self.observer.update(R, m.v, m.w, self.gamma, self.period)
+        if self._t0 is None:
+            self._t0 = m.t
+        cfg = self.cfg
+        assert isinstance(cfg, GpDoNmpcParams)
+        if m.t - self._t0 >= cfg.hold_time:
+            rest = self.observer.body_wrench(R) - self.gp_weight * self._gp_wrench(m, eta)
+            params[: self.dims.n] = self.observer.G_pinv @ rest
+        return params
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_controller(GPDONMPCController))
