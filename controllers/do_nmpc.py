@@ -9,7 +9,7 @@ from pydantic import Field
 
 from controllers.nmpc.config import NmpcParams
 from controllers.nmpc.controller import NMPCController, euler_to_rotation_np
-from controllers.nmpc.observer import WrenchObserver
+from controllers.nmpc.observer import HeldWrenchObserver
 from controllers.runtime import Measurement, run_controller
 from cosim.config.vehicle import Vehicle
 
@@ -28,17 +28,12 @@ class DONMPCController(NMPCController):
         super().__init__(vehicle, period, params)
         cfg = self.cfg
         assert isinstance(cfg, DoNmpcParams)
-        self.observer = WrenchObserver(vehicle, self.G, cfg.force_gain, cfg.torque_gain)
-        self._t0: float | None = None
+        self.observer = HeldWrenchObserver(vehicle, self.G, cfg.force_gain, cfg.torque_gain, cfg.hold_time)
 
     def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
         R = euler_to_rotation_np(eta)
         # The observer sees the force the controller commanded over the last period.
-        self.observer.update(R, m.v, m.w, self.gamma, self.period)
-        if self._t0 is None:
-            self._t0 = m.t
-        assert isinstance(self.cfg, DoNmpcParams)
-        if m.t - self._t0 < self.cfg.hold_time:
+        if not self.observer.tick(R, m.t, m.v, m.w, self.gamma, self.period):
             return np.zeros(self.n_model_params)
         return self.observer.rotor_disturbance(R)
 

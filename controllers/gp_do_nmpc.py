@@ -17,7 +17,7 @@ import numpy as np
 from controllers.do_nmpc import DoNmpcParams
 from controllers.gp_nmpc import GPNMPCController, GpNmpcParams, _features
 from controllers.nmpc.controller import euler_to_rotation_np
-from controllers.nmpc.observer import WrenchObserver
+from controllers.nmpc.observer import HeldWrenchObserver
 from controllers.runtime import Measurement, run_controller
 from cosim.config.vehicle import Vehicle
 
@@ -34,8 +34,7 @@ class GPDONMPCController(GPNMPCController):
         super().__init__(vehicle, period, params)
         cfg = self.cfg
         assert isinstance(cfg, GpDoNmpcParams)
-        self.observer = WrenchObserver(vehicle, self.G, cfg.force_gain, cfg.torque_gain)
-        self._t0: float | None = None
+        self.observer = HeldWrenchObserver(vehicle, self.G, cfg.force_gain, cfg.torque_gain, cfg.hold_time)
         names = self.gp.target_names
         self._acc_rows = [names.index(k) if k in names else -1 for k in ("ax", "ay", "az")]
         self._alpha_rows = [names.index(k) if k in names else -1 for k in ("alx", "aly", "alz")]
@@ -52,12 +51,7 @@ class GPDONMPCController(GPNMPCController):
     def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
         params = super().model_params(m, eta)  # [0 (n), GP weight]
         R = euler_to_rotation_np(eta)
-        self.observer.update(R, m.v, m.w, self.gamma, self.period)
-        if self._t0 is None:
-            self._t0 = m.t
-        cfg = self.cfg
-        assert isinstance(cfg, GpDoNmpcParams)
-        if m.t - self._t0 >= cfg.hold_time:
+        if self.observer.tick(R, m.t, m.v, m.w, self.gamma, self.period):
             rest = self.observer.body_wrench(R) - self.gp_weight * self._gp_wrench(m, eta)
             params[: self.dims.n] = self.observer.G_pinv @ rest
         return params

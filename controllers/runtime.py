@@ -49,7 +49,7 @@ from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageErr
 from cosim.bus.session import check_endpoint, declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
-from cosim.scheduling import realtime_gil, role_cpus, set_process_priority
+from cosim.scheduling import STANDBY_OFFSET, realtime_gil, role_cpus, set_process_priority
 from cosim.sweep.remote import load_tls_entries
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
@@ -413,7 +413,7 @@ class _Runtime:
         self._priority_active = active
         assert self.rt_priority is not None
         cpus = role_cpus(active)
-        applied = set_process_priority(self.rt_priority if active else self.rt_priority - 10, cpus)
+        applied = set_process_priority(self.rt_priority if active else self.rt_priority - STANDBY_OFFSET, cpus)
         self._hot = active and cpus is not None and "SCHED_FIFO" in applied  # a core of its own: poll it
         self._log(f"scheduling: {applied} ({'active' if active else 'standby'})")
 

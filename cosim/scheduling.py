@@ -26,7 +26,8 @@ from collections.abc import Iterator
 
 MASTER_PRIORITY = 50
 ACTIVE_PRIORITY = 40
-STANDBY_PRIORITY = 30  # the runtime derives it as the active priority − 10
+STANDBY_OFFSET = 10  # a standby runs this much below the active controller
+STANDBY_PRIORITY = ACTIVE_PRIORITY - STANDBY_OFFSET
 BACKGROUND_OFFSET = 5  # helper threads of a raised process: this much below it
 ZENOH_THREADS = ("rx-", "tx-", "net-", "acc-", "app-")  # zenoh 1.x runtime pools (tokio worker names)
 

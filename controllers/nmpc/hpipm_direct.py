@@ -84,9 +84,6 @@ class DirectRti:
         self._step(self._handle, z.ctypes.data, self._out_ptr)
         return self.out
 
-    def status(self) -> int:
-        return int(self.out[self.layout.slices_out()["stats"]][0])
-
     def reset(self) -> None:
         self._lib.rti_reset(self._handle)
 

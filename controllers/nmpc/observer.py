@@ -55,3 +55,21 @@ class WrenchObserver:
     def rotor_disturbance(self, R: np.ndarray) -> np.ndarray:
         """Per-rotor force disturbance d with G d = the estimated body wrench (least norm)."""
         return np.asarray(self.G_pinv @ self.body_wrench(R))
+
+
+class HeldWrenchObserver(WrenchObserver):
+    """The observer as the DO- and GP-DO-NMPC use it: updated every tick with the force applied over the last
+    period, its estimate trusted only ``hold_time`` after the first tick (thesis §4.4: held while converging)."""
+
+    def __init__(self, vehicle: Vehicle, allocation: np.ndarray, force_gain: float, torque_gain: float,
+                 hold_time: float) -> None:
+        super().__init__(vehicle, allocation, force_gain, torque_gain)
+        self.hold_time = hold_time
+        self._t0: float | None = None
+
+    def tick(self, R: np.ndarray, t: float, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float) -> bool:
+        """One update at time ``t``; whether the estimate may be used yet."""
+        self.update(R, v, w, gamma, h)
+        if self._t0 is None:
+            self._t0 = t
+        return t - self._t0 >= self.hold_time

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import casadi as ca
 
-N_OUTPUT = 18  # [p, η, ṗ, p̈, ω, ω̇]
-
 
 def thesis_output(f: ca.Function) -> ca.Function:
     """y(x, u, d) = [p, η, ṗ, p̈, ω, ω̇] (thesis eq. 4.19), the accelerations from the prediction model's own
