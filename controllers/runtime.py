@@ -51,6 +51,7 @@ from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
 from cosim.scheduling import STANDBY_OFFSET, realtime_gil, role_cpus, set_process_priority
 from cosim.sweep.remote import load_tls_entries
+from cosim.timing.trace import CONTROLLER_COLUMNS, TickTrace
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
 _POLL_S = 0.1
@@ -258,11 +259,13 @@ class _Runtime:
         self.seen_errors: set[str] = set()
         self.master_seen = False
         self.last_tick, self.last_t = -1, 0.0
+        self.trace = TickTrace.from_env(name, CONTROLLER_COLUMNS)  # COSIM_TRACE_DIR: per-tick hop stamps
+        self._received_ns = self._dequeued_ns = 0
 
     # -- Zenoh callbacks: queue the bytes, nothing else (never call Zenoh from here). Decoding happens on the main
     # thread: numpy calls on Zenoh's callback thread are several times slower (measured: 36 µs vs 10 µs a state).
     def _on_state(self, sample: zenoh.Sample) -> None:
-        self.queue.put(("state", sample.payload.to_bytes()))
+        self.queue.put(("state", (sample.payload.to_bytes(), time.perf_counter_ns())))
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         self.queue.put(("control", sample.payload.to_bytes()))
@@ -318,6 +321,8 @@ class _Runtime:
             session.close()
             for s, handler in old.items():
                 signal.signal(s, handler)
+            if self.trace is not None:
+                self.trace.save()
         if self.verbose:
             self._log(f"exit ({self.stop_reason}): " + ", ".join(f"{k} {v}" for k, v in self.counts.items()))
         return 0
@@ -334,14 +339,15 @@ class _Runtime:
                     batch.append(self.queue.get_nowait())
                 except queue.Empty:
                     break
+            dequeued = time.perf_counter_ns()
             newest: StateMsg | None = None
             for kind, value in batch:
                 if kind == "state":
-                    state = self._receive(value, StateMsg)
+                    state = self._receive(value[0], StateMsg)
                     if state is not None:
                         if newest is not None:
                             self.counts["skipped"] += 1
-                        newest = state
+                        newest, self._received_ns, self._dequeued_ns = state, value[1], dequeued
                 elif kind == "control":
                     control = self._receive(value, ControlMsg)
                     if control is not None:
@@ -418,9 +424,14 @@ class _Runtime:
         self._log(f"scheduling: {applied} ({'active' if active else 'standby'})")
 
     def _tick(self, state: StateMsg, pub: zenoh.Publisher) -> None:
-        c = self.controller
+        self._answer(state, pub)
+        # A role change re-ranks every thread (2-3 ms of syscalls): done once this tick's answer is out, in the
+        # slack before the next state, not in front of the solve (that was every realtime run's tick-0 overrun).
         if self.rt_priority is not None and (state.active == self.name) != self._priority_active:
             self._apply_priority(state.active == self.name)
+
+    def _answer(self, state: StateMsg, pub: zenoh.Publisher) -> None:
+        c = self.controller
         self.counts["states"] += 1
         self.last_tick, self.last_t = state.tick, state.t
         m = Measurement.from_state(state, self.name)
@@ -441,10 +452,13 @@ class _Runtime:
         status = c.status if c.status in (0, 1, 2) else STATUS_FAILED
         try:
             payload = encode(CommandMsg(self.run, state.tick, state.t, self.seq, self.name,
-                                        np.asarray(forces, dtype=float), solve_ms, status))
+                                        np.asarray(forces, dtype=float), solve_ms, status, time.perf_counter_ns()))
         except (ValueError, TypeError) as err:
             self._error(state.tick, f"step() returned an unsendable command: {err}")
             return
         pub.put(payload)
+        if self.trace is not None:
+            self.trace.record(state.tick, self._received_ns, self._dequeued_ns, t0, t0 + round(solve_ms * 1e6),
+                              time.perf_counter_ns())
         self.seq += 1
         self.counts["commands"] += 1

@@ -10,6 +10,7 @@ import pytest
 from cosim.bus import keys
 from cosim.bus.messages import (
     MAX_FORCES,
+    VERSION,
     CommandMsg,
     ControlMsg,
     Message,
@@ -33,7 +34,7 @@ def state(**kw: object) -> StateMsg:
 
 def command(**kw: object) -> CommandMsg:
     fields: dict[str, object] = dict(run_id="r", tick=-3, t=-0.012, seq=0, controller="nmpc",
-                                     forces=RNG.uniform(0, 12, size=6), solve_ms=2.75, status=1)
+                                     forces=RNG.uniform(0, 12, size=6), solve_ms=2.75, status=1, sent_ns=2**64 - 2)
     fields.update(kw)
     return CommandMsg(**fields)  # type: ignore[arg-type]
 
@@ -66,7 +67,7 @@ def assert_same(a: Message, b: Message) -> None:
 ], ids=lambda m: type(m).__name__)
 def test_round_trip(msg: Message) -> None:
     data = encode(msg)
-    assert data[:2] == b"CS" and data[2] == 1
+    assert data[:2] == b"CS" and data[2] == VERSION == 2
     assert_same(decode(data), msg)
     assert_same(decode(bytearray(data)), msg)
     assert_same(decode(memoryview(data)), msg)
@@ -74,7 +75,7 @@ def test_round_trip(msg: Message) -> None:
 
 def test_messages_are_compact() -> None:
     assert len(encode(state(run_id="run1"))) < 240
-    assert len(encode(command(run_id="run1", forces=np.ones(8)))) < 120
+    assert len(encode(command(run_id="run1", forces=np.ones(8)))) <= 120  # 64 of them the eight forces
 
 
 def test_force_limit_matches_the_plant() -> None:
@@ -120,7 +121,7 @@ BODY = 5 + 1 + 24
     (b"", "truncated"),
     (b"C", "truncated"),
     (_patched(encode(command()), 0, b"XS"), "wrong magic"),
-    (_patched(encode(command()), 2, b"\x02"), "version"),
+    (_patched(encode(command()), 2, b"\x01"), "version"),
     (_patched(encode(command()), 3, b"\x04"), "unknown kind"),
     (_patched(encode(command()), 3, b"\x00"), "unknown kind"),
     (_patched(encode(command()), 4, b"\x00"), "run id"),
@@ -137,7 +138,8 @@ BODY = 5 + 1 + 24
     (encode(command(solve_ms=float("nan"))), "solve_ms"),
     (encode(command(solve_ms=float("inf"))), "solve_ms"),
     (encode(command(solve_ms=-1.0)), "solve_ms"),
-    (_patched(encode(command()), len(encode(command())) - 1, b"\x03"), "unknown status"),
+    # status is the byte before the 8-byte sent_ns
+    (_patched(encode(command()), len(encode(command())) - 9, b"\x03"), "unknown status"),
     (encode(command(controller="a" * 64))[:-1], "truncated"),
     (encode(state(pose=np.r_[np.zeros(12), np.nan])), r"non-finite pose at index \[12\]"),
     (encode(state(reference=np.r_[np.zeros(9), -np.inf])), "non-finite reference"),
@@ -198,7 +200,7 @@ def test_random_bytes_only_raise_message_error() -> None:
     for i in range(12_000):
         data = rng.bytes(int(rng.integers(0, 400)))
         if i % 3 == 1 and len(data) >= 5:  # a plausible header
-            data = b"CS\x01" + bytes([int(rng.integers(0, 5)), int(rng.integers(0, 66))]) + data[5:]
+            data = b"CS" + bytes([VERSION]) + bytes([int(rng.integers(0, 5)), int(rng.integers(0, 66))]) + data[5:]
         elif i % 3 == 2:  # a valid header and stamp of each kind, so the fuzz reaches every body parser
             data = valid_heads[i % 9 // 3] + data
         _decode_or_reject(data)

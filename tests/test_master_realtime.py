@@ -35,10 +35,14 @@ def test_slow_ticks_are_exactly_the_overruns_and_the_run_keeps_flying(tmp_path: 
     assert len(others) <= 3 and all(late[k]["solve_ms"] < 5.0 for k in others if k in late)
     assert set(SLOW_TICKS) <= {e["tick"] for e in over}
     for k in SLOW_TICKS:
+        assert late[k]["cause"] == "controller"  # its own stamp says the command left after the deadline
         assert 1.0 < late[k]["lateness_ms"] < 9.0  # ≈ 12 ms − 10 ms (+ 2 ms for tick 121), plus transport
         assert late[k]["missed_cycles"] == math.ceil(late[k]["lateness_ms"] / 10.0) == 1
     t = manifest["timing"]["faulty"]
     assert t["overruns"] == len(SLOW_TICKS) + len(others)
+    causes = t["overrun_causes"]
+    assert sum(causes.values()) == t["overruns"] and causes["unknown"] == causes["invalid"] == 0
+    assert causes["controller"] >= len(SLOW_TICKS)
     assert t["max_ms"] >= 12.0
     df = ticks(run_dir)
     assert list(df.index[df["overrun"]]) == sorted(SLOW_TICKS + others)

@@ -6,7 +6,7 @@ JSON body. Layout (all little endian)::
 
     header   magic b"CS" | version u8 (=1) | kind u8 | run id (u8 length + ASCII) | tick i64 | t f64 | seq u64
     state    pose 13 f64 | reference 10 f64 | budget_s f64 | active (u8 length + ASCII, may be empty)
-    command  controller (u8 length + ASCII) | n u8 (<= 8) | forces n f64 | solve_ms f64 | status u8
+    command  controller (u8 length + ASCII) | n u8 (<= 8) | forces n f64 | solve_ms f64 | status u8 | sent_ns u64
     control  action (u8 length + ASCII) | JSON length u32 | JSON object (UTF-8)
 
 :func:`encode` checks structure only (lengths, names, integer ranges) — a faulty controller must be able to send
@@ -28,7 +28,7 @@ import numpy as np
 from cosim.bus.keys import NAME_PATTERN
 
 MAGIC: Final = b"CS"
-VERSION: Final = 1
+VERSION: Final = 2  # 2: commands carry sent_ns
 KIND_STATE: Final = 1
 KIND_COMMAND: Final = 2
 KIND_CONTROL: Final = 3
@@ -45,7 +45,7 @@ _STAMP = struct.Struct("<qdQ")  # tick, t, seq
 _F64 = struct.Struct("<d")
 _U8 = struct.Struct("<B")
 _U32 = struct.Struct("<I")
-_CMD_TAIL = struct.Struct("<dB")  # solve_ms, status
+_CMD_TAIL = struct.Struct("<dBQ")  # solve_ms, status, sent_ns
 _I64 = (-(2**63), 2**63 - 1)
 _U64_MAX = 2**64 - 1
 _MAX_MESSAGE = _HEAD.size + 64 + _STAMP.size + 1 + 64 + _U32.size + MAX_JSON
@@ -89,6 +89,9 @@ class CommandMsg:
     forces: np.ndarray
     solve_ms: float
     status: int = STATUS_OK
+    #: The sender's ``time.perf_counter_ns()`` (CLOCK_MONOTONIC) as it sent the command, 0 if unknown: on the
+    #: master's host it tells a command that left in time and was received late from one that left late.
+    sent_ns: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,7 +154,7 @@ def encode(msg: Message) -> bytes:
             raise ValueError(f"status must be 0, 1 or 2 (got {msg.status!r})")
         return b"".join((
             _header(KIND_COMMAND, msg), _name_bytes(msg.controller, "controller name"), _U8.pack(forces.size),
-            forces.tobytes(), _CMD_TAIL.pack(float(msg.solve_ms), int(msg.status)),
+            forces.tobytes(), _CMD_TAIL.pack(float(msg.solve_ms), int(msg.status), int(msg.sent_ns)),
         ))
     if isinstance(msg, ControlMsg):
         if not isinstance(msg.payload, dict):
@@ -245,12 +248,12 @@ def _decode(data: bytes) -> Message:
         if n > MAX_FORCES:
             raise MessageError(f"{n} forces, at most {MAX_FORCES} allowed")
         forces = _finite(r.floats(n, "forces"), "forces")
-        solve_ms, status = r.unpack(_CMD_TAIL, "solve_ms/status")
+        solve_ms, status, sent_ns = r.unpack(_CMD_TAIL, "solve_ms/status/sent_ns")
         if not math.isfinite(solve_ms) or solve_ms < 0:
             raise MessageError(f"solve_ms must be finite and >= 0 (got {solve_ms!r})")
         if status not in (STATUS_OK, STATUS_DEGRADED, STATUS_FAILED):
             raise MessageError(f"unknown status {status}")
-        msg = CommandMsg(run_id, tick, t, seq, controller, forces, solve_ms, status)
+        msg = CommandMsg(run_id, tick, t, seq, controller, forces, solve_ms, status, sent_ns)
     else:
         action = r.name("action")
         (n,) = r.unpack(_U32, "JSON length")

@@ -43,7 +43,7 @@ from cosim.fmu.plant_fmu import FmuError, PlantFMU
 from cosim.master.manifest import provenance
 from cosim.master.processes import ControllerProcess, start_controller, stop_controllers
 from cosim.master.recorder import EventLog, TickRecorder, write_manifest
-from cosim.master.timing import ControllerTiming, missed_cycles
+from cosim.master.timing import ControllerTiming, missed_cycles, overrun_cause
 from cosim.physics.plant import EFFECTS, POSE_NAMES, WRENCH_NAMES
 from cosim.scenario.reference import Reference, switch_reference
 from cosim.scenario.schema import Scenario
@@ -56,6 +56,7 @@ from cosim.scheduling import (
     role_cpus,
     set_process_priority,
 )
+from cosim.timing.trace import MASTER_COLUMNS, TickTrace
 
 
 class RunError(RuntimeError):
@@ -88,6 +89,7 @@ class InvalidAnswer:
     tick: int = -1
     solve_ms: float = math.nan
     forces: np.ndarray = field(default_factory=lambda: np.empty(0))
+    sent_ns: int = 0
 
 
 Answer = CommandMsg | InvalidAnswer
@@ -142,6 +144,8 @@ class Master:
         self.tick = 0
         self._stop_reason: str | None = None
         self._interrupted = False
+        self._overrun_ticks: dict[int, str] = {}  # realtime overruns whose late command may still arrive
+        self._trace: TickTrace | None = None  # COSIM_TRACE_DIR: per-tick hop stamps (cosim/timing/trace.py)
 
     # --- public --------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -174,6 +178,7 @@ class Master:
                 self.scheduling["master"] = set_process_priority(MASTER_PRIORITY, role_cpus(active=False))
             plant = self._start_plant(fmu_path)
             recorder = self._make_recorder()
+            self._trace = TickTrace.from_env("master", MASTER_COLUMNS)
             self.status = "running"
             self.events.write("start", tick=0, t=0.0, mode=self.mode, active=self.active, endpoint=endpoint)
             gc.collect()
@@ -202,6 +207,8 @@ class Master:
             stop_controllers(procs)
             if recorder is not None:
                 recorder.close()
+            if self._trace is not None:
+                self._trace.save()
             if plant is not None:
                 plant.close()
             for entity in getattr(self, "_entities", []):
@@ -417,7 +424,11 @@ class Master:
         timing.record(cmd.solve_ms, (arrival_ns - published) / 1e6)
         cycles = missed_cycles(lateness, self.period)
         timing.missed_cycles += cycles
+        cause = overrun_cause(cmd.sent_ns, published, deadline_ns, arrival_ns)
+        if self._overrun_ticks.pop(cmd.tick, None) == cmd.controller:  # the active's overrun of that tick
+            timing.causes[cause] += 1
         self.events.write("late_command", tick=self.tick, command_tick=cmd.tick, controller=cmd.controller,
+                          cause=cause,
                           lateness_ms=lateness * 1e3, missed_cycles=cycles, solve_ms=cmd.solve_ms)
 
     # --- the loop ------------------------------------------------------------------------------------------
@@ -447,6 +458,7 @@ class Master:
         self._published_ns: dict[int, int] = {}
         wall_start = time.perf_counter()
         overruns_total = 0
+        trace = self._trace
         for k in range(ticks):
             self.tick = k
             t = k * h
@@ -475,9 +487,11 @@ class Master:
             # Deadlines hang off the schedule in realtime (anchor + k·h), off the publication in lockstep.
             self._published_ns[k] = anchor_ns + round(t * 1e9) if realtime else publish_ns
             self._published_ns.pop(k - 2000, None)
+            self._overrun_ticks.pop(k - 2000, None)
             wall_lag_ms = (publish_ns - (anchor_ns + round(t * 1e9))) / 1e6 if realtime else 0.0
             self._state_pub.put(encode(StateMsg(self.run_id, k, t, self._seq, pose, ref_arr, self.deadline,
                                                 self.active)))
+            published_ns = time.perf_counter_ns()
             # Collect: the active (and fallback) until the deadline in realtime; every live one in lockstep.
             if realtime:
                 needed = {self.active} | ({fallback} if policy == "fallback" and fallback else set())
@@ -492,6 +506,8 @@ class Master:
             entry = got.get(active)
             cmd_ok = entry is not None and len(entry[1].forces) == n
             latency_ms = (entry[0] - publish_ns) / 1e6 if entry is not None else math.nan
+            if trace is not None:
+                trace.record(k, self._published_ns[k], publish_ns, published_ns, entry[0] if entry is not None else 0)
             late = (not cmd_ok) or latency_ms > self.deadline * 1e3
             if cmd_ok and not (realtime and late):
                 assert entry is not None
@@ -504,11 +520,18 @@ class Master:
                     applied, used = got[fallback][1].forces, f"fallback:{fallback}"
                 solve_ms = entry[1].solve_ms if entry is not None else math.nan
                 consecutive_missed[active] = 0 if cmd_ok else consecutive_missed[active] + 1
+                if entry is None:
+                    self._overrun_ticks[k] = active  # classified when (if) its command lands
+                elif not cmd_ok:
+                    self.timing[active].causes["invalid"] += 1
                 self.events.write("overrun", tick=k, t=t, controller=active, deadline_ms=self.deadline * 1e3,
                                   lateness_ms=(latency_ms - self.deadline * 1e3) if cmd_ok else None,
                                   solve_ms=solve_ms, missing=entry is None, invalid=entry is not None and not cmd_ok,
                                   policy=used)
             if late and cmd_ok and not realtime:
+                assert entry is not None
+                self.timing[active].causes[overrun_cause(entry[1].sent_ns, publish_ns,
+                                                         publish_ns + deadline_ns, entry[0])] += 1
                 self.events.write("overrun", tick=k, t=t, controller=active, deadline_ms=self.deadline * 1e3,
                                   lateness_ms=latency_ms - self.deadline * 1e3, solve_ms=solve_ms, missing=False,
                                   invalid=False, policy="none (lockstep: applied, would have overrun)")
