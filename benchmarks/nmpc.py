@@ -78,9 +78,17 @@ def realtime_run(name: str, duration: float, runs: Path) -> dict:
                                                                            runs_dir=runs))
     manifest = master.run()
     active = manifest["controllers"]["active"]
-    return {"scenario": name, "duration_s": duration, "overruns": manifest["timing"][active]["overruns"],
-            "timing": manifest["timing"], "errors_after_5s": _errors(master.run_dir, 5.0),
+    t = manifest["timing"][active]
+    return {"scenario": name, "duration_s": duration, "overruns": t["overruns"],
+            "overrun_causes": t["overrun_causes"], "timing": manifest["timing"],
+            "errors_after_5s": _errors(master.run_dir, 5.0),
             "real_time_factor": manifest["real_time_factor"]}
+
+
+def _causes(rt: dict) -> str:
+    """The non-zero overrun causes of a realtime run, e.g. "(delivery 1)"."""
+    parts = [f"{k} {v}" for k, v in rt["overrun_causes"].items() if v]
+    return f"({', '.join(parts)})" if parts else ""
 
 
 GP_MODEL = Path("build/gp/thesis_minimized.pt")  # written by `make thesis`
@@ -125,21 +133,24 @@ def main(duration: float = 60.0) -> dict:
         "thesis": {"nmpc": THESIS_NOMINAL, "do_nmpc": THESIS_DO},
         "targets": {"nmpc_p50_ms": 0.5, "nmpc_p99_ms": 1.0, "overruns": 0},
         "meets": {"nmpc_p50": nominal["p50_ms"] <= 0.5, "nmpc_p99": nominal["p99_ms"] <= 1.0,
-                  "zero_overruns": rt_nominal["overruns"] == 0, "do_beats_thesis": beats},
+                  "zero_overruns": rt_nominal["overruns"] == 0,
+                  "zero_controller_overruns": rt_nominal["overrun_causes"]["controller"] == 0,
+                  "do_beats_thesis": beats},
     }
     path = write_result("nmpc", result)
     print(f"platform: a sleeping {jitter['policy']} thread woke p99 {jitter['p99_ms']:.2f} ms, p99.9 "
           f"{jitter['p999_ms']:.2f} ms late, {jitter['stalls_over_2ms']} stalls > 2 ms in 10 s")
     print(f"nmpc: solve p50 {nominal['p50_ms']:.3f} ms p99 {nominal['p99_ms']:.3f} ms; do_nmpc p50 "
           f"{do['p50_ms']:.3f} p99 {do['p99_ms']:.3f}; {duration:.0f} s realtime overruns: nmpc "
-          f"{rt_nominal['overruns']}, do_nmpc {rt_do['overruns']}; DO medians {np.round(do_err['median_mm'], 2)} mm "
+          f"{rt_nominal['overruns']} {_causes(rt_nominal)}, do_nmpc {rt_do['overruns']} {_causes(rt_do)}; "
+          f"DO medians {np.round(do_err['median_mm'], 2)} mm "
           f"ranges {np.round(do_err['range_mm'], 1)} mm (beats thesis: {beats}) -> {path}")
     if "skipped" in gp:
         print(f"gp_nmpc: skipped: {gp['skipped']}")
     else:
         g, rt = gp["solve_in_process"], gp["realtime"]
         print(f"gp_nmpc: solve p50 {g['p50_ms']:.3f} ms p99 {g['p99_ms']:.3f} ms; {duration:.0f} s realtime "
-              f"overruns {rt['overruns']}")
+              f"overruns {rt['overruns']} {_causes(rt)}")
     return result
 
 

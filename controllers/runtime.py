@@ -51,6 +51,7 @@ from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
 from cosim.scheduling import STANDBY_OFFSET, realtime_gil, role_cpus, set_process_priority
 from cosim.sweep.remote import load_tls_entries
+from cosim.timing.collector import SlackCollector
 from cosim.timing.trace import CONTROLLER_COLUMNS, TickTrace
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
@@ -172,6 +173,9 @@ def _parser(cls: type[Controller]) -> _Parser:
     p.add_argument("--verbose", action="store_true", help="print start-up and exit summaries on stderr")
     p.add_argument("--rt-priority", type=_priority_arg, default=None, metavar="1-99",
                    help="SCHED_FIFO priority while active (standby: 10 lower), where permitted (cosim/scheduling.py)")
+    p.add_argument("--role", choices=("active", "standby"), default=None,
+                   help="with --rt-priority: take this role's priority and CPU before the first state (the master "
+                        "passes the scenario's initial roles); without, the first state decides")
     p.add_argument("--tls-config", type=Path, default=None, metavar="FILE",
                    help="Zenoh TLS settings (JSON, `python -m cosim.sweep.remote controller ...`) for tls/ endpoints")
     return p
@@ -234,7 +238,7 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
     gc.collect()
     gc.freeze()
     return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose, tls,
-                    opts.rt_priority).serve()
+                    opts.rt_priority, opts.role).serve()
 
 
 # ------------------------------------------------------------------------------------------------ the runtime
@@ -244,9 +248,10 @@ class _Runtime:
     """One controller's session and main loop (see the module doc for the behaviour)."""
 
     def __init__(self, controller: Controller, run: str, name: str, connect: Sequence[str], idle_timeout: float,
-                 verbose: bool, tls: dict[str, Any] | None = None, rt_priority: int | None = None) -> None:
+                 verbose: bool, tls: dict[str, Any] | None = None, rt_priority: int | None = None,
+                 role: str | None = None) -> None:
         self.controller, self.run, self.name, self.tls = controller, run, name, tls
-        self.rt_priority = rt_priority
+        self.rt_priority, self.initial_role = rt_priority, role
         self._priority_active: bool | None = None  # the role the current scheduling priority was set for
         self._hot = False  # poll the queue instead of sleeping (see _next)
         self.connect, self.idle_timeout, self.verbose = list(connect), idle_timeout, verbose
@@ -261,6 +266,7 @@ class _Runtime:
         self.last_tick, self.last_t = -1, 0.0
         self.trace = TickTrace.from_env(name, CONTROLLER_COLUMNS)  # COSIM_TRACE_DIR: per-tick hop stamps
         self._received_ns = self._dequeued_ns = 0
+        self._collector = SlackCollector()
 
     # -- Zenoh callbacks: queue the bytes, nothing else (never call Zenoh from here). Decoding happens on the main
     # thread: numpy calls on Zenoh's callback thread are several times slower (measured: 36 µs vs 10 µs a state).
@@ -310,10 +316,15 @@ class _Runtime:
                          session.declare_subscriber(keys.state_key(run), self._on_state),
                          session.declare_subscriber(keys.control_key(run), self._on_control),
                          live.declare_subscriber(keys.alive_key(run, keys.MASTER), self._on_master, history=True)]
+            self._warm_up_decoding()
+            if self.rt_priority is not None and self.initial_role is not None:
+                # Before the first state, so tick 0 is solved already pinned and ranked (all threads exist now).
+                self._apply_priority(self.initial_role == "active")
             declared.append(live.declare_token(keys.alive_key(run, self.name)))  # last: see module doc
             if self.verbose:
                 self._log(f"ready: run {run}, connecting to {', '.join(self.connect)}")
-            with contextlib.suppress(_Terminate), realtime_gil(self.rt_priority is not None):
+            with contextlib.suppress(_Terminate), realtime_gil(self.rt_priority is not None), \
+                    SlackCollector() as self._collector:
                 self._loop(pub, status_pub)
         finally:
             for entity in reversed(declared):
@@ -366,6 +377,16 @@ class _Runtime:
             elif now - last_state > self.idle_timeout:
                 self.stop_reason = f"no state for {self.idle_timeout:g} s"
 
+    def _warm_up_decoding(self) -> None:
+        """Decode one state before the run: the first decode paid its one-off costs (imports, struct and numpy
+        set-up: up to 1.8 ms measured) in front of tick 0's solve."""
+        pose = np.zeros(13)
+        pose[3] = 1.0
+        state = self._receive(encode(StateMsg(self.run, 0, 0.0, 0, pose, np.zeros(10), self.controller.period,
+                                              "")), StateMsg)
+        assert state is not None
+        Measurement.from_state(state, self.name)
+
     def _control(self, msg: ControlMsg, status_pub: zenoh.Publisher) -> None:
         target = msg.payload.get("controller")
         if not (target is None or target == self.name or (isinstance(target, list) and self.name in target)):
@@ -397,7 +418,7 @@ class _Runtime:
         stayed busy; sleeping 2.6 ms and spinning the last 0.7 ms did not help: 0.55 ms). It polls at normal
         priority — a SCHED_FIFO spinner uses up the kernel's RT budget (95 %) and is throttled for 50 ms every
         second — and is raised again for the solve; Zenoh's receiving threads stay SCHED_FIFO and preempt it."""
-        if not self._hot:
+        if not self._hot or self.last_tick < 0:  # no spinning before the run starts (others are still starting)
             return self.queue.get(timeout=_POLL_S)
         give_up = time.monotonic() + _POLL_S
         try:
@@ -429,6 +450,7 @@ class _Runtime:
         # slack before the next state, not in front of the solve (that was every realtime run's tick-0 overrun).
         if self.rt_priority is not None and (state.active == self.name) != self._priority_active:
             self._apply_priority(state.active == self.name)
+        self._collector.collect()  # garbage collection here, in the slack, not inside the next solve
 
     def _answer(self, state: StateMsg, pub: zenoh.Publisher) -> None:
         c = self.controller

@@ -56,6 +56,7 @@ from cosim.scheduling import (
     role_cpus,
     set_process_priority,
 )
+from cosim.timing.collector import SlackCollector
 from cosim.timing.trace import MASTER_COLUMNS, TickTrace
 
 
@@ -145,6 +146,7 @@ class Master:
         self._stop_reason: str | None = None
         self._interrupted = False
         self._overrun_ticks: dict[int, str] = {}  # realtime overruns whose late command may still arrive
+        self._collector = SlackCollector()
         self._trace: TickTrace | None = None  # COSIM_TRACE_DIR: per-tick hop stamps (cosim/timing/trace.py)
 
     # --- public --------------------------------------------------------------------------------------------
@@ -184,7 +186,7 @@ class Master:
             gc.collect()
             gc.freeze()  # the loop's long-lived objects out of the collector's reach (a full pass: tens of ms)
             try:
-                with realtime_gil(self.mode == "realtime"):
+                with realtime_gil(self.mode == "realtime"), SlackCollector() as self._collector:
                     self._loop(plant, recorder)
             finally:
                 gc.unfreeze()  # a master embedded in a longer-lived process (tests, sweeps) gives them back
@@ -280,7 +282,9 @@ class Master:
                 continue
             procs.append(start_controller(c.name, c.module, endpoint, self.run_id, self.scenario.vehicle_path,
                                           self.period, c.params, self.run_dir / "controllers",
-                                          rt_priority=ACTIVE_PRIORITY if self._use_rt_priority else None))
+                                          rt_priority=ACTIVE_PRIORITY if self._use_rt_priority else None,
+                                          role=("active" if c.name == self.active else "standby")
+                                          if self._use_rt_priority else None))
         self._procs = procs
         return procs
 
@@ -590,6 +594,7 @@ class Master:
                 self._status_bytes = json.dumps(self._live_status(k, overruns_total)).encode()
             if self.options.progress is not None and (k + 1) % 250 == 0:
                 self.options.progress(k + 1, ticks, self._live_status(k, overruns_total))
+            self._collector.collect()  # in the slack after the tick, not in a callback thread (timing/collector)
         self.tick = self.tick + 1 if not self._stop_reason else self.tick
         self.wall_time_s = time.perf_counter() - wall_start
 

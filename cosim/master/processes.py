@@ -31,13 +31,16 @@ class ControllerProcess:
 
 
 def start_controller(name: str, module: str, endpoint: str, run_id: str, vehicle: Path, period: float,
-                     params: dict[str, Any], log_dir: Path, rt_priority: int | None = None) -> ControllerProcess:
+                     params: dict[str, Any], log_dir: Path, rt_priority: int | None = None,
+                     role: str | None = None) -> ControllerProcess:
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
     cmd = [sys.executable, "-m", module, "--connect", endpoint, "--run", run_id, "--name", name,
            "--vehicle", str(vehicle), "--period", repr(period), "--params", json.dumps(params)]
     if rt_priority is not None:
         cmd += ["--rt-priority", str(rt_priority)]
+        if role is not None:
+            cmd += ["--role", role]
     log = log_path.open("wb")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     # Own process group: Ctrl-C in the terminal reaches the master, which then stops its children in order.
