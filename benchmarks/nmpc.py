@@ -8,6 +8,8 @@ than (−1.6, 0.3, −50.1) mm on every axis with a smaller range.
 
 from __future__ import annotations
 
+import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -26,6 +28,8 @@ from cosim.fmu.parameters import plant_parameters
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.scenario.schema import load_scenario
+from cosim.timing import trace
+from cosim.timing.jitter import PlatformProbes
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 THESIS_DO = {"median_mm": [-1.6, 0.3, -50.1], "range_mm": [101.8, 77.1, 786.7]}
@@ -74,13 +78,35 @@ def _errors(run_dir: Path, skip: float) -> dict:
 
 
 def realtime_run(name: str, duration: float, runs: Path) -> dict:
+    """A realtime run with a platform probe on every CPU beside it (cosim/timing/jitter.py) and the per-tick
+    trace (cosim/timing/trace.py), so each overrun can be set against what the platform did at that moment."""
+    trace_dir = runs / f"{name}-trace"
     master = Master(load_scenario(SCENARIOS / f"{name}.toml"), RunOptions(mode="realtime", duration=duration,
                                                                            runs_dir=runs))
-    manifest = master.run()
+    previous = os.environ.get(trace.ENV)
+    os.environ[trace.ENV] = str(trace_dir)
+    try:
+        with PlatformProbes(trace_dir) as probes:
+            manifest = master.run()
+    finally:
+        if previous is None:
+            os.environ.pop(trace.ENV, None)
+        else:
+            os.environ[trace.ENV] = previous
     active = manifest["controllers"]["active"]
     t = manifest["timing"][active]
+    scheduled = dict(np.load(trace_dir / "master.npy")[:, :2].tolist())
+    window_ns = round((manifest["deadline_s"] + manifest["period_s"]) * 1e9)
+    overrun_ticks = [e["tick"] for e in map(json.loads, (master.run_dir / "events.jsonl").read_text().splitlines())
+                     if e["event"] == "overrun" and e["controller"] == active]
+    stalls = {k: probes.stall_near(scheduled[k], scheduled[k] + window_ns) for k in overrun_ticks if k in scheduled}
     return {"scenario": name, "duration_s": duration, "overruns": t["overruns"],
-            "overrun_causes": t["overrun_causes"], "timing": manifest["timing"],
+            "overrun_causes": t["overrun_causes"],
+            # an overrun "with a platform stall": a probe above every thread of the run woke > 1 ms late on some CPU
+            # while that tick's chain (schedule .. deadline + a period) ran
+            "overruns_with_platform_stall": sum(1 for v in stalls.values() if v > 0),
+            "overrun_ticks": {str(k): {"platform_stall_ms": v} for k, v in stalls.items()},
+            "platform_probes": probes.summary(duration), "timing": manifest["timing"],
             "errors_after_5s": _errors(master.run_dir, 5.0),
             "real_time_factor": manifest["real_time_factor"]}
 
@@ -88,7 +114,11 @@ def realtime_run(name: str, duration: float, runs: Path) -> dict:
 def _causes(rt: dict) -> str:
     """The non-zero overrun causes of a realtime run, e.g. "(delivery 1)"."""
     parts = [f"{k} {v}" for k, v in rt["overrun_causes"].items() if v]
-    return f"({', '.join(parts)})" if parts else ""
+    if rt["overruns"]:
+        parts.append(f"{rt['overruns_with_platform_stall']} during a platform stall")
+    probes = rt["platform_probes"]
+    parts.append(f"probes: {probes['stalls_over_1ms']} platform stalls > 1 ms, max {probes['max_ms']:.1f} ms")
+    return f"({'; '.join(parts)})"
 
 
 GP_MODEL = Path("build/gp/thesis_minimized.pt")  # written by `make thesis`

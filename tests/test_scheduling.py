@@ -11,6 +11,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from tests.master_helpers import run, scenario
@@ -108,3 +109,20 @@ def test_wake_jitter_measures_lateness_and_restores_the_policy() -> None:
     assert 0.0 <= p50 <= p99 <= p999 <= worst
     assert j["policy"] == ("SCHED_FIFO 50" if _fifo_permitted() else "normal")
     assert isinstance(j["stalls_over_2ms"], int) and 0 <= j["stalls_over_2ms"] <= 150
+
+
+def test_platform_probes_record_stalls_and_match_them_to_a_window(tmp_path: Path) -> None:
+    import time as _time
+
+    from cosim.timing.jitter import PlatformProbes
+
+    with PlatformProbes(tmp_path, period_s=0.002, record_ms=-1.0) as probes:  # record every wake-up
+        _time.sleep(0.5)
+    cpus = probes.stalls[:, 0]
+    assert set(cpus) == set(probes.cpus) and len(probes.stalls) > 50 * len(probes.cpus)
+    assert probes.summary(0.5)["cpus"] == probes.cpus
+    # a synthetic 3 ms stall ending at t = 10 ms overlaps a window that ends after 7 ms, not one starting at 11 ms
+    probes.stalls = np.array([[0, 10e6, 3.0]])
+    assert probes.stall_near(0, 7_500_000) == 3.0
+    assert probes.stall_near(11_000_000, 20_000_000) == 0.0
+    assert probes.stall_near(0, 6_000_000) == 0.0
