@@ -49,7 +49,8 @@ class Model:
     feature_set: str = "position"
     inducing: int = 100
     iters: int = 150
-    stride: int = 25  # control periods per residual sample: 0.1 s, so the sensor noise / (s h) stays small
+    stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
+    min_lengthscale: float = 0.3  # m: position lengthscales above the scale the turbulence imprints along a path
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,8 @@ CASES: tuple[Case, ...] = (
          (Model("beyond_wall_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="pass along a wall and back"),
     Case("edge_pass", "b", ("beyond_edge_pass_collect",), "beyond_edge_pass",
-         (Model("beyond_edge_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         # min_lengthscale: ground effect switches on and off over about a rotor radius at the edge
+         (Model("beyond_edge_pass.pt", min_lengthscale=0.1),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="low passes across a platform edge: ground effect switching on and off"),
     Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
          (Model("beyond_blend.pt"),), ("nmpc", "gp_nmpc", "gp_blend"),
@@ -115,6 +117,20 @@ def scenario_for(name: str, controller: str, mode: str, duration: float | None, 
     return scenario_from_dict(data, base_dir=SCENARIOS, path=path)
 
 
+#: The run that bounds what a learned model of the state-dependent effects can reach (see run_case).
+BOUND = "bound_perfect_model"
+DETERMINISTIC_EFFECTS = ("ground", "ceiling", "wall")
+
+
+def without_deterministic_effects(name: str) -> dict[str, Any]:
+    """The effects table of ``scenarios/<name>.toml`` with ground, ceiling and wall effects switched off."""
+    effects = dict(tomllib.loads((SCENARIOS / f"{name}.toml").read_text()).get("effects", {}))
+    for effect in DETERMINISTIC_EFFECTS:
+        if effect in effects:
+            effects[effect] = {**effects[effect], "enabled": False}
+    return effects
+
+
 def fly(sc: Any, runs_dir: Path, run_id: str, step: Step) -> tuple[dict[str, Any], Path]:
     """One run through the real master (controller processes, FMU); returns (manifest, run directory)."""
     from cosim.master.loop import Master, RunOptions
@@ -136,11 +152,12 @@ def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str
 
     vehicle = _vehicle_of(runs[0])
     data = build_dataset(list(runs), vehicle, model.feature_set, model.stride)
-    gp, report = train_gp(data, model.inducing, model.iters,
+    gp, report = train_gp(data, model.inducing, model.iters, min_position_lengthscale=model.min_lengthscale,
                           progress=lambda d, t: step(f"train {out.name}", d / t))
     save_gp(gp, out, vehicle, list(runs), model.feature_set)
     return {"file": str(out), "feature_set": model.feature_set, "inducing": model.inducing,
-            "stride": model.stride, "features": data.feature_names, **report}
+            "stride": model.stride, "min_lengthscale_m": model.min_lengthscale, "features": data.feature_names,
+            **report}
 
 
 def errors(run_dir: Path, skip_s: float = SKIP_S) -> dict[str, Any]:
@@ -219,7 +236,7 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
         collected.append(run_dir)
     models = []
     for m in case.models:
-        m = Model(m.file, m.feature_set, inducing or m.inducing, iters or m.iters, m.stride)
+        m = Model(m.file, m.feature_set, inducing or m.inducing, iters or m.iters, m.stride, m.min_lengthscale)
         models.append(train(collected, m, models_dir / m.file, step))
         step(f"compile {m.file}", 0.0)
         prebuild([str(models_dir / m.file)])  # gcc of a large GP can exceed the master's start-up timeout
@@ -229,6 +246,14 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
         sc = scenario_for(case.evaluate, ctrl, case.mode, duration, models_dir)
         manifest, run_dir = fly(sc, out, ctrl, step)
         runs[ctrl] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, ctrl)}
+    if case.part in ("a", "b") and "nmpc" in case.controllers:
+        # The bound of any learned state model: the nominal NMPC where the deterministic proximity effects are
+        # not there at all (turbulence, its seed and its growth near surfaces, and the sensor noise unchanged) —
+        # what a GP-NMPC whose GP were perfect would still leave.
+        sc = scenario_for(case.evaluate, "nmpc", case.mode, duration, models_dir,
+                          overrides={"effects": without_deterministic_effects(case.evaluate)})
+        manifest, run_dir = fly(sc, out, BOUND, step)
+        runs[BOUND] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, "nmpc")}
     result: dict[str, Any] = {"part": case.part, "title": case.title, "evaluate": case.evaluate,
                               "mode": case.mode, "collect": [str(c) for c in collected], "models": models,
                               "runs": runs}
@@ -240,7 +265,12 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
         gp = runs["gp_nmpc"]["rms3d_mm"]
         result["meets"] = {"gp_30pct_below_nominal": gp <= (1 - TARGET_REDUCTION) * runs["nmpc"]["rms3d_mm"]}
         if "do_nmpc" in runs:
-            result["meets"]["gp_below_do"] = gp < runs["do_nmpc"]["rms3d_mm"]
+            do = runs["do_nmpc"]["rms3d_mm"]
+            result["meets"]["gp_below_do"] = gp < do
+            if "gp_do_nmpc" in runs:
+                result["meets"]["gp_do_below_do"] = runs["gp_do_nmpc"]["rms3d_mm"] < do
+            if BOUND in runs:  # could a perfect state model have gone below the DO-NMPC at all?
+                result["meets"]["bound_below_do"] = runs[BOUND]["rms3d_mm"] < do
     if case.part == "c":
         ctrl_params = {c["name"]: c.get("params", {}) for c in
                        tomllib.loads((SCENARIOS / f"{case.evaluate}.toml").read_text())["controllers"]}
@@ -277,12 +307,20 @@ def summary_markdown(results: dict[str, Any]) -> str:
             lines.append(f"| {case['part']} | {name} | {ctrl} | " + " | ".join(_f(v) for v in r["rms_mm"])
                          + f" | {_f(r['rms3d_mm'])} | {'-' if red is None else f'{-100 * red:+.0f} %'}"
                          f" | {_f(r['timing']['p50_ms'], 3)} | {_f(r['timing']['p99_ms'], 3)} |")
-    lines += ["", "| case | GP 3-D RMS ≥ 30 % below nominal | GP below DO-NMPC |", "|---|---|---|"]
+    lines += ["", f"`{BOUND}`: the nominal NMPC with the ground, ceiling and wall effects switched off (turbulence "
+                  "and sensor noise unchanged) — the error a GP-NMPC with a perfect model of every state-dependent "
+                  "effect would still leave.", "",
+              "| case | GP 3-D RMS ≥ 30 % below nominal | GP below DO-NMPC | GP+DO below DO-NMPC "
+              "| perfect-model bound below DO-NMPC |", "|---|---|---|---|---|"]
+
+    def yes(m: dict[str, Any], key: str) -> str:
+        return "-" if key not in m else "yes" if m[key] else "no"
+
     for name, case in results["cases"].items():
         if "meets" in case:
             m = case["meets"]
-            lines.append(f"| {name} | {'yes' if m['gp_30pct_below_nominal'] else 'no'} | "
-                         f"{'yes' if m.get('gp_below_do') else 'no' if 'gp_below_do' in m else '-'} |")
+            lines.append(f"| {name} | {yes(m, 'gp_30pct_below_nominal')} | {yes(m, 'gp_below_do')} | "
+                         f"{yes(m, 'gp_do_below_do')} | {yes(m, 'bound_below_do')} |")
     if "blend" in results["cases"]:
         c = results["cases"]["blend"]
         b = c["blend"]

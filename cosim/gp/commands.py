@@ -31,7 +31,9 @@ def train_gp_cmd(
     feature_set: Annotated[str, typer.Option(help="position | minimized | extended")] = "position",
     inducing: Annotated[int, typer.Option(min=4, max=2000, help="inducing points per output")] = 100,
     iters: Annotated[int, typer.Option(min=1, max=5000, help="Adam iterations per output")] = 150,
-    stride: Annotated[int, typer.Option(min=1, max=100, help="control periods per residual sample")] = 5,
+    stride: Annotated[int, typer.Option(min=1, max=500, help="control periods per residual sample (window)")] = 5,
+    min_lengthscale: Annotated[float, typer.Option(
+        min=0.0, max=10.0, help="lower bound of the position features' lengthscales, m (0: none)")] = 0.0,
 ) -> None:
     """Train one sparse GP per residual output (held-out RMSE printed) and save the model file."""
     from cosim.gp.dataset import FEATURE_SETS, build_dataset
@@ -51,7 +53,7 @@ def train_gp_cmd(
                   TimeRemainingColumn(), console=console, transient=True) as progress:
         task = progress.add_task("train", total=1.0)
         try:
-            model, report = train_gp(data, inducing, iters,
+            model, report = train_gp(data, inducing, iters, min_position_lengthscale=min_lengthscale,
                                      progress=lambda d, t: progress.update(task, completed=d / t))
         except ValueError as exc:
             raise fail(str(exc)) from None

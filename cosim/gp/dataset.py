@@ -1,18 +1,22 @@
 """GP training data from run logs (thesis §5.1.1, eq. 5.3): the nominal model's one-step residual.
 
-For each sample k the NMPC state x_k = [p, η, ṗ, ω, γ] is rebuilt from the *measured* log (γ = the applied
+For each tick j the NMPC state x_j = [p, η, ṗ, ω, γ] is rebuilt from the *measured* log (γ = the applied
 commanded forces, u = γ̇ from their differences) and the nominal discrete model φ (the NMPC's own, from the
-physics source) predicts x_{k+s} over a stride of s control periods. The residual is expressed as the
-accelerations the nominal model lacks, which is what the GP-NMPC adds back:
+physics source) predicts one period ahead; the one-step residual of eq. 5.3, as the accelerations the nominal
+model lacks (what the GP-NMPC adds back), is
 
-    a_res = R_kᵀ (v_{k+s} − φ_v(x_k, u_k)) / (s h)    ω̇_res = (ω_{k+s} − φ_ω(x_k, u_k)) / (s h)
+    a_j = R_jᵀ (v_{j+1} − φ_v(x_j, u_j)) / h    ω̇_j = (ω_{j+1} − φ_ω(x_j, u_j)) / h
+
+and a sample is its mean over a window of s periods (the stride), with the features at the window's middle.
+One period's residual is mostly velocity noise / h; the window mean divides that by s (the velocity noise of
+the inner ticks cancels). Averaging one-step residuals — every step from the *measured* state — replaces an
+earlier open-loop prediction over the stride, whose attitude drift added a bias growing with s (measured on a
+wall-hover log: at s = 100 the noise fell from 0.113 to 0.040 m/s² and the bias from 0.127 to 0.002 m/s²).
 
 The translational residual is expressed in the body frame: what a model lacks about rotors (offsets, losses,
 proximity gains along the thrust axes) turns with the vehicle, so a body-frame residual stays valid when the
 GP-NMPC flies at another attitude than the data was collected at (a world-frame one left a ~1 cm offset).
-
-A stride of a few periods (default 5 = 20 ms, the NMPC's shooting interval) keeps the sensor noise, divided by
-s h, below the effects of interest. Feature sets:
+Feature sets:
 
 - ``minimized`` (thesis): [p, u] → a_res           - ``extended`` (thesis): [p, γ, u] → [a_res, ω̇_res]
 - ``position`` (default): [p] → [a_res, ω̇_res] — proximity effects depend on where the vehicle is.
@@ -74,6 +78,24 @@ def nmpc_states(df: pd.DataFrame, n: int, period: float) -> tuple[np.ndarray, np
     return X, U
 
 
+def _one_step_residuals(f: ca.Function, X: np.ndarray, U: np.ndarray, period: float) -> tuple[np.ndarray, ...]:
+    """Per tick j: the body-frame translational and the angular acceleration residual of one period (eq. 5.3)."""
+    n = U.shape[1]
+    steps = len(X) - 1
+    phi = discrete_model(f, period, substeps=1)
+    pred = np.asarray(phi.map(steps)(X[:-1].T, U[:-1].T, ca.DM.zeros(n, steps))).T
+    a_world = (X[1:, 6:9] - pred[:, 6:9]) / period
+    R = np.asarray(_ROTATION.map(steps)(X[:-1, 3:6].T)).reshape(3, 3, steps, order="F")
+    a_body = np.einsum("jik,kj->ki", R, a_world)  # R_jᵀ a_j
+    return a_body, (X[1:, 9:12] - pred[:, 9:12]) / period
+
+
+def _window_mean(r: np.ndarray, k: np.ndarray, s: int) -> np.ndarray:
+    """Mean of rows [k, k + s) of ``r`` for every start k."""
+    c = np.vstack([np.zeros((1, r.shape[1])), np.cumsum(r, axis=0)])
+    return (c[k + s] - c[k]) / s
+
+
 def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "position", stride: int = 5,
                   skip_s: float = 1.0) -> Dataset:
     """Residual samples from every run (each run's own period); the first ``skip_s`` of each is settling."""
@@ -86,23 +108,23 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "positi
     for run in runs:
         df = load_ticks(run)
         period = float(np.median(np.diff(df["t"].to_numpy())))
-        phi = discrete_model(f, stride * period, substeps=stride)
         X, U = nmpc_states(df, n, period)
-        k = np.arange(len(df) - stride)
-        k = k[df["t"].to_numpy()[k] >= skip_s]
-        # u held over the stride: the mean rate, so the model integrates γ from γ_k to γ_{k+s} exactly.
+        if len(df) <= stride + 1:
+            raise ValueError(f"{run}: {len(df)} ticks, fewer than the stride ({stride}) + 2")
+        a_step, al_step = _one_step_residuals(f, X, U, period)
+        # Window means over [k, k + s): cumulative sums, one subtraction per sample.
+        k = np.arange(len(a_step) - stride + 1)
+        mid = k + stride // 2
+        k, mid = k[df["t"].to_numpy()[k] >= skip_s], mid[df["t"].to_numpy()[k] >= skip_s]
+        a_res, al_res = (_window_mean(r, k, stride) for r in (a_step, al_step))
+        # u over the window: the mean rate, γ_k → γ_{k+s}.
         U_mean = (X[k + stride, 12:] - X[k, 12:]) / (stride * period)
-        pred = np.asarray(phi.map(len(k))(X[k].T, U_mean.T, ca.DM.zeros(n, len(k)))).T
-        dt = stride * period
-        a_world = (X[k + stride, 6:9] - pred[:, 6:9]) / dt
-        R = np.asarray(_ROTATION.map(len(k))(X[k, 3:6].T)).reshape(3, 3, len(k), order="F")
-        a_res = np.einsum("jik,kj->ki", R, a_world)  # R_kᵀ a_k
-        al_res = (X[k + stride, 9:12] - pred[:, 9:12]) / dt
-        columns = {"px": X[k, 0], "py": X[k, 1], "pz": X[k, 2]}
-        columns |= {f"gamma{i + 1}": X[k, 12 + i] for i in range(n)} | {f"u{i + 1}": U[k, i] for i in range(n)}
+        columns = {"px": X[mid, 0], "py": X[mid, 1], "pz": X[mid, 2]}
+        columns |= {f"gamma{i + 1}": X[mid, 12 + i] for i in range(n)}
+        columns |= {f"u{i + 1}": U_mean[:, i] for i in range(n)}
         targets = {"ax": a_res[:, 0], "ay": a_res[:, 1], "az": a_res[:, 2],
                    "alx": al_res[:, 0], "aly": al_res[:, 1], "alz": al_res[:, 2]}
         feats_all.append(np.column_stack([columns[c] for c in feature_names]))
         targs_all.append(np.column_stack([targets[c] for c in target_names]))
-        t_all.append(df["t"].to_numpy()[k])
+        t_all.append(df["t"].to_numpy()[mid])
     return Dataset(np.vstack(feats_all), np.vstack(targs_all), feature_names, target_names, np.concatenate(t_all))

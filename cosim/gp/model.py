@@ -123,7 +123,7 @@ class GPModel:
 
 def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fraction: float = 0.2,
              seed: int = 0, progress: Callable[[int, int], None] | None = None,
-             min_gain: float = 0.05) -> tuple[GPModel, dict[str, Any]]:
+             min_gain: float = 0.05, min_position_lengthscale: float = 0.0) -> tuple[GPModel, dict[str, Any]]:
     """Fit one SGPR per output on the first part of the data (time order), report RMSE on the rest.
 
     An output whose held-out RMSE the GP does not reduce by ``min_gain`` is marked unused: it would cost the
@@ -141,6 +141,8 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
     x_mean, x_std = X[:split].mean(0), X[:split].std(0) + 1e-6
     y_std = Y[:split].std(0) + 1e-9
     Xn = torch.tensor((X - x_mean) / x_std, dtype=torch.float64)
+    floor = np.array([min_position_lengthscale if name in ("px", "py", "pz") else 0.0
+                      for name in data.feature_names]) / x_std  # in the normalised features' units
     outputs: list[OutputGP] = []
     rmse_before, rmse_after = {}, {}
     total = len(data.target_names) * iters
@@ -156,7 +158,7 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
         y = torch.tensor(Y[:, k] / y_std[k], dtype=torch.float64)
         xt, yt = Xn[:split], y[:split]
         z0 = xt[torch.randperm(split)[: min(inducing, split)]].clone()
-        posterior, pred = _fit_output(xt, yt, z0, Xn[split:], iters, tick)
+        posterior, pred = _fit_output(xt, yt, z0, Xn[split:], iters, tick, floor)
         Z, alpha, ls, sf2, sn2, c, var_matrix = posterior
         true = Y[split:, k]
         rmse_before[name] = float(np.sqrt(np.mean(true**2)))
@@ -166,18 +168,19 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
     report = {"samples": n, "train": split, "heldout": n - split, "rmse_before": rmse_before,
               "rmse_after": rmse_after, "used": [o.name for o in outputs if o.used]}
     header = {"format": FORMAT, "features": data.feature_names, "targets": data.target_names,
-              "inducing": inducing, "iterations": iters,
+              "inducing": inducing, "iterations": iters, "min_position_lengthscale_m": min_position_lengthscale,
               "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **report}
     return GPModel(header, outputs, x_mean, x_std, y_std), report
 
 
-def _fit_output(xt: Any, yt: Any, z0: Any, x_eval: Any, iters: int, tick: Callable[[], None]) -> tuple[Any, Any]:
+def _fit_output(xt: Any, yt: Any, z0: Any, x_eval: Any, iters: int, tick: Callable[[], None],
+                floor: np.ndarray) -> tuple[Any, Any]:
     """Train one SGPR (marginal likelihood, Adam); return its posterior in closed form and predictions."""
     import gpytorch
     import torch
 
     likelihood = gpytorch.likelihoods.GaussianLikelihood()
-    model = _Sgpr(xt, yt, z0, likelihood).double()
+    model = _Sgpr(xt, yt, z0, likelihood, torch.tensor(floor, dtype=torch.float64)).double()
     # Start the constant mean at the targets' mean: a residual is often mostly an offset (a constant force) that
     # Adam would otherwise take most of its iterations to reach, leaving the kernel to fake it locally.
     model.mean_module.initialize(constant=float(yt.mean()))
@@ -212,10 +215,12 @@ def _sgpr_class() -> type:
     class Sgpr(gpytorch.models.ExactGP):
         """SGPR (Titsias): an exact-GP wrapper around an inducing-point kernel."""
 
-        def __init__(self, x: Any, y: Any, z0: Any, likelihood: Any) -> None:
+        def __init__(self, x: Any, y: Any, z0: Any, likelihood: Any, floor: Any) -> None:
             super().__init__(x, y, likelihood)
             self.mean_module = gpytorch.means.ConstantMean()
-            self.base = gpytorch.kernels.ScaleKernel(gpytorch.kernels.RBFKernel(ard_num_dims=x.shape[1]))
+            rbf = gpytorch.kernels.RBFKernel(ard_num_dims=x.shape[1],
+                                             lengthscale_constraint=gpytorch.constraints.GreaterThan(floor))
+            self.base = gpytorch.kernels.ScaleKernel(rbf)
             self.covar_module = gpytorch.kernels.InducingPointKernel(self.base, inducing_points=z0,
                                                                      likelihood=likelihood)
 
@@ -225,8 +230,8 @@ def _sgpr_class() -> type:
     return Sgpr
 
 
-def _Sgpr(x: Any, y: Any, z0: Any, likelihood: Any) -> Any:  # noqa: N802 - a class factory, used like a class
-    return _sgpr_class()(x, y, z0, likelihood)
+def _Sgpr(x: Any, y: Any, z0: Any, likelihood: Any, floor: Any) -> Any:  # noqa: N802 - a class factory
+    return _sgpr_class()(x, y, z0, likelihood, floor)
 
 
 def save_gp(model: GPModel, path: Path, vehicle: Vehicle, runs: list[Path], feature_set: str) -> None:
