@@ -51,6 +51,7 @@ class Model:
     iters: int = 150
     stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
     min_lengthscale: float = 0.3  # m: position lengthscales above the scale the turbulence imprints along a path
+    min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/model.py MIN_GAIN: 5 % pruned learned ones)
 
 
 @dataclass(frozen=True)
@@ -84,11 +85,18 @@ CASES: tuple[Case, ...] = (
          # min_lengthscale: ground effect switches on and off over about a rotor radius at the edge
          (Model("beyond_edge_pass.pt", min_lengthscale=0.1),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="low passes across a platform edge: ground effect switching on and off"),
+    # (c) is about a GP flown outside its data, and blending reads its latent variance, which rises within a
+    # lengthscale of the data: free lengthscales and 0.1 s windows. With the 0.3 m floor the raw GP extrapolated
+    # the wall's pull 0.7 m out (raw 7.87 mm, blended 5.43, nominal 3.74 mm 3-D RMS).
     Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
-         (Model("beyond_blend.pt"),), ("nmpc", "gp_nmpc", "gp_blend"),
+         (Model("beyond_blend.pt", stride=25, min_lengthscale=0.0, min_gain=0.05),), ("nmpc", "gp_nmpc", "gp_blend"),
          title="GP with data near the wall only, flown 1.2 m out and back"),
     Case("full_rate", "d", ("beyond_small_room_collect",), "beyond_small_room",
-         (Model("beyond_small_room_extended.pt", feature_set="extended"),), ("gp_extended",),
+         # 40 inducing points: with the one-step residual all six outputs pass (held-out gains 15-79 %), and six
+         # outputs x 100 points x 15 features ran p50 2.25 ms, p99 3.26 ms, 618 overruns in 60 s (with 0.4 s
+         # windows and the 0.3 m floor: p50 2.05 ms, 5 overruns). 6 x 40 kernel rows cost what 2 x 100 did.
+         (Model("beyond_small_room_extended.pt", feature_set="extended", inducing=40, stride=25,
+                min_lengthscale=0.0, min_gain=0.05),), ("gp_extended",),
          mode="realtime", duration=60.0, title="extended GP-NMPC, 60 s realtime at 250 Hz, small room"),
 )
 
@@ -153,10 +161,12 @@ def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str
     vehicle = _vehicle_of(runs[0])
     data = build_dataset(list(runs), vehicle, model.feature_set, model.stride)
     gp, report = train_gp(data, model.inducing, model.iters, min_position_lengthscale=model.min_lengthscale,
+                          min_gain=model.min_gain,
                           progress=lambda d, t: step(f"train {out.name}", d / t))
     save_gp(gp, out, vehicle, list(runs), model.feature_set)
     return {"file": str(out), "feature_set": model.feature_set, "inducing": model.inducing,
-            "stride": model.stride, "min_lengthscale_m": model.min_lengthscale, "features": data.feature_names,
+            "stride": model.stride, "min_lengthscale_m": model.min_lengthscale, "min_gain": model.min_gain,
+            "features": data.feature_names,
             **report}
 
 
@@ -236,7 +246,8 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
         collected.append(run_dir)
     models = []
     for m in case.models:
-        m = Model(m.file, m.feature_set, inducing or m.inducing, iters or m.iters, m.stride, m.min_lengthscale)
+        m = Model(m.file, m.feature_set, inducing or m.inducing, iters or m.iters, m.stride, m.min_lengthscale,
+                  m.min_gain)
         models.append(train(collected, m, models_dir / m.file, step))
         step(f"compile {m.file}", 0.0)
         prebuild([str(models_dir / m.file)])  # gcc of a large GP can exceed the master's start-up timeout
@@ -345,6 +356,25 @@ def summary_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _earlier_cases(runs_dir: Path, rerun: set[str]) -> dict[str, Any]:
+    """Cases of the last results file for the same runs directory that are not being rerun (whose run logs are
+    still there), so rerunning one case does not drop the others from the summary."""
+    import json
+
+    from benchmarks.common import RESULTS
+
+    path = RESULTS / "gp_beyond.json"
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    if earlier.get("runs_dir") != str(runs_dir):
+        return {}
+    known = {c.name for c in CASES}
+    return {name: case for name, case in earlier.get("cases", {}).items()
+            if name in known and name not in rerun and all(Path(r["run"]).exists() for r in case["runs"].values())}
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--cases", nargs="*", default=[c.name for c in CASES],
@@ -374,6 +404,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             progress.advance(overall)
             for ctrl, r in results["cases"][name]["runs"].items():
                 console.print(f"{name}: {ctrl:12s} RMS {np.round(r['rms_mm'], 2)} mm, 3-D {r['rms3d_mm']:.2f} mm")
+    kept = _earlier_cases(args.runs_dir, set(args.cases))
+    if kept:  # a subset rerun: the other cases' latest results stay in the summary (same runs directory)
+        console.print(f"kept from the earlier run in {args.runs_dir}: {', '.join(kept)}")
+        order = [c.name for c in CASES]
+        results["cases"] = dict(sorted({**kept, **results["cases"]}.items(), key=lambda kv: order.index(kv[0])))
     md = summary_markdown(results)
     args.runs_dir.mkdir(parents=True, exist_ok=True)
     (args.runs_dir / "summary.md").write_text(md)

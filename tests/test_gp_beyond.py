@@ -34,3 +34,20 @@ def test_bad_input_is_a_clear_error(tmp_path: Path) -> None:
         scenario_for("beyond_small_room", "nope", "lockstep", None, tmp_path)
     with pytest.raises(SystemExit):
         main(["--cases", "no_such_case", "--runs-dir", str(tmp_path)])
+
+
+def test_a_subset_rerun_keeps_the_other_cases_whose_runs_exist(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    from benchmarks.gp_beyond import _earlier_cases
+
+    monkeypatch.setattr("benchmarks.common.RESULTS", tmp_path)
+    runs = tmp_path / "runs"
+    (runs / "wall_hover" / "nmpc").mkdir(parents=True)
+    cases = {"wall_hover": {"runs": {"nmpc": {"run": str(runs / "wall_hover" / "nmpc")}}},
+             "circle": {"runs": {"nmpc": {"run": str(runs / "circle" / "nmpc")}}},  # its log is gone
+             "small_room": {"runs": {"nmpc": {"run": str(runs / "wall_hover" / "nmpc")}}}}
+    (tmp_path / "gp_beyond.json").write_text(json.dumps({"runs_dir": str(runs), "cases": cases}))
+    assert set(_earlier_cases(runs, {"small_room"})) == {"wall_hover"}
+    assert _earlier_cases(tmp_path / "elsewhere", set()) == {}

@@ -34,6 +34,8 @@ def train_gp_cmd(
     stride: Annotated[int, typer.Option(min=1, max=500, help="control periods per residual sample (window)")] = 5,
     min_lengthscale: Annotated[float, typer.Option(
         min=0.0, max=10.0, help="lower bound of the position features' lengthscales, m (0: none)")] = 0.0,
+    min_gain: Annotated[float, typer.Option(
+        min=0.0, max=1.0, help="held-out RMSE reduction an output needs to be used by the NMPC")] = 0.05,
 ) -> None:
     """Train one sparse GP per residual output (held-out RMSE printed) and save the model file."""
     from cosim.gp.dataset import FEATURE_SETS, build_dataset
@@ -53,7 +55,7 @@ def train_gp_cmd(
                   TimeRemainingColumn(), console=console, transient=True) as progress:
         task = progress.add_task("train", total=1.0)
         try:
-            model, report = train_gp(data, inducing, iters, min_position_lengthscale=min_lengthscale,
+            model, report = train_gp(data, inducing, iters, min_position_lengthscale=min_lengthscale, min_gain=min_gain,
                                      progress=lambda d, t: progress.update(task, completed=d / t))
         except ValueError as exc:
             raise fail(str(exc)) from None

@@ -121,13 +121,22 @@ class GPModel:
         return ca.Function("gp", [s], [mean, var], {"cse": True})
 
 
+#: Held-out RMSE reduction below which an output is left out: each used output costs the NMPC M exponentials per
+#: shooting node. It trades accuracy for solve time: on turbulent proximity data even a perfect model gains little
+#: held-out RMSE (the rest is turbulence and sensor noise: 5-8 % on a 0.05 m/s² wall pull), so 5 % pruned a learned
+#: output there (wall pass: a_x at 4.7 %; `make beyond` uses 2 %), while at 2 % the thesis case's extended GP
+#: took three angular outputs with 3-4 % gain and its solve time went from 1.0 to 2.4 ms.
+MIN_GAIN = 0.05
+
+
 def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fraction: float = 0.2,
              seed: int = 0, progress: Callable[[int, int], None] | None = None,
-             min_gain: float = 0.05, min_position_lengthscale: float = 0.0) -> tuple[GPModel, dict[str, Any]]:
+             min_gain: float = MIN_GAIN, min_position_lengthscale: float = 0.0) -> tuple[GPModel, dict[str, Any]]:
     """Fit one SGPR per output on the first part of the data (time order), report RMSE on the rest.
 
     An output whose held-out RMSE the GP does not reduce by ``min_gain`` is marked unused: it would cost the
-    NMPC M exponentials per node and contribute only noise.
+    NMPC M exponentials per node and contribute only noise. Position features' lengthscales are kept above
+    ``min_position_lengthscale`` (m; 0: no floor).
     """
     import torch
 
