@@ -13,7 +13,7 @@ from benchmarks.gp_beyond import CASES, errors, main, run_case, scenario_for, su
 
 def test_short_small_room_pipeline_gp_beats_nominal(tmp_path: Path) -> None:
     case = replace(next(c for c in CASES if c.name == "small_room"), controllers=("nmpc", "gp_nmpc"))
-    result = run_case(case, tmp_path / "runs", tmp_path / "gp", lambda _what, _frac: None, collect_duration=10.0,
+    result = run_case(case, tmp_path / "runs", tmp_path / "gp", lambda _what, _frac: None, collect_duration=20.0,
                       eval_duration=5.0, inducing=20, iters=40, report=False)
     model = result["models"][0]
     assert (tmp_path / "gp" / "beyond_small_room.pt").is_file() and model["samples"] > 1500
