@@ -160,13 +160,19 @@ def test_cross_spectrum_finds_a_shared_tone() -> None:
 def test_solve_time_stats_and_overrun_summary() -> None:
     s = solve_time_stats(np.array([1.0, 2.0, 3.0, 4.0, 5.0, np.nan]), 3.5)
     assert s["n"] == 5 and s["p50"] == 3.0 and s["max"] == 5.0 and s["above_deadline_fraction"] == pytest.approx(0.4)
-    manifest = {"timing": {"a": {"overruns": 2, "missed_cycles": 3, "late": 1, "invalid": 0, "proposals": 10}}}
+    causes = {"controller": 1, "delivery": 1, "unknown": 0, "invalid": 0, "no_command": 0}
+    manifest = {"timing": {"a": {"overruns": 2, "missed_cycles": 3, "late": 1, "invalid": 0, "proposals": 10,
+                                 "overrun_causes": causes}}}
     events: list[dict[str, Any]] = [
         {"event": "overrun"}, {"event": "overrun"}, {"event": "late_command", "missed_cycles": 3},
         {"event": "swap", "source": "event"}, {"event": "swap", "source": "failover"}, {"event": "controller_lost"}]
     o = overrun_summary(manifest, events)
     assert (o["overrun_events"], o["late_commands"], o["missed_cycles"], o["swaps"], o["failovers"],
             o["controller_lost"]) == (2, 1, 3, 2, 1, 1)
+    assert o["per_controller"]["a"]["overrun_causes"] == causes
+    from cosim.analysis.report import _causes
+
+    assert _causes(causes) == "controller 1, delivery 1" and _causes(None) == "-"
 
 
 # --- real runs ---------------------------------------------------------------------------------------------
@@ -250,6 +256,7 @@ def test_report_on_one_run(runs: dict[str, Path]) -> None:
     _check_figures(out, rep)
     md = (out / "report.md").read_text()
     assert "| Position error [m] | x |" in md and "Solve times" in md and "Overruns" in md
+    assert "| run | controller | proposals | overruns | causes |" in md
 
 
 def test_report_on_two_runs_labels_them_by_controller(runs: dict[str, Path], tmp_path: Path,

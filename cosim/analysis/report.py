@@ -80,6 +80,11 @@ class Run:
         return [n for n in listed if n in logged] + [n for n in logged if n not in listed]
 
 
+def _causes(causes: dict[str, int] | None) -> str:
+    """Non-zero overrun causes as "delivery 2, controller 1"; "-" for none (or a log from before causes)."""
+    return ", ".join(f"{k} {v}" for k, v in (causes or {}).items() if v) or "-"
+
+
 def load_run(path: Path | str) -> Run:
     """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise."""
     from cosim.master.recorder import load_ticks
@@ -354,11 +359,13 @@ def report_markdown(report: dict[str, Any]) -> str:
                          o["missed_cycles"], o["swaps"], o["failovers"], o["controller_lost"],
                          o["controller_unresponsive"], o["invalid_commands"], o["master_lag"]]
                         for r in runs for o in [r["overruns"]]]))
-    rows = [[r["label"], name, t.get("proposals"), t.get("overruns"), t.get("missed_cycles"), t.get("late"),
-             t.get("invalid")] for r in runs for name, t in r["overruns"]["per_controller"].items()]
+    rows = [[r["label"], name, t.get("proposals"), t.get("overruns"), _causes(t.get("overrun_causes")),
+             t.get("missed_cycles"), t.get("late"), t.get("invalid")]
+            for r in runs for name, t in r["overruns"]["per_controller"].items()]
     if rows:
-        md.append("\nPer controller (manifest `timing`):\n\n")
-        md.append(md_table(["run", "controller", "proposals", "overruns", "missed cycles", "late", "invalid"], rows))
+        md.append("\nPer controller (manifest `timing`; causes: docs/timing.md):\n\n")
+        md.append(md_table(["run", "controller", "proposals", "overruns", "causes", "missed cycles", "late",
+                            "invalid"], rows))
     return blocks(md)
 
 

@@ -173,7 +173,7 @@ def overrun_summary(manifest: dict[str, Any], events: list[dict[str, Any]]) -> d
     swaps = [ev for ev in events if ev.get("event") == "swap"]
     late = [ev for ev in events if ev.get("event") == "late_command"]
     per_controller = {name: {k: t.get(k) for k in ("overruns", "missed_cycles", "late", "invalid", "proposals",
-                                                     "last_overrun_tick")}
+                                                     "last_overrun_tick", "overrun_causes")}
                       for name, t in (manifest.get("timing") or {}).items()}
     return {
         "overrun_events": kinds.get("overrun", 0),
