@@ -27,6 +27,7 @@ from cosim.fmu.build import ensure_fmu
 from cosim.fmu.parameters import plant_parameters
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
+from cosim.master.timing import format_causes
 from cosim.scenario.schema import load_scenario
 from cosim.timing import trace
 from cosim.timing.jitter import PlatformProbes
@@ -113,9 +114,9 @@ def realtime_run(name: str, duration: float, runs: Path) -> dict:
 
 def _causes(rt: dict) -> str:
     """The non-zero overrun causes of a realtime run, e.g. "(delivery 1)"."""
-    parts = [f"{k} {v}" for k, v in rt["overrun_causes"].items() if v]
+    parts = []
     if rt["overruns"]:
-        parts.append(f"{rt['overruns_with_platform_stall']} during a platform stall")
+        parts += [format_causes(rt["overrun_causes"]), f"{rt['overruns_with_platform_stall']} during a platform stall"]
     probes = rt["platform_probes"]
     parts.append(f"probes: {probes['stalls_over_1ms']} platform stalls > 1 ms, max {probes['max_ms']:.1f} ms")
     return f"({'; '.join(parts)})"

@@ -324,7 +324,7 @@ class _Runtime:
             if self.verbose:
                 self._log(f"ready: run {run}, connecting to {', '.join(self.connect)}")
             with contextlib.suppress(_Terminate), realtime_gil(self.rt_priority is not None), \
-                    SlackCollector() as self._collector:
+                    self._collector:
                 self._loop(pub, status_pub)
         finally:
             for entity in reversed(declared):

@@ -170,9 +170,9 @@ def test_solve_time_stats_and_overrun_summary() -> None:
     assert (o["overrun_events"], o["late_commands"], o["missed_cycles"], o["swaps"], o["failovers"],
             o["controller_lost"]) == (2, 1, 3, 2, 1, 1)
     assert o["per_controller"]["a"]["overrun_causes"] == causes
-    from cosim.analysis.report import _causes
+    from cosim.master.timing import format_causes
 
-    assert _causes(causes) == "controller 1, delivery 1" and _causes(None) == "-"
+    assert format_causes(causes) == "controller 1, delivery 1" and format_causes(None) == "-"
 
 
 # --- real runs ---------------------------------------------------------------------------------------------

@@ -48,9 +48,13 @@ def test_trace_splits_every_tick_into_hops(tmp_path: Path, monkeypatch: pytest.M
     assert set(h) == {"tick", "total", "master_put", *hops}
     # The hops are consecutive stamps on one clock: each is >= 0 (up to the 1 µs rounding of solve_ms) and
     # they add up to the total from the schedule to the master's receipt.
+    # A tick whose command missed the deadline has no receipt: NaN there, one per overrun the master counted.
+    late = ~np.isfinite(h["total"])
+    assert late.sum() <= manifest["timing"]["pid"]["overruns"]
+    ok = ~late
     for k in [*hops, "master_put"]:
-        assert (h[k] > -1e-3).all(), k
-    np.testing.assert_allclose(sum(h[k] for k in hops), h["total"], atol=2e-3)
+        assert (h[k][ok] > -1e-3).all(), k
+    np.testing.assert_allclose(sum(h[k][ok] for k in hops), h["total"][ok], atol=2e-3)
     assert np.median(h["solve"]) < np.median(h["total"])
     assert trace.main([str(tmp_path / "trace"), "pid"]) == 0
     assert trace.main([str(tmp_path / "missing"), "pid"]) == 2

@@ -30,6 +30,7 @@ from cosim.analysis.stats import (
     sampling_rate,
     solve_time_stats,
 )
+from cosim.master.timing import format_causes
 
 Progress = Callable[[str], None]
 
@@ -78,11 +79,6 @@ class Run:
                   if isinstance(c, dict)]
         logged = [c[: -len("__solve_ms")] for c in self.ticks.columns if c.endswith("__solve_ms")]
         return [n for n in listed if n in logged] + [n for n in logged if n not in listed]
-
-
-def _causes(causes: dict[str, int] | None) -> str:
-    """Non-zero overrun causes as "delivery 2, controller 1"; "-" for none (or a log from before causes)."""
-    return ", ".join(f"{k} {v}" for k, v in (causes or {}).items() if v) or "-"
 
 
 def load_run(path: Path | str) -> Run:
@@ -359,7 +355,7 @@ def report_markdown(report: dict[str, Any]) -> str:
                          o["missed_cycles"], o["swaps"], o["failovers"], o["controller_lost"],
                          o["controller_unresponsive"], o["invalid_commands"], o["master_lag"]]
                         for r in runs for o in [r["overruns"]]]))
-    rows = [[r["label"], name, t.get("proposals"), t.get("overruns"), _causes(t.get("overrun_causes")),
+    rows = [[r["label"], name, t.get("proposals"), t.get("overruns"), format_causes(t.get("overrun_causes")),
              t.get("missed_cycles"), t.get("late"), t.get("invalid")]
             for r in runs for name, t in r["overruns"]["per_controller"].items()]
     if rows:

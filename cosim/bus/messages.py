@@ -4,7 +4,7 @@ A state goes out every tick to every controller and a command comes back from ea
 are fixed binary layouts (about 250 bytes, no parsing) rather than JSON; only the rare control message carries a
 JSON body. Layout (all little endian)::
 
-    header   magic b"CS" | version u8 (=1) | kind u8 | run id (u8 length + ASCII) | tick i64 | t f64 | seq u64
+    header   magic b"CS" | version u8 (=2) | kind u8 | run id (u8 length + ASCII) | tick i64 | t f64 | seq u64
     state    pose 13 f64 | reference 10 f64 | budget_s f64 | active (u8 length + ASCII, may be empty)
     command  controller (u8 length + ASCII) | n u8 (<= 8) | forces n f64 | solve_ms f64 | status u8 | sent_ns u64
     control  action (u8 length + ASCII) | JSON length u32 | JSON object (UTF-8)

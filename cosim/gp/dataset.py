@@ -114,8 +114,8 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "positi
         a_step, al_step = _one_step_residuals(f, X, U, period)
         # Window means over [k, k + s): cumulative sums, one subtraction per sample.
         k = np.arange(len(a_step) - stride + 1)
+        k = k[df["t"].to_numpy()[k] >= skip_s]
         mid = k + stride // 2
-        k, mid = k[df["t"].to_numpy()[k] >= skip_s], mid[df["t"].to_numpy()[k] >= skip_s]
         a_res, al_res = (_window_mean(r, k, stride) for r in (a_step, al_step))
         # u over the window: the mean rate, γ_k → γ_{k+s}.
         U_mean = (X[k + stride, 12:] - X[k, 12:]) / (stride * period)

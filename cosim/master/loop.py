@@ -186,7 +186,7 @@ class Master:
             gc.collect()
             gc.freeze()  # the loop's long-lived objects out of the collector's reach (a full pass: tens of ms)
             try:
-                with realtime_gil(self.mode == "realtime"), SlackCollector() as self._collector:
+                with realtime_gil(self.mode == "realtime"), self._collector:
                     self._loop(plant, recorder)
             finally:
                 gc.unfreeze()  # a master embedded in a longer-lived process (tests, sweeps) gives them back

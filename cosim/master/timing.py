@@ -29,6 +29,11 @@ def overrun_cause(sent_ns: int, published_ns: int, deadline_ns: int, arrival_ns:
     return "controller" if sent_ns > deadline_ns else "delivery"
 
 
+def format_causes(causes: dict[str, int] | None) -> str:
+    """Non-zero overrun causes as "delivery 2, controller 1"; "-" for none (or a log from before causes)."""
+    return ", ".join(f"{k} {v}" for k, v in (causes or {}).items() if v) or "-"
+
+
 @dataclass
 class ControllerTiming:
     """What one controller did, over the run (solve times of every proposal, overruns while active)."""

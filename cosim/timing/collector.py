@@ -20,10 +20,11 @@ class SlackCollector:
     def __init__(self) -> None:
         self.threshold0, self.threshold1, self.threshold2 = gc.get_threshold()
         self.young = self.middle = 0  # collections of generation 0 / 1 since the last older one
-        self.was_enabled = gc.isenabled()
+        self.was_enabled = True
         self.collections = [0, 0, 0]
 
     def __enter__(self) -> SlackCollector:
+        self.was_enabled = gc.isenabled()
         gc.disable()
         return self
 

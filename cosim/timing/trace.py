@@ -62,6 +62,8 @@ def hops(folder: Path, controller: str) -> dict[str, np.ndarray]:
     c = {name: ctrl[:, i] for i, name in enumerate(CONTROLLER_COLUMNS)}
     ticks, im, ic = np.intersect1d(m["tick"], c["tick"], return_indices=True)
     ms = 1e-6
+    # arrival 0: no command by the deadline (an overrun); its receipt hops are NaN, not a huge negative
+    arrival = np.where(m["arrival"][im] > 0, m["arrival"][im], np.nan)
     return {
         "tick": ticks,
         "master_wake": (m["publish"][im] - m["scheduled"][im]) * ms,
@@ -71,8 +73,8 @@ def hops(folder: Path, controller: str) -> dict[str, np.ndarray]:
         "before_step": (c["step_start"][ic] - c["dequeued"][ic]) * ms,
         "solve": (c["step_end"][ic] - c["step_start"][ic]) * ms,
         "controller_put": (c["sent"][ic] - c["step_end"][ic]) * ms,
-        "to_master": (m["arrival"][im] - c["sent"][ic]) * ms,
-        "total": (m["arrival"][im] - m["scheduled"][im]) * ms,
+        "to_master": (arrival - c["sent"][ic]) * ms,
+        "total": (arrival - m["scheduled"][im]) * ms,
     }
 
 
@@ -91,10 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     names = [k for k in h if k != "tick"]
     print("hop               p50 ms   p99 ms   max ms")
     for k in names:
-        v = h[k][np.isfinite(h[k]) & (h[k] > -1e6)]
+        v = h[k][np.isfinite(h[k])]
         print(f"{k:16s} {np.median(v):8.3f} {np.percentile(v, 99):8.3f} {v.max():8.3f}")
-    slow = np.flatnonzero(h["total"] > threshold)
-    print(f"\n{len(slow)} ticks with total > {threshold} ms:")
+    slow = np.flatnonzero(~(h["total"] <= threshold))  # NaN: no command by the deadline
+    print(f"\n{len(slow)} ticks with total > {threshold} ms or no command by the deadline:")
     print("tick    " + " ".join(f"{k[:10]:>10s}" for k in names))
     for i in slow[:60]:
         print(f"{h['tick'][i]:<7d} " + " ".join(f"{h[k][i]:10.3f}" for k in names))
