@@ -55,6 +55,6 @@ def test_trace_splits_every_tick_into_hops(tmp_path: Path, monkeypatch: pytest.M
     for k in [*hops, "master_put"]:
         assert (h[k][ok] > -1e-3).all(), k
     np.testing.assert_allclose(sum(h[k][ok] for k in hops), h["total"][ok], atol=2e-3)
-    assert np.median(h["solve"]) < np.median(h["total"])
+    assert np.median(h["solve"]) < np.median(h["total"][ok])
     assert trace.main([str(tmp_path / "trace"), "pid"]) == 0
     assert trace.main([str(tmp_path / "missing"), "pid"]) == 2
