@@ -75,7 +75,8 @@ def _gp_point(data: Any, size: int, inducing: int, vehicle: Vehicle, run_dir: Pa
     from cosim.gp.model import save_gp, train_gp
 
     rows = np.unique(np.linspace(0, len(data.t) - 1, min(size, len(data.t))).round().astype(int))
-    sub = Dataset(data.features[rows], data.targets[rows], data.feature_names, data.target_names, data.t[rows])
+    sub = Dataset(data.features[rows], data.targets[rows], data.feature_names, data.target_names, data.t[rows],
+                  None if data.run is None else data.run[rows], data.window_s)
     start = time.perf_counter()
     model, _ = train_gp(sub, inducing=inducing, iters=40)
     train_s = time.perf_counter() - start

@@ -52,6 +52,7 @@ class Model:
     stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
     min_lengthscale: float = 0.3  # m: position lengthscales above the scale the turbulence imprints along a path
     min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/model.py MIN_GAIN: 5 % pruned learned ones)
+    hyper_spacing: float = 0.0  # s between the samples the hyperparameters are fitted on (0: all samples)
 
 
 @dataclass(frozen=True)
@@ -161,11 +162,12 @@ def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str
     vehicle = _vehicle_of(runs[0])
     data = build_dataset(list(runs), vehicle, model.feature_set, model.stride)
     gp, report = train_gp(data, model.inducing, model.iters, min_position_lengthscale=model.min_lengthscale,
-                          min_gain=model.min_gain,
+                          min_gain=model.min_gain, hyper_spacing_s=model.hyper_spacing,
                           progress=lambda d, t: step(f"train {out.name}", d / t))
     save_gp(gp, out, vehicle, list(runs), model.feature_set)
     return {"file": str(out), "feature_set": model.feature_set, "inducing": model.inducing,
             "stride": model.stride, "min_lengthscale_m": model.min_lengthscale, "min_gain": model.min_gain,
+            "hyper_spacing_s": model.hyper_spacing,
             "features": data.feature_names,
             **report}
 

@@ -3,8 +3,15 @@
 Past the thesis, which compared the two separately: the GP predicts the part of the disturbance that depends on
 where the vehicle is (ground, ceiling, wall) — ahead of time, over the horizon —, the observer (thesis §4.4)
 estimates the rest (turbulence, anything the GP has not seen) from the measured motion. Only the rest is fed
-to the prediction as per-rotor disturbances: the observer sees the total external wrench, and the GP's share at
-the current state (its posterior mean, times the blending weight) is subtracted, so nothing is counted twice.
+to the prediction as per-rotor disturbances: the GP's wrench over the last period (its posterior mean at the
+last tick's state, times the blending weight) is a known input of the observer's model, beside G γ, so the
+observer estimates only what the GP-augmented model lacks and nothing is counted twice.
+
+An earlier version let the observer estimate the total wrench and subtracted the GP's share at the current
+state. The observer's estimate lags by its time constant (1/L = 0.25 s), the GP's does not: where the effect
+changes fast along the path (edge pass: the ground effect switches within 0.1 s), the difference of the two
+was a transient error that the observer fed to the prediction (edge pass z RMS 3.81 mm against the GP-NMPC's
+2.62 mm alone).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ class GPDONMPCController(GPNMPCController):
         names = self.gp.target_names
         self._acc_rows = [names.index(k) if k in names else -1 for k in ("ax", "ay", "az")]
         self._alpha_rows = [names.index(k) if k in names else -1 for k in ("alx", "aly", "alz")]
+        self._gp_applied = np.zeros(6)
 
     def _gp_wrench(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
         """The GP's body wrench at the current state: [m a_res (body); J α_res]."""
@@ -51,9 +59,10 @@ class GPDONMPCController(GPNMPCController):
     def model_params(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
         params = super().model_params(m, eta)  # [0 (n), GP weight]
         R = euler_to_rotation_np(eta)
-        if self.observer.tick(R, m.t, m.v, m.w, self.gamma, self.period):
-            rest = self.observer.body_wrench(R) - self.gp_weight * self._gp_wrench(m, eta)
-            params[: self.dims.n] = self.observer.G_pinv @ rest
+        applied = self._gp_applied  # the GP's wrench over the last period, as the prediction had it
+        self._gp_applied = self.gp_weight * self._gp_wrench(m, eta)
+        if self.observer.tick(R, m.t, m.v, m.w, self.gamma, self.period, applied):
+            params[: self.dims.n] = self.observer.rotor_disturbance(R)
         return params
 
 

@@ -139,3 +139,45 @@ def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: P
     assert abs(d[0] - 1.0) < 0.35, d  # the new 1 N on rotor 1, from the observer
     assert abs(d[2]) < 0.8 and abs(d[5]) < 0.8, d  # the GP's 2.6 N on rotors 3 and 6 is not fed again
     assert np.linalg.norm(m.p - [0, 0, 1.0]) < 0.01  # and it holds position
+
+
+def test_train_gp_command_writes_the_model_and_prints_the_heldout_error(collected: Path, fiberthex: Vehicle,
+                                                                        tmp_path: Path) -> None:
+    import typer
+    from typer.testing import CliRunner
+
+    from cosim.gp.commands import train_gp_cmd
+
+    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    app.command("train-gp")(train_gp_cmd)
+    app.command("noop")(lambda: None)  # two commands: typer keeps the sub-command name
+    out = tmp_path / "m.pt"
+    args = ["train-gp", str(collected), "-o", str(out), "--inducing", "10", "--iters", "5", "--stride", "5"]
+    result = CliRunner().invoke(app, [*args, "--hyper-spacing", "0.1"])
+    assert result.exit_code == 0, result.output
+    assert "held-out residual RMS" in result.output and "az" in result.output
+    assert "hyperparameters fitted on" in result.output
+    model = load_gp(out, fiberthex)
+    assert model.header["hyper_spacing_s"] == 0.1 and model.header["training_runs"] == [str(collected)]
+    bad = CliRunner().invoke(app, ["train-gp", str(tmp_path / "nope"), "-o", str(tmp_path / "x.pt")])
+    assert bad.exit_code != 0 and "no manifest.json" in bad.output and "Traceback" not in bad.output
+    assert not (tmp_path / "x.pt").exists()
+    sparse = CliRunner().invoke(app, [*args, "--hyper-spacing", "9"])
+    assert sparse.exit_code != 0 and "apart for the hyperparameters" in sparse.output
+
+
+def test_a_feature_set_from_a_file_trains_and_builds_into_the_gp_nmpc(collected: Path, fiberthex: Vehicle,
+                                                                      tmp_path: Path) -> None:
+    from controllers.gp_nmpc import GPNMPCController
+
+    sets = Path(__file__).resolve().parents[1] / "scenarios/gp/feature_sets.toml"
+    data = build_dataset([collected], fiberthex, "velocity", stride=5, sets_file=sets)
+    assert data.feature_names == ["px", "py", "pz", "vx", "vy", "vz"]
+    df = ticks(collected)
+    mid = np.searchsorted(df["t"].to_numpy(), data.t)  # the features are the measured state at the window middle
+    np.testing.assert_allclose(data.features[:, 5], df["vz"].to_numpy()[mid], atol=1e-12)
+    model, _ = train_gp(data, inducing=10, iters=5)
+    path = tmp_path / "velocity.pt"
+    save_gp(model, path, fiberthex, [collected], "velocity")
+    ctrl = GPNMPCController(fiberthex, 0.004, {"model": str(path)})
+    assert ctrl.gp.feature_names == data.feature_names

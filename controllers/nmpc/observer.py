@@ -35,9 +35,12 @@ class WrenchObserver:
         self.force_world = np.zeros(3)
         self.torque_body = np.zeros(3)
 
-    def update(self, R: np.ndarray, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float) -> None:
-        """One observer step with the measured attitude R (body→world), velocity, body rates and applied γ."""
-        wrench = self.G @ gamma
+    def update(self, R: np.ndarray, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float,
+               known: np.ndarray | None = None) -> None:
+        """One observer step with the measured attitude R (body→world), velocity, body rates and applied γ.
+        ``known``: a body wrench [f; τ] the prediction model already has besides G γ (the GP's), so that the
+        estimate is of what the model still lacks."""
+        wrench = self.G @ gamma if known is None else self.G @ gamma + known
         momentum, angular = self.m * v, self.J @ w
         if not self._started:
             self._p0, self._l0 = momentum.copy(), angular.copy()
@@ -67,9 +70,10 @@ class HeldWrenchObserver(WrenchObserver):
         self.hold_time = hold_time
         self._t0: float | None = None
 
-    def tick(self, R: np.ndarray, t: float, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float) -> bool:
+    def tick(self, R: np.ndarray, t: float, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float,
+             known: np.ndarray | None = None) -> bool:
         """One update at time ``t``; whether the estimate may be used yet."""
-        self.update(R, v, w, gamma, h)
+        self.update(R, v, w, gamma, h, known)
         if self._t0 is None:
             self._t0 = t
         return t - self._t0 >= self.hold_time

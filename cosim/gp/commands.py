@@ -28,7 +28,10 @@ def _vehicle_of(run: Path) -> Vehicle:
 def train_gp_cmd(
     runs: Annotated[list[Path], typer.Argument(help="run directories (runs/<run_id>) to learn from")],
     output: Annotated[Path, typer.Option("-o", "--output", help="GP model file to write")],
-    feature_set: Annotated[str, typer.Option(help="position | minimized | extended")] = "position",
+    feature_set: Annotated[str, typer.Option(
+        help="position | minimized | extended, or a set defined in --feature-sets")] = "position",
+    feature_sets: Annotated[Path | None, typer.Option(
+        help="TOML file of more feature sets ([sets.NAME] features = [...], targets = [...])")] = None,
     inducing: Annotated[int, typer.Option(min=4, max=2000, help="inducing points per output")] = 100,
     iters: Annotated[int, typer.Option(min=1, max=5000, help="Adam iterations per output")] = 150,
     stride: Annotated[int, typer.Option(min=1, max=500, help="control periods per residual sample (window)")] = 5,
@@ -36,18 +39,24 @@ def train_gp_cmd(
         min=0.0, max=10.0, help="lower bound of the position features' lengthscales, m (0: none)")] = 0.0,
     min_gain: Annotated[float, typer.Option(
         min=0.0, max=1.0, help="held-out RMSE reduction an output needs to be used by the NMPC")] = 0.05,
+    hyper_spacing: Annotated[float, typer.Option(
+        min=0.0, max=10.0, help="s between the samples the hyperparameters are fitted on (0: every sample); "
+        "above the turbulence's correlation time, so that it is not learned as structure")] = 0.0,
 ) -> None:
     """Train one sparse GP per residual output (held-out RMSE printed) and save the model file."""
-    from cosim.gp.dataset import FEATURE_SETS, build_dataset
+    from cosim.gp.dataset import build_dataset
+    from cosim.gp.feature_sets import feature_set as resolve_set
     from cosim.gp.model import save_gp, train_gp
 
-    if feature_set not in FEATURE_SETS:
-        raise fail(f"--feature-set: unknown {feature_set!r} (known: {', '.join(FEATURE_SETS)})")
+    try:
+        resolve_set(feature_set, feature_sets)
+    except ConfigError as exc:
+        raise fail(f"--feature-set: {exc}") from None
     try:
         vehicles = [_vehicle_of(r) for r in runs]
         if any(v != vehicles[0] for v in vehicles[1:]):
             raise ConfigError("runs were flown with different vehicles", path=runs[0])
-        data = build_dataset(runs, vehicles[0], feature_set, stride)
+        data = build_dataset(runs, vehicles[0], feature_set, stride, sets_file=feature_sets)
     except (ConfigError, FileNotFoundError, KeyError) as exc:
         raise fail(str(exc)) from None
     console.print(f"{len(data.features)} samples, features {data.feature_names}, targets {data.target_names}")
@@ -56,10 +65,14 @@ def train_gp_cmd(
         task = progress.add_task("train", total=1.0)
         try:
             model, report = train_gp(data, inducing, iters, min_position_lengthscale=min_lengthscale, min_gain=min_gain,
+                                     hyper_spacing_s=hyper_spacing,
                                      progress=lambda d, t: progress.update(task, completed=d / t))
         except ValueError as exc:
             raise fail(str(exc)) from None
     save_gp(model, output, vehicles[0], runs, feature_set)
+    if hyper_spacing:
+        console.print(f"hyperparameters fitted on {report['hyperparameter_samples']} samples "
+                      f"{hyper_spacing} s apart, the posterior on all {report['train']}")
     table = Table(title=f"held-out residual RMS ({report['heldout']} samples)", title_justify="left")
     for col in ("output", "nominal", "with GP", "reduction", "used by the NMPC"):
         table.add_column(col, justify="right")

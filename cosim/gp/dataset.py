@@ -19,11 +19,13 @@ GP-NMPC flies at another attitude than the data was collected at (a world-frame 
 Feature sets:
 
 - ``minimized`` (thesis): [p, u] → a_res           - ``extended`` (thesis): [p, γ, u] → [a_res, ω̇_res]
-- ``position`` (default): [p] → [a_res, ω̇_res] — proximity effects depend on where the vehicle is.
+- ``position`` (default): [p] → [a_res, ω̇_res] — proximity effects depend on where the vehicle is;
+- any set defined in a TOML file (:mod:`cosim.gp.feature_sets`, e.g. ``scenarios/gp/feature_sets.toml``).
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,15 +34,13 @@ import numpy as np
 import pandas as pd
 
 from controllers.nmpc.model import continuous_model, discrete_model, quaternion_to_euler
+from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
+from cosim.gp.feature_sets import BUILTIN, feature_set
 from cosim.master.recorder import load_ticks
 from cosim.physics.rigid_body import euler_to_rotation
 
-FEATURE_SETS: dict[str, tuple[list[str], list[str]]] = {
-    "position": (["px", "py", "pz"], ["ax", "ay", "az", "alx", "aly", "alz"]),
-    "minimized": (["px", "py", "pz", "u*"], ["ax", "ay", "az"]),
-    "extended": (["px", "py", "pz", "gamma*", "u*"], ["ax", "ay", "az", "alx", "aly", "alz"]),
-}
+FEATURE_SETS = BUILTIN  # the built-in sets by name; a TOML file may add others (cosim/gp/feature_sets.py)
 
 
 def _rotation_function() -> ca.Function:
@@ -57,7 +57,29 @@ class Dataset:
     targets: np.ndarray  # (S, o)
     feature_names: list[str]
     target_names: list[str]
-    t: np.ndarray
+    t: np.ndarray  # (S,) time of each sample (its window's middle) in its run, s
+    run: np.ndarray | None = None  # (S,) index of the run each sample comes from (None: one run)
+    window_s: float = 0.0  # duration of a sample's window, s
+
+    def decorrelated(self, spacing_s: float) -> np.ndarray:
+        """Indices of a subset whose samples lie at least max(``spacing_s``, the window) apart in each run:
+        windows that do not overlap, and residual noise (turbulence, correlated over ~0.2 s) nearly independent
+        from one sample to the next — what the marginal likelihood's white-noise model assumes.
+        ``spacing_s`` ≤ 0: every sample."""
+        if spacing_s <= 0:
+            return np.arange(len(self.t))
+        gap = max(spacing_s, self.window_s)
+        run = np.zeros(len(self.t), dtype=np.int64) if self.run is None else self.run
+        picked: list[int] = []
+        for r in np.unique(run):
+            rows = np.flatnonzero(run == r)
+            rows = rows[np.argsort(self.t[rows], kind="stable")]
+            t = self.t[rows]
+            i = 0
+            while i < len(rows):  # greedy: the next sample at least a gap after the last one taken
+                picked.append(int(rows[i]))
+                i = int(np.searchsorted(t, t[i] + gap - 1e-9))
+        return np.sort(np.asarray(picked, dtype=np.int64))
 
 
 def _expand(names: list[str], n: int) -> list[str]:
@@ -96,15 +118,20 @@ def _window_mean(r: np.ndarray, k: np.ndarray, s: int) -> np.ndarray:
     return (c[k + s] - c[k]) / s
 
 
-def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "position", stride: int = 5,
-                  skip_s: float = 1.0) -> Dataset:
-    """Residual samples from every run (each run's own period); the first ``skip_s`` of each is settling."""
-    if feature_set not in FEATURE_SETS:
-        raise ValueError(f"unknown feature set {feature_set!r} (known: {', '.join(FEATURE_SETS)})")
+def build_dataset(runs: list[Path], vehicle: Vehicle, set_name: str = "position", stride: int = 5,
+                  skip_s: float = 1.0, sets_file: Path | None = None) -> Dataset:
+    """Residual samples from every run (each run's own period); the first ``skip_s`` of each is settling.
+    ``set_name``: a built-in feature set or one defined in ``sets_file``."""
     n = vehicle.n_rotors
+    set_features, set_targets = feature_set(set_name, sets_file)
     f = continuous_model(vehicle)
     feats_all, targs_all, t_all = [], [], []
-    feature_names, target_names = (_expand(x, n) for x in FEATURE_SETS[feature_set])
+    run_all: list[np.ndarray] = []
+    window_s = 0.0
+    feature_names, target_names = _expand(set_features, n), set_targets
+    beyond = [f for f in feature_names if re.fullmatch(r"(gamma|u)([0-9]+)", f) and int(f.lstrip("gamu")) > n]
+    if beyond:
+        raise ConfigError(f"feature(s) {beyond}: the vehicle {vehicle.name!r} has {n} rotors", path=sets_file)
     for run in runs:
         df = load_ticks(run)
         period = float(np.median(np.diff(df["t"].to_numpy())))
@@ -119,7 +146,8 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "positi
         a_res, al_res = (_window_mean(r, k, stride) for r in (a_step, al_step))
         # u over the window: the mean rate, γ_k → γ_{k+s}.
         U_mean = (X[k + stride, 12:] - X[k, 12:]) / (stride * period)
-        columns = {"px": X[mid, 0], "py": X[mid, 1], "pz": X[mid, 2]}
+        columns = {"px": X[mid, 0], "py": X[mid, 1], "pz": X[mid, 2], "vx": X[mid, 6], "vy": X[mid, 7],
+                   "vz": X[mid, 8]}
         columns |= {f"gamma{i + 1}": X[mid, 12 + i] for i in range(n)}
         columns |= {f"u{i + 1}": U_mean[:, i] for i in range(n)}
         targets = {"ax": a_res[:, 0], "ay": a_res[:, 1], "az": a_res[:, 2],
@@ -127,4 +155,7 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, feature_set: str = "positi
         feats_all.append(np.column_stack([columns[c] for c in feature_names]))
         targs_all.append(np.column_stack([targets[c] for c in target_names]))
         t_all.append(df["t"].to_numpy()[mid])
-    return Dataset(np.vstack(feats_all), np.vstack(targs_all), feature_names, target_names, np.concatenate(t_all))
+        run_all.append(np.full(len(mid), len(run_all)))
+        window_s = max(window_s, stride * period)
+    return Dataset(np.vstack(feats_all), np.vstack(targs_all), feature_names, target_names, np.concatenate(t_all),
+                   np.concatenate(run_all), window_s)

@@ -131,12 +131,20 @@ MIN_GAIN = 0.05
 
 def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fraction: float = 0.2,
              seed: int = 0, progress: Callable[[int, int], None] | None = None,
-             min_gain: float = MIN_GAIN, min_position_lengthscale: float = 0.0) -> tuple[GPModel, dict[str, Any]]:
+             min_gain: float = MIN_GAIN, min_position_lengthscale: float = 0.0,
+             hyper_spacing_s: float = 0.0) -> tuple[GPModel, dict[str, Any]]:
     """Fit one SGPR per output on the first part of the data (time order), report RMSE on the rest.
 
     An output whose held-out RMSE the GP does not reduce by ``min_gain`` is marked unused: it would cost the
     NMPC M exponentials per node and contribute only noise. Position features' lengthscales are kept above
     ``min_position_lengthscale`` (m; 0: no floor).
+
+    ``hyper_spacing_s`` > 0: the hyperparameters and inducing points are fitted on a subset of samples at least
+    that far apart (and never overlapping windows, :meth:`Dataset.decorrelated`), the posterior then on every
+    training sample. Overlapping windows and turbulence correlated over ~0.2 s make neighbouring samples nearly
+    equal; on all of them the marginal likelihood reads the turbulence met along each path as spatial
+    structure and picks lengthscales of a few cm (measured on the edge pass: 5 cm in y and z, where the
+    ground effect does not vary with y at all).
     """
     import torch
 
@@ -150,6 +158,12 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
     x_mean, x_std = X[:split].mean(0), X[:split].std(0) + 1e-6
     y_std = Y[:split].std(0) + 1e-9
     Xn = torch.tensor((X - x_mean) / x_std, dtype=torch.float64)
+    in_subset = np.zeros(n, dtype=bool)
+    in_subset[data.decorrelated(hyper_spacing_s)] = True
+    hyper_rows = torch.tensor(np.flatnonzero(in_subset[order][:split]))
+    if len(hyper_rows) < 20:
+        raise ValueError(f"only {len(hyper_rows)} training samples {hyper_spacing_s} s apart for the "
+                         "hyperparameters: fly longer runs or lower the spacing")
     floor = np.array([min_position_lengthscale if name in ("px", "py", "pz") else 0.0
                       for name in data.feature_names]) / x_std  # in the normalised features' units
     outputs: list[OutputGP] = []
@@ -167,7 +181,7 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
         y = torch.tensor(Y[:, k] / y_std[k], dtype=torch.float64)
         xt, yt = Xn[:split], y[:split]
         z0 = xt[torch.randperm(split)[: min(inducing, split)]].clone()
-        posterior, pred = _fit_output(xt, yt, z0, Xn[split:], iters, tick, floor)
+        posterior, pred = _fit_output(xt, yt, z0, Xn[split:], iters, tick, floor, hyper_rows)
         Z, alpha, ls, sf2, sn2, c, var_matrix = posterior
         true = Y[split:, k]
         rmse_before[name] = float(np.sqrt(np.mean(true**2)))
@@ -176,30 +190,34 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
         outputs.append(OutputGP(name, Z, alpha, ls, sf2, sn2, c, var_matrix, used))
     report = {"samples": n, "train": split, "heldout": n - split, "rmse_before": rmse_before,
               "rmse_after": rmse_after, "used": [o.name for o in outputs if o.used]}
+    report["hyperparameter_samples"] = len(hyper_rows)
     header = {"format": FORMAT, "features": data.feature_names, "targets": data.target_names,
               "inducing": inducing, "iterations": iters, "min_position_lengthscale_m": min_position_lengthscale,
+              "hyper_spacing_s": hyper_spacing_s,
               "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **report}
     return GPModel(header, outputs, x_mean, x_std, y_std), report
 
 
 def _fit_output(xt: Any, yt: Any, z0: Any, x_eval: Any, iters: int, tick: Callable[[], None],
-                floor: np.ndarray) -> tuple[Any, Any]:
-    """Train one SGPR (marginal likelihood, Adam); return its posterior in closed form and predictions."""
+                floor: np.ndarray, hyper_rows: Any) -> tuple[Any, Any]:
+    """Train one SGPR (marginal likelihood, Adam) on the rows ``hyper_rows`` of (xt, yt); return its posterior
+    on all of them in closed form, and predictions at ``x_eval``."""
     import gpytorch
     import torch
 
+    xh, yh = xt[hyper_rows], yt[hyper_rows]
     likelihood = gpytorch.likelihoods.GaussianLikelihood()
-    model = _Sgpr(xt, yt, z0, likelihood, torch.tensor(floor, dtype=torch.float64)).double()
+    model = _Sgpr(xh, yh, z0, likelihood, torch.tensor(floor, dtype=torch.float64)).double()
     # Start the constant mean at the targets' mean: a residual is often mostly an offset (a constant force) that
     # Adam would otherwise take most of its iterations to reach, leaving the kernel to fake it locally.
-    model.mean_module.initialize(constant=float(yt.mean()))
+    model.mean_module.initialize(constant=float(yh.mean()))
     model.train()
     likelihood.train()
     opt = torch.optim.Adam(model.parameters(), lr=0.05)
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
     for _ in range(iters):
         opt.zero_grad()
-        loss = -mll(model(xt), yt)
+        loss = -mll(model(xh), yh)
         loss.backward()
         opt.step()
         tick()
