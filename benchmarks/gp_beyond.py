@@ -23,7 +23,7 @@ import argparse
 import shutil
 import tomllib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,7 @@ from benchmarks.common import write_result
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
+FEATURE_SETS_FILE = SCENARIOS / "gp" / "feature_sets.toml"  # sets beyond the built-in ones (e.g. "rotor")
 SKIP_S = 2.0  # s of settling left out of every statistic (the DO-NMPC holds its estimate for 1 s)
 TARGET_REDUCTION = 0.30  # issue #5: GP-NMPC RMS at least 30 % below the nominal NMPC's
 
@@ -50,9 +51,12 @@ class Model:
     inducing: int = 100
     iters: int = 150
     stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
-    min_lengthscale: float = 0.3  # m: position lengthscales above the scale the turbulence imprints along a path
+    min_lengthscale: float = 0.1  # m: position lengthscales no shorter than about a rotor radius
     min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/model.py MIN_GAIN: 5 % pruned learned ones)
-    hyper_spacing: float = 0.0  # s between the samples the hyperparameters are fitted on (0: all samples)
+    # s between the samples the hyperparameters are fitted on: non-overlapping windows, turbulence (OU, 1 Hz
+    # corner: correlated over 0.16 s) nearly independent between them. On every window the marginal likelihood
+    # took the turbulence met along each path for structure (edge pass: 5 cm lengthscales across the path).
+    hyper_spacing: float = 0.4
 
 
 @dataclass(frozen=True)
@@ -83,21 +87,25 @@ CASES: tuple[Case, ...] = (
          (Model("beyond_wall_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="pass along a wall and back"),
     Case("edge_pass", "b", ("beyond_edge_pass_collect",), "beyond_edge_pass",
-         # min_lengthscale: ground effect switches on and off over about a rotor radius at the edge
-         (Model("beyond_edge_pass.pt", min_lengthscale=0.1),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         (Model("beyond_edge_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="low passes across a platform edge: ground effect switching on and off"),
-    # (c) is about a GP flown outside its data, and blending reads its latent variance, which rises within a
-    # lengthscale of the data: free lengthscales and 0.1 s windows. With the 0.3 m floor the raw GP extrapolated
-    # the wall's pull 0.7 m out (raw 7.87 mm, blended 5.43, nominal 3.74 mm 3-D RMS).
+    # (c) is about a GP flown outside its data: the same recipe as (a), (b). Measured with 0.1 s windows and no
+    # lengthscale floor (the recipe before): raw 2.78, blended 2.84 mm (the raw mean no longer extrapolates
+    # far, so blending buys little); with the 0.3 m floor and hyperparameters on every window the raw GP
+    # extrapolated the wall's pull 0.7 m out (raw 7.87 mm, blended 5.43, nominal 3.74 mm 3-D RMS).
     Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
-         (Model("beyond_blend.pt", stride=25, min_lengthscale=0.0, min_gain=0.05),), ("nmpc", "gp_nmpc", "gp_blend"),
+         (Model("beyond_blend.pt"),), ("nmpc", "gp_nmpc", "gp_blend"),
          title="GP with data near the wall only, flown 1.2 m out and back"),
     Case("full_rate", "d", ("beyond_small_room_collect",), "beyond_small_room",
          # 40 inducing points: with the one-step residual all six outputs pass (held-out gains 15-79 %), and six
          # outputs x 100 points x 15 features ran p50 2.25 ms, p99 3.26 ms, 618 overruns in 60 s (with 0.4 s
          # windows and the 0.3 m floor: p50 2.05 ms, 5 overruns). 6 x 40 kernel rows cost what 2 x 100 did.
-         (Model("beyond_small_room_extended.pt", feature_set="extended", inducing=40, stride=25,
-                min_lengthscale=0.0, min_gain=0.05),), ("gp_extended",),
+         # "rotor" = extended without u: in this closed-loop data u is the controller's reaction to the
+         # turbulence, and a GP on it flew worse than the nominal (lockstep 7.16 mm against 6.22; rotor 4.56).
+         # Models and controllers pair up in order; the nominal NMPC is flown the same 60 s in realtime.
+         (Model("beyond_small_room_extended.pt", feature_set="extended", inducing=40),
+          Model("beyond_small_room_rotor.pt", feature_set="rotor", inducing=40)),
+         ("nmpc", "gp_extended", "gp_rotor"),
          mode="realtime", duration=60.0, title="extended GP-NMPC, 60 s realtime at 250 Hz, small room"),
 )
 
@@ -160,7 +168,7 @@ def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str
     from cosim.gp.model import save_gp, train_gp
 
     vehicle = _vehicle_of(runs[0])
-    data = build_dataset(list(runs), vehicle, model.feature_set, model.stride)
+    data = build_dataset(list(runs), vehicle, model.feature_set, model.stride, sets_file=FEATURE_SETS_FILE)
     gp, report = train_gp(data, model.inducing, model.iters, min_position_lengthscale=model.min_lengthscale,
                           min_gain=model.min_gain, hyper_spacing_s=model.hyper_spacing,
                           progress=lambda d, t: step(f"train {out.name}", d / t))
@@ -248,8 +256,7 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
         collected.append(run_dir)
     models = []
     for m in case.models:
-        m = Model(m.file, m.feature_set, inducing or m.inducing, iters or m.iters, m.stride, m.min_lengthscale,
-                  m.min_gain)
+        m = replace(m, inducing=inducing or m.inducing, iters=iters or m.iters)
         models.append(train(collected, m, models_dir / m.file, step))
         step(f"compile {m.file}", 0.0)
         prebuild([str(models_dir / m.file)])  # gcc of a large GP can exceed the master's start-up timeout
@@ -344,14 +351,19 @@ def summary_markdown(results: dict[str, Any]) -> str:
             lines.append(f"| {ctrl} | {_f(r['near_rms3d_mm'])} | {_f(r['away_rms3d_mm'])} | {_f(r['rms3d_mm'])} |")
     if "full_rate" in results["cases"]:
         c = results["cases"]["full_rate"]
+        models = {Path(m["file"]).name: m for m in c["models"]}
+        params = {k["name"]: k.get("params", {}) for k in
+                  tomllib.loads((SCENARIOS / f"{c['evaluate']}.toml").read_text())["controllers"]}
         for ctrl, r in c["runs"].items():
             t = r["timing"]
-            m = c["models"][0]
-            lines += ["", f"(d) {ctrl} ({m['feature_set']}: {len(m['features'])} features, outputs used "
-                          f"{m['used']}, {m['inducing']} inducing points, trained on {m['train']} samples), "
-                          f"{c['mode']}: solve p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, max "
-                          f"{t['max_ms']:.3f} ms, overruns {t['overruns']}, missed cycles {t['missed_cycles']}, "
-                          f"real-time factor {t['real_time_factor']:.3f}; 3-D RMS {r['rms3d_mm']:.2f} mm."]
+            m = models.get(Path(params.get(ctrl, {}).get("model", "")).name)
+            what = "nominal" if m is None else (
+                f"{m['feature_set']}: {len(m['features'])} features, outputs used {m['used']}, "
+                f"{m['inducing']} inducing points, trained on {m['train']} samples")
+            lines += ["", f"(d) {ctrl} ({what}), {c['mode']}: solve p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} "
+                          f"ms, max {t['max_ms']:.3f} ms, overruns {t['overruns']}, missed cycles "
+                          f"{t['missed_cycles']}, real-time factor {t['real_time_factor']:.3f}; "
+                          f"3-D RMS {r['rms3d_mm']:.2f} mm."]
     lines += ["", "Per-case reports (`cosim report`): " + ", ".join(
         f"[{n}]({Path(c['report']).relative_to(Path(results['runs_dir']))})"
         for n, c in results["cases"].items() if "report" in c), ""]

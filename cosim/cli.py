@@ -174,6 +174,9 @@ def run(
         with console.status("writing the report (tables, box plots, spectra, solve times)…"):
             path = write_report([master.run_dir])
         console.print(f"report: {path}")
+    if manifest["status"] == "diverged":
+        console.print(f"[bold red]run ended early[/]: {manifest['stop_reason']} (recorded up to there)")
+        raise typer.Exit(3)
 
 
 def _tls(path: Path | None) -> dict | None:

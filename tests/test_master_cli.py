@@ -154,3 +154,19 @@ def test_two_runs_at_once_do_not_cross_talk(tmp_path: Path) -> None:
     for i in range(2):
         m = json.loads((tmp_path / f"par-{i}" / "manifest.json").read_text())
         assert m["bus"] == {"garbage": 0, "foreign": 0} and m["status"] == "completed"
+
+
+def test_a_lost_vehicle_ends_the_run_with_exit_3_and_keeps_its_log(tmp_path: Path) -> None:
+    text = DEMO.read_text()
+    lost = tmp_path / "lost.toml"
+    # the demo scenario with a safety bound no controller can hold through its first second
+    lost.write_text(text.replace("[timing]", "[safety]\nmax_position_error = 0.0001\n\n[timing]", 1)
+                    .replace('vehicle = "', 'vehicle = "' + str(DEMO.parent) + "/", 1)
+                    .replace('environment = "', 'environment = "' + str(DEMO.parent) + "/", 1))
+    result = CliRunner().invoke(app, ["run", str(lost), "--out", str(tmp_path / "runs"), "--run-id", "lost",
+                                      "--duration", "2"])
+    assert result.exit_code == 3, result.output
+    assert "run ended early" in result.output and "safety.max_position_error" in result.output
+    manifest = json.loads((tmp_path / "runs" / "lost" / "manifest.json").read_text())
+    assert manifest["status"] == "diverged" and manifest["ticks"] >= 1
+    assert (tmp_path / "runs" / "lost" / "ticks.parquet").is_file()

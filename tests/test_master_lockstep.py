@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from tests.master_helpers import deterministic_columns, events, run, scenario, ticks
 
@@ -94,3 +95,19 @@ def test_nan_wrong_length_and_garbage_never_reach_the_plant(tmp_path: Path) -> N
     assert not received[over].any() and received.sum() == len(df) - 3
     assert not events(run_dir, "controller_unresponsive")
     assert {e["tick"] for e in events(run_dir, "invalid_command")} == {50, 100, 150}
+
+
+def test_a_run_that_loses_the_vehicle_ends_diverged_with_its_log_kept(tmp_path: Path) -> None:
+    """A 0.5 m reference jump against a 0.2 m safety bound: the run ends at the first tick beyond it, as
+    "diverged", that tick recorded, the reason in the manifest and the events."""
+    jump = [{"at": 0.5, "action": "set_reference", "reference": {"kind": "hover", "position": [0.5, 0.0, 1.0]}}]
+    sc = scenario(duration=2.0, events=jump, safety={"max_position_error": 0.2})
+    manifest, run_dir = run(sc, tmp_path)
+    assert manifest["status"] == "diverged" and "safety.max_position_error" in manifest["stop_reason"]
+    df = ticks(run_dir)
+    assert len(df) == manifest["ticks"] and df["t"].iloc[-1] == pytest.approx(0.5)
+    (ev,) = events(run_dir, "diverged")
+    assert ev["tick"] == len(df) - 1 and ev["error_m"] > 0.2 and ev["controller"] == "pid"
+    assert np.hypot(df["true_px"].iloc[-2] - df["ref_px"].iloc[-2], 0) <= 0.2  # the tick before was inside
+    unbounded = scenario(duration=1.0, events=jump, safety={"max_position_error": None})
+    assert run(unbounded, tmp_path / "b")[0]["status"] == "completed"

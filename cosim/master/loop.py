@@ -463,6 +463,9 @@ class Master:
         wall_start = time.perf_counter()
         overruns_total = 0
         trace = self._trace
+        max_error = sc.safety.max_position_error
+        max_error2 = math.inf if max_error is None else max_error**2
+        diverged = False
         for k in range(ticks):
             self.tick = k
             t = k * h
@@ -594,8 +597,17 @@ class Master:
                 self._status_bytes = json.dumps(self._live_status(k, overruns_total)).encode()
             if self.options.progress is not None and (k + 1) % 250 == 0:
                 self.options.progress(k + 1, ticks, self._live_status(k, overruns_total))
+            error2 = sum((true_t[i] - ref_arr[i]) ** 2 for i in range(3))
+            if error2 > max_error2:  # recorded, then the run ends as lost (scenario [safety])
+                diverged = True
+                self.status = "diverged"
+                self._stop_reason = (f"diverged: position error {math.sqrt(error2):.3g} m at t = {t:.3f} s "
+                                     f"> safety.max_position_error ({max_error} m)")
+                self.events.write("diverged", tick=k, t=t, controller=active, error_m=math.sqrt(error2),
+                                  max_position_error_m=max_error)
+                break
             self._collector.collect()  # in the slack after the tick, not in a callback thread (timing/collector)
-        self.tick = self.tick + 1 if not self._stop_reason else self.tick
+        self.tick = self.tick + 1 if (diverged or not self._stop_reason) else self.tick
         self.wall_time_s = time.perf_counter() - wall_start
 
     def _collect(self, k: int, got: dict[str, tuple[int, Answer]], wanted: set[str], until_ns: int) -> None:

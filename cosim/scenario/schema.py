@@ -23,6 +23,9 @@ Format (SI units; times in s, positions in m, world frame z up, yaw in rad)::
     fallback = "pid"                  # iff overrun_policy = "fallback": a standby controller's name
     lockstep_timeout = 2.0            # s, 0 < t <= 3600: lockstep waits this long, then the controller is dead
 
+    [safety]                          # optional
+    max_position_error = 1.0          # m > 0 (default 1.0): beyond it the run ends "diverged", recorded up to there
+
     [effects]                         # cosim.config.effects.Effects, e.g. wall = { enabled = true }
 
     [reference]                       # a tagged union on kind:
@@ -246,6 +249,17 @@ class Timing(BaseModel):
         return self
 
 
+class Safety(BaseModel):
+    """When the master ends a run as lost. A controller that has taken the vehicle this far from its reference
+    would have crashed in a confined space; flying on only fills the log with a simulation of the impossible
+    (a GP-NMPC with a bad model once ran to a 32 km RMS error in a run that ended "completed")."""
+
+    model_config = _FORBID
+
+    #: m, ‖true position − reference‖; None: never end a run for it.
+    max_position_error: Annotated[FiniteFloat, Field(gt=0.0)] | None = 1.0
+
+
 # --- references --------------------------------------------------------------------------------------------
 
 
@@ -467,6 +481,7 @@ class Scenario(BaseModel):
     vehicle: StrictStr
     environment: StrictStr
     timing: Timing = Field(default_factory=Timing)
+    safety: Safety = Field(default_factory=Safety)
     effects: Effects = Field(default_factory=Effects)
     reference: ReferenceSpec
     #: Always filled after validation (position and yaw from the reference at t = 0 where not given).
