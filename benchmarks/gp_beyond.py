@@ -89,9 +89,9 @@ CASES: tuple[Case, ...] = (
     Case("edge_pass", "b", ("beyond_edge_pass_collect",), "beyond_edge_pass",
          (Model("beyond_edge_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="low passes across a platform edge: ground effect switching on and off"),
-    # (c) is about a GP flown outside its data: the same recipe as (a), (b). Measured with 0.1 s windows and no
-    # lengthscale floor (the recipe before): raw 2.78, blended 2.84 mm (the raw mean no longer extrapolates
-    # far, so blending buys little); with the 0.3 m floor and hyperparameters on every window the raw GP
+    # (c) is about a GP flown outside its data: the same recipe as (a), (b). Measured with 0.1 s windows, no
+    # lengthscale floor and the same 0.4 s spacing: raw 2.78, blended 2.84 mm (the raw mean hardly extrapolates,
+    # so blending buys little); with the 0.3 m floor and hyperparameters on every window the raw GP
     # extrapolated the wall's pull 0.7 m out (raw 7.87 mm, blended 5.43, nominal 3.74 mm 3-D RMS).
     Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
          (Model("beyond_blend.pt"),), ("nmpc", "gp_nmpc", "gp_blend"),
@@ -136,6 +136,10 @@ def scenario_for(name: str, controller: str, mode: str, duration: float | None, 
 
 #: The run that bounds what a learned model of the state-dependent effects can reach (see run_case).
 BOUND = "bound_perfect_model"
+#: The same for the observer: the DO-NMPC where the deterministic effects are not there. What a GP + observer
+#: with a perfect GP would still leave; if it is no lower than the DO-NMPC's, no model of the effects can help
+#: the observer in that case.
+BOUND_DO = "bound_observer"
 DETERMINISTIC_EFFECTS = ("ground", "ceiling", "wall")
 
 
@@ -274,6 +278,11 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
                           overrides={"effects": without_deterministic_effects(case.evaluate)})
         manifest, run_dir = fly(sc, out, BOUND, step)
         runs[BOUND] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, "nmpc")}
+        if "do_nmpc" in case.controllers:
+            sc = scenario_for(case.evaluate, "do_nmpc", case.mode, duration, models_dir,
+                              overrides={"effects": without_deterministic_effects(case.evaluate)})
+            manifest, run_dir = fly(sc, out, BOUND_DO, step)
+            runs[BOUND_DO] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, "do_nmpc")}
     result: dict[str, Any] = {"part": case.part, "title": case.title, "evaluate": case.evaluate,
                               "mode": case.mode, "collect": [str(c) for c in collected], "models": models,
                               "runs": runs}
@@ -291,6 +300,8 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
                 result["meets"]["gp_do_below_do"] = runs["gp_do_nmpc"]["rms3d_mm"] < do
             if BOUND in runs:  # could a perfect state model have gone below the DO-NMPC at all?
                 result["meets"]["bound_below_do"] = runs[BOUND]["rms3d_mm"] < do
+            if BOUND_DO in runs:  # could a perfect model help the observer at all?
+                result["meets"]["bound_observer_below_do"] = runs[BOUND_DO]["rms3d_mm"] < do
     if case.part == "c":
         ctrl_params = {c["name"]: c.get("params", {}) for c in
                        tomllib.loads((SCENARIOS / f"{case.evaluate}.toml").read_text())["controllers"]}
@@ -329,9 +340,11 @@ def summary_markdown(results: dict[str, Any]) -> str:
                          f" | {_f(r['timing']['p50_ms'], 3)} | {_f(r['timing']['p99_ms'], 3)} |")
     lines += ["", f"`{BOUND}`: the nominal NMPC with the ground, ceiling and wall effects switched off (turbulence "
                   "and sensor noise unchanged) — the error a GP-NMPC with a perfect model of every state-dependent "
-                  "effect would still leave.", "",
+                  "effect would still leave. "
+                  f"`{BOUND_DO}`: the DO-NMPC with the same effects switched off — what the GP + observer with a "
+                  "perfect GP would still leave.", "",
               "| case | GP 3-D RMS ≥ 30 % below nominal | GP below DO-NMPC | GP+DO below DO-NMPC "
-              "| perfect-model bound below DO-NMPC |", "|---|---|---|---|---|"]
+              "| perfect-model bound below DO-NMPC | observer bound below DO-NMPC |", "|---|---|---|---|---|---|"]
 
     def yes(m: dict[str, Any], key: str) -> str:
         return "-" if key not in m else "yes" if m[key] else "no"
@@ -340,7 +353,8 @@ def summary_markdown(results: dict[str, Any]) -> str:
         if "meets" in case:
             m = case["meets"]
             lines.append(f"| {name} | {yes(m, 'gp_30pct_below_nominal')} | {yes(m, 'gp_below_do')} | "
-                         f"{yes(m, 'gp_do_below_do')} | {yes(m, 'bound_below_do')} |")
+                         f"{yes(m, 'gp_do_below_do')} | {yes(m, 'bound_below_do')} | "
+                         f"{yes(m, 'bound_observer_below_do')} |")
     if "blend" in results["cases"]:
         c = results["cases"]["blend"]
         b = c["blend"]
