@@ -44,8 +44,8 @@ THESIS_RUNS := runs/thesis
 thesis: fmu
 	rm -rf $(THESIS_RUNS)
 	$(VENV)/bin/cosim run scenarios/thesis_collect.toml --out $(THESIS_RUNS) --run-id collect
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_minimized.pt --feature-set minimized --stride 100 --min-lengthscale 0.3
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_extended.pt --feature-set extended --stride 100 --min-lengthscale 0.3
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_minimized.pt --feature-set minimized --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_extended.pt --feature-set extended --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
 	$(PY) -m controllers.gp_nmpc --prebuild build/gp/thesis_minimized.pt build/gp/thesis_extended.pt
 	$(VENV)/bin/cosim run scenarios/thesis_nmpc.toml --out $(THESIS_RUNS) --run-id nmpc
 	$(VENV)/bin/cosim run scenarios/thesis_gp_minimized.toml --out $(THESIS_RUNS) --run-id gp_minimized

@@ -48,8 +48,10 @@ class Model:
 
     file: str  # under build/gp/
     feature_set: str = "position"
-    inducing: int = 100
-    iters: int = 150
+    # 200 points and 300 Adam steps: the hyperparameters fit on few (spaced) samples, so steps are cheap; at 150
+    # they had not converged (edge pass GP-NMPC, 100 points: 5.72 mm at 150 steps, 5.60 at 300; 200 points: 5.46)
+    inducing: int = 200
+    iters: int = 300
     stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
     min_lengthscale: float = 0.1  # m: position lengthscales no shorter than about a rotor radius
     min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/model.py MIN_GAIN: 5 % pruned learned ones)

@@ -46,12 +46,13 @@ class GPDONMPCController(GPNMPCController):
         self._acc_rows = [names.index(k) if k in names else -1 for k in ("ax", "ay", "az")]
         self._alpha_rows = [names.index(k) if k in names else -1 for k in ("alx", "aly", "alz")]
         self._gp_applied = np.zeros(6)
+        self._gp_mean = self.gp.numeric_mean()  # once per tick, for the observer: the mean only
 
     def _gp_wrench(self, m: Measurement, eta: np.ndarray) -> np.ndarray:
         """The GP's body wrench at the current state: [m a_res (body); J α_res]."""
         x = np.concatenate([m.p, eta, m.v, m.w, self.gamma])
         s = np.asarray(_features(self.gp.feature_names, ca.DM(x), ca.DM(np.zeros(self.dims.n)))).ravel()
-        mean = np.asarray(self._gp_numeric(s)[0]).ravel()
+        mean = np.asarray(self._gp_mean(s)).ravel()
         acc = np.array([mean[i] if i >= 0 else 0.0 for i in self._acc_rows])
         alpha = np.array([mean[i] if i >= 0 else 0.0 for i in self._alpha_rows])
         return np.concatenate([self.vehicle.mass * acc, self.vehicle.inertia_matrix @ alpha])

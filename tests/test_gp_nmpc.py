@@ -181,3 +181,12 @@ def test_a_feature_set_from_a_file_trains_and_builds_into_the_gp_nmpc(collected:
     save_gp(model, path, fiberthex, [collected], "velocity")
     ctrl = GPNMPCController(fiberthex, 0.004, {"model": str(path)})
     assert ctrl.gp.feature_names == data.feature_names
+
+
+def test_the_mean_only_function_equals_the_mean_of_mean_and_variance(gp_file: Path, fiberthex: Vehicle) -> None:
+    model = load_gp(gp_file, fiberthex)
+    both, mean_only = model.numeric(), model.numeric_mean()
+    rng = np.random.default_rng(0)
+    for s in rng.normal(size=(20, len(model.feature_names))) * 0.2 + [0, 0, 1.0]:
+        np.testing.assert_allclose(np.asarray(mean_only(s)).ravel(), np.asarray(both(s)[0]).ravel(), rtol=1e-12,
+                                   atol=1e-12)

@@ -33,17 +33,20 @@ def train_gp_cmd(
     feature_sets: Annotated[Path | None, typer.Option(
         help="TOML file of more feature sets ([sets.NAME] features = [...], targets = [...])")] = None,
     inducing: Annotated[int, typer.Option(min=4, max=2000, help="inducing points per output")] = 100,
-    iters: Annotated[int, typer.Option(min=1, max=5000, help="Adam iterations per output")] = 150,
-    stride: Annotated[int, typer.Option(min=1, max=500, help="control periods per residual sample (window)")] = 5,
+    iters: Annotated[int, typer.Option(min=1, max=5000, help="Adam iterations per output")] = 300,
+    stride: Annotated[int, typer.Option(min=1, max=500, help="control periods per residual sample (window)")] = 100,
     min_lengthscale: Annotated[float, typer.Option(
-        min=0.0, max=10.0, help="lower bound of the position features' lengthscales, m (0: none)")] = 0.0,
+        min=0.0, max=10.0, help="lower bound of the position features' lengthscales, m (0: none)")] = 0.1,
     min_gain: Annotated[float, typer.Option(
         min=0.0, max=1.0, help="held-out RMSE reduction an output needs to be used by the NMPC")] = 0.05,
     hyper_spacing: Annotated[float, typer.Option(
         min=0.0, max=10.0, help="s between the samples the hyperparameters are fitted on (0: every sample); "
-        "above the turbulence's correlation time, so that it is not learned as structure")] = 0.0,
+        "above the turbulence's correlation time, so that it is not learned as structure")] = 0.4,
 ) -> None:
-    """Train one sparse GP per residual output (held-out RMSE printed) and save the model file."""
+    """Train one sparse GP per residual output (held-out RMSE printed) and save the model file.
+
+    The defaults are the recipe measured on every proximity case of docs/gp_nmpc.md (0.4 s windows, a 0.1 m
+    lengthscale floor, hyperparameters on samples 0.4 s apart): a run needs ~12 s of data after settling."""
     from cosim.gp.dataset import build_dataset
     from cosim.gp.feature_sets import feature_set as resolve_set
     from cosim.gp.model import save_gp, train_gp
