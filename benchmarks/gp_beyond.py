@@ -9,7 +9,11 @@ lockstep), RMS position error per axis and 3-D after ``SKIP_S``; each case gets 
 - (c) the GP's variance: ``blend`` — a GP trained near the wall only, flown out to where it has no data, with
   the raw mean and blended back to the nominal model by the latent variance (``blend_ratio``);
 - (d) the extended model ([p, γ, u] → [a_res, ω̇_res]) at full rate: a 60 s realtime run at 250 Hz in the small
-  room, solve time p50 / p99 and overruns from the run manifest.
+  room, solve time p50 / p99 and overruns from the run manifest; beside it the same without u (``rotor``) and
+  the nominal NMPC, flown the same way.
+
+In (a) and (b) two more runs bound what any model can reach: the nominal NMPC (``bound_perfect_model``) and the
+DO-NMPC (``bound_observer``) with the ground, ceiling and wall effects switched off.
 
 Writes runs/beyond/<case>/… (run logs, report/), runs/beyond/summary.md, build/gp/beyond_*.pt and
 benchmarks/results/gp_beyond.json. Issue target for (a), (b): GP-NMPC 3-D RMS at least 30 % below the nominal's
