@@ -75,13 +75,15 @@ class Measurement:
     ref_yaw: float
     budget_s: float
     active: bool
+    #: The rotor forces applied over the last period (None: not sent, e.g. an older master or a test).
+    applied: np.ndarray | None = None
 
     @classmethod
     def from_state(cls, msg: StateMsg, name: str) -> Measurement:
         """Unpack a state message (views into its arrays, no copies) for controller ``name``."""
         x, r = msg.pose, msg.reference
         return cls(msg.tick, msg.t, x[0:3], x[3:7], x[7:10], x[10:13], r[0:3], r[3:6], r[6:9], float(r[9]),
-                   msg.budget_s, msg.active == name)
+                   msg.budget_s, msg.active == name, msg.applied if msg.applied.size else None)
 
 
 class Controller(ABC):

@@ -27,7 +27,7 @@ RNG = np.random.default_rng(20240501)
 def state(**kw: object) -> StateMsg:
     fields: dict[str, object] = dict(run_id="run-1.a_B", tick=123456789012, t=493.827156, seq=2**64 - 1,
                                      pose=RNG.normal(size=13), reference=RNG.normal(size=10), budget_s=0.004,
-                                     active="pid")
+                                     active="pid", applied=4.5 + RNG.normal(size=6))
     fields.update(kw)
     return StateMsg(**fields)  # type: ignore[arg-type]
 
@@ -62,19 +62,20 @@ def assert_same(a: Message, b: Message) -> None:
 
 @pytest.mark.parametrize("msg", [
     state(), state(active="", budget_s=float("inf"), tick=0, t=0.0, seq=0), state(run_id="x" * 64),
+    state(applied=np.zeros(0)), state(applied=np.arange(8.0)),
     command(), command(forces=np.zeros(0), status=0), command(forces=np.arange(8.0), status=2, solve_ms=0.0),
     control(), control(action="stop", payload={}), control(action="status", payload={"controller": "pid"}),
 ], ids=lambda m: type(m).__name__)
 def test_round_trip(msg: Message) -> None:
     data = encode(msg)
-    assert data[:2] == b"CS" and data[2] == VERSION == 2
+    assert data[:2] == b"CS" and data[2] == VERSION == 3
     assert_same(decode(data), msg)
     assert_same(decode(bytearray(data)), msg)
     assert_same(decode(memoryview(data)), msg)
 
 
 def test_messages_are_compact() -> None:
-    assert len(encode(state(run_id="run1"))) < 240
+    assert len(encode(state(run_id="run1"))) < 290  # 49 of them the six applied forces
     assert len(encode(command(run_id="run1", forces=np.ones(8)))) <= 120  # 64 of them the eight forces
 
 
@@ -90,6 +91,7 @@ def test_force_limit_matches_the_plant() -> None:
     (state(run_id="a*"), "run id"), (state(active="p id"), "active"), (state(pose=np.zeros(12)), "pose"),
     (state(reference=np.zeros((2, 5))), "reference"), (state(tick=2**63), "tick"), (state(seq=-1), "seq"),
     (command(forces=np.zeros(9)), "at most 8"), (command(controller=""), "controller"),
+    (state(applied=np.zeros(9)), "at most 8"), (state(applied=np.zeros((2, 3))), "applied"),
     (command(status=3), "status"), (control(payload=[1]), "dict"),
     (control(payload={"x": float("nan")}), "Out of range"), (control(action="sw ap"), "action"),
     (control(payload={"x": "y" * 70000}), "JSON"),
@@ -145,6 +147,9 @@ BODY = 5 + 1 + 24
     (encode(state(reference=np.r_[np.zeros(9), -np.inf])), "non-finite reference"),
     (encode(state(budget_s=float("nan"))), "budget_s"),
     (encode(state(budget_s=-0.001)), "budget_s"),
+    (encode(state(applied=np.r_[np.zeros(5), np.nan])), "non-finite applied forces"),
+    (_patched(encode(state(applied=np.zeros(0))), len(encode(state(applied=np.zeros(0)))) - 1, b"\x09"),
+     "9 applied forces"),
     (_patched(encode(state(run_id="r", active="pid")), BODY + 24 * 8 + 1, b"p d"), "active"),
     (encode(state(run_id="r"))[:BODY + 100], "truncated"),
     (encode(control(run_id="r", action="stop", payload={}))[:-1], "truncated"),

@@ -190,3 +190,64 @@ def test_the_mean_only_function_equals_the_mean_of_mean_and_variance(gp_file: Pa
     for s in rng.normal(size=(20, len(model.feature_names))) * 0.2 + [0, 0, 1.0]:
         np.testing.assert_allclose(np.asarray(mean_only(s)).ravel(), np.asarray(both(s)[0]).ravel(), rtol=1e-12,
                                    atol=1e-12)
+
+
+def test_a_swap_from_nominal_to_gp_nmpc_mid_run_is_bumpless(gp_file: Path, tmp_path: Path) -> None:
+    """The thesis case, nominal NMPC active and the GP-NMPC standby, swapped at 1.5 s through the real master.
+    The two settle ~1 N apart on rotors 3 and 6 (the GP knows the 2.6 N); the standby's rotor-force state follows
+    the applied forces, so at the swap the applied forces move by one period's rate only. Bound: no rotor's
+    applied force steps by more than 0.2 N per tick at the swap or in the 50 ticks after it (measured: 0.148 N at
+    the swap tick, falling after; a standby flying its own rotor-force state would step by ~1 N)."""
+    ctrls = [{"name": "nmpc", "module": "controllers.nmpc", "active": True},
+             {"name": "gp", "module": "controllers.gp_nmpc", "params": {"model": str(gp_file)}}]
+    swap = [{"at": 1.5, "action": "swap", "controller": "gp"}]
+    sc = scenario(ctrls, duration=2.5, environment="environments/big_room.toml", effects=OFFSET, events=swap)
+    manifest, run_dir = run(sc, tmp_path)
+    assert manifest["status"] == "completed"
+    df = ticks(run_dir)
+    k = 375  # 1.5 s at 250 Hz
+    assert df["active"].iloc[k - 1] == "nmpc" and df["active"].iloc[k] == "gp"
+    applied = df[[f"f{i}" for i in range(1, 7)]].to_numpy()
+    steps = np.abs(np.diff(applied[k - 1 : k + 51], axis=0)).max(axis=1)
+    assert steps.max() <= 0.2, steps
+    # ... while the GP-NMPC's own steady state is far from the nominal's: it does move the forces, gradually
+    moved = np.abs(applied[-1] - applied[k - 1])
+    assert moved[2] > 0.5 and moved[5] > 0.5, moved
+
+
+def test_the_casadi_gp_mean_equals_gpytorchs_prediction(collected: Path, gp_file: Path, fiberthex: Vehicle) -> None:
+    """The model file's closed-form posterior (what the NMPC embeds) against gpytorch's own SGPR prediction with
+    the same hyperparameters, inducing points and training data, at held-out states: equal to 1e-6 m/s² for every
+    output the NMPC uses."""
+    import gpytorch
+
+    from cosim.gp.model import _Sgpr
+
+    model = load_gp(gp_file, fiberthex)
+    data = build_dataset([collected], fiberthex, "position", stride=5)
+    order = np.argsort(data.t, kind="stable")
+    X, Y = data.features[order], data.targets[order]
+    split = int(len(X) * 0.8)  # train_gp's split (heldout_fraction 0.2)
+    xt = torch.tensor((X[:split] - model.x_mean) / model.x_std)
+    xs = torch.tensor((X[split:] - model.x_mean) / model.x_std)
+    casadi_mean = np.asarray(model.numeric_mean().map(len(xs))(X[split:].T)).T
+    used = [k for k, out in enumerate(model.outputs) if out.used]  # the NMPC gets 0 for the others
+    assert used
+    for k in used:
+        out = model.outputs[k]
+        yt = torch.tensor(Y[:split, k] / model.y_std[k])
+        likelihood = gpytorch.likelihoods.GaussianLikelihood().double()
+        gp = _Sgpr(xt, yt, torch.tensor(out.Z), likelihood, torch.zeros(xt.shape[1], dtype=torch.float64)).double()
+        gp.base.base_kernel.lengthscale = torch.tensor(out.lengthscale)
+        gp.base.outputscale = torch.tensor(out.outputscale)
+        gp.mean_module.constant = torch.tensor(out.mean)
+        likelihood.noise = torch.tensor(out.noise)
+        gp.eval()
+        likelihood.eval()
+        # Cholesky throughout (above 800 points gpytorch would switch to iterative solves), and SGPR's own
+        # (Titsias) predictive mean, the one the model file holds: by default gpytorch's eval adds a FITC-like
+        # diagonal correction to the training covariance (sgpr_diagonal_correction), 1.2e-5 m/s² off here.
+        with torch.no_grad(), gpytorch.settings.max_cholesky_size(10**6), \
+                gpytorch.settings.sgpr_diagonal_correction(False):
+            reference = gp(xs).mean.numpy() * model.y_std[k]
+        np.testing.assert_allclose(casadi_mean[:, k], reference, atol=1e-6, rtol=0, err_msg=out.name)

@@ -143,6 +143,13 @@ class NMPCController(Controller):
 
     def step(self, m: Measurement) -> np.ndarray:
         z, s = self.z, self.s_in
+        if m.applied is not None and m.applied.size == self.dims.n:
+            # The rotor-force state is what was applied over the last period, not this controller's last proposal:
+            # a standby's follows the active controller's, so the first command after a swap moves on from it by
+            # one period's rate (bumpless), an observer integrates the forces the plant got, and after a missed
+            # deadline (the master held the previous command) the state is the held one. In lockstep, for the
+            # active controller, it is its own last command anyway.
+            self.gamma = np.array(m.applied, dtype=float)
         eta = quaternion_to_euler(m.q)
         x0 = np.concatenate([m.p, eta, m.v, m.w, self.gamma])
         if not self._initialised:

@@ -28,7 +28,7 @@ import numpy as np
 from cosim.bus.keys import NAME_PATTERN
 
 MAGIC: Final = b"CS"
-VERSION: Final = 2  # 2: commands carry sent_ns
+VERSION: Final = 3  # 2: commands carry sent_ns; 3: states carry the applied command
 KIND_STATE: Final = 1
 KIND_COMMAND: Final = 2
 KIND_CONTROL: Final = 3
@@ -64,6 +64,8 @@ class StateMsg:
     ``pose`` (13): px py pz qw qx qy qz vx vy vz wx wy wz — *measured* world position and velocity, body -> world
     quaternion, body rates. ``reference`` (10): p(3), v(3), a(3), yaw. ``budget_s``: the time the controller has for
     this tick (``inf``: no deadline). ``active``: the controller whose command will be applied ("" if none).
+    ``applied`` (0..8): the rotor forces applied over the last period (N) — what a standby tracks so that a swap
+    to it is bumpless, and what an observer must integrate rather than its own proposals.
     """
 
     run_id: str
@@ -74,6 +76,7 @@ class StateMsg:
     reference: np.ndarray
     budget_s: float
     active: str
+    applied: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,9 +145,13 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, StateMsg):
         pose = _vector(msg.pose, POSE_LEN, "pose")
         ref = _vector(msg.reference, REFERENCE_LEN, "reference")
+        applied = _vector(msg.applied, None, "applied")
+        if applied.size > MAX_FORCES:
+            raise ValueError(f"a state carries at most {MAX_FORCES} applied forces (got {applied.size})")
         return b"".join((
             _header(KIND_STATE, msg), pose.tobytes(), ref.tobytes(), _F64.pack(float(msg.budget_s)),
-            _name_bytes(msg.active, "active controller name", allow_empty=True),
+            _name_bytes(msg.active, "active controller name", allow_empty=True), _U8.pack(applied.size),
+            applied.tobytes(),
         ))
     if isinstance(msg, CommandMsg):
         forces = _vector(msg.forces, None, "forces")
@@ -241,7 +248,11 @@ def _decode(data: bytes) -> Message:
         if math.isnan(budget) or budget < 0:
             raise MessageError(f"budget_s must be >= 0 (got {budget!r})")
         active = r.name("active controller name", allow_empty=True)
-        msg = StateMsg(run_id, tick, t, seq, pose, ref, budget, active)
+        (n,) = r.unpack(_U8, "applied force count")
+        if n > MAX_FORCES:
+            raise MessageError(f"{n} applied forces, at most {MAX_FORCES} allowed")
+        applied = _finite(r.floats(n, "applied forces"), "applied forces")
+        msg = StateMsg(run_id, tick, t, seq, pose, ref, budget, active, applied)
     elif kind == KIND_COMMAND:
         controller = r.name("controller name")
         (n,) = r.unpack(_U8, "force count")

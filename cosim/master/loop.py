@@ -497,7 +497,7 @@ class Master:
             self._overrun_ticks.pop(k - 2000, None)
             wall_lag_ms = (publish_ns - (anchor_ns + round(t * 1e9))) / 1e6 if realtime else 0.0
             self._state_pub.put(encode(StateMsg(self.run_id, k, t, self._seq, pose, ref_arr, self.deadline,
-                                                self.active)))
+                                                self.active, last_applied)))
             published_ns = time.perf_counter_ns()
             # Collect: the active (and fallback) until the deadline in realtime; every live one in lockstep.
             if realtime:
