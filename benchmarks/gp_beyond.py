@@ -280,15 +280,12 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
         # The bound of any learned state model: the nominal NMPC where the deterministic proximity effects are
         # not there at all (turbulence, its seed and its growth near surfaces, and the sensor noise unchanged) —
         # what a GP-NMPC whose GP were perfect would still leave.
-        sc = scenario_for(case.evaluate, "nmpc", case.mode, duration, models_dir,
-                          overrides={"effects": without_deterministic_effects(case.evaluate)})
-        manifest, run_dir = fly(sc, out, BOUND, step)
-        runs[BOUND] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, "nmpc")}
-        if "do_nmpc" in case.controllers:
-            sc = scenario_for(case.evaluate, "do_nmpc", case.mode, duration, models_dir,
-                              overrides={"effects": without_deterministic_effects(case.evaluate)})
-            manifest, run_dir = fly(sc, out, BOUND_DO, step)
-            runs[BOUND_DO] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, "do_nmpc")}
+        effects = {"effects": without_deterministic_effects(case.evaluate)}
+        for bound, ctrl in ((BOUND, "nmpc"), (BOUND_DO, "do_nmpc")):
+            if ctrl in case.controllers:
+                sc = scenario_for(case.evaluate, ctrl, case.mode, duration, models_dir, overrides=effects)
+                manifest, run_dir = fly(sc, out, bound, step)
+                runs[bound] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, ctrl)}
     result: dict[str, Any] = {"part": case.part, "title": case.title, "evaluate": case.evaluate,
                               "mode": case.mode, "collect": [str(c) for c in collected], "models": models,
                               "runs": runs}

@@ -48,13 +48,8 @@ def train_gp_cmd(
     The defaults are the recipe measured on every proximity case of docs/gp_nmpc.md (0.4 s windows, a 0.1 m
     lengthscale floor, hyperparameters on samples 0.4 s apart): a run needs ~12 s of data after settling."""
     from cosim.gp.dataset import build_dataset
-    from cosim.gp.feature_sets import feature_set as resolve_set
     from cosim.gp.model import save_gp, train_gp
 
-    try:
-        resolve_set(feature_set, feature_sets)
-    except ConfigError as exc:
-        raise fail(f"--feature-set: {exc}") from None
     try:
         vehicles = [_vehicle_of(r) for r in runs]
         if any(v != vehicles[0] for v in vehicles[1:]):

@@ -36,11 +36,9 @@ import pandas as pd
 from controllers.nmpc.model import continuous_model, discrete_model, quaternion_to_euler
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
-from cosim.gp.feature_sets import BUILTIN, feature_set
+from cosim.gp.feature_sets import feature_set
 from cosim.master.recorder import load_ticks
 from cosim.physics.rigid_body import euler_to_rotation
-
-FEATURE_SETS = BUILTIN  # the built-in sets by name; a TOML file may add others (cosim/gp/feature_sets.py)
 
 
 def _rotation_function() -> ca.Function:
@@ -129,7 +127,7 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, set_name: str = "position"
     run_all: list[np.ndarray] = []
     window_s = 0.0
     feature_names, target_names = _expand(set_features, n), set_targets
-    beyond = [f for f in feature_names if re.fullmatch(r"(gamma|u)([0-9]+)", f) and int(f.lstrip("gamu")) > n]
+    beyond = [f for f in feature_names if (m := re.fullmatch(r"(?:gamma|u)([0-9]+)", f)) and int(m[1]) > n]
     if beyond:
         raise ConfigError(f"feature(s) {beyond}: the vehicle {vehicle.name!r} has {n} rotors", path=sets_file)
     for run in runs:

@@ -597,7 +597,8 @@ class Master:
                 self._status_bytes = json.dumps(self._live_status(k, overruns_total)).encode()
             if self.options.progress is not None and (k + 1) % 250 == 0:
                 self.options.progress(k + 1, ticks, self._live_status(k, overruns_total))
-            error2 = sum((true_t[i] - ref_arr[i]) ** 2 for i in range(3))
+            offset = true_t[0:3] - ref_arr[0:3]
+            error2 = float(offset @ offset)
             if error2 > max_error2:  # recorded, then the run ends as lost (scenario [safety])
                 diverged = True
                 self.status = "diverged"
