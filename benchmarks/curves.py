@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import RESULTS, write_result
-from controllers.runtime import Controller
 from cosim.config.effects import Effects
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+from cosim.sdk import Controller
 
 PERIOD = 0.004
 OFFSET = {"force_offset": {"enabled": True, "offsets": [0, 0, 2.6, 0, 0, 2.6]}, "noise": {"enabled": True}}

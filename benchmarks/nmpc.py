@@ -19,7 +19,6 @@ import numpy as np
 from benchmarks.common import stats_us, write_result
 from controllers.do_nmpc import DONMPCController
 from controllers.nmpc.controller import NMPCController
-from controllers.runtime import Controller, Measurement
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.vehicle import Vehicle
@@ -29,6 +28,7 @@ from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.master.timing import format_causes
 from cosim.scenario.schema import load_scenario
+from cosim.sdk import Controller, Measurement
 from cosim.timing import trace
 from cosim.timing.jitter import PlatformProbes
 

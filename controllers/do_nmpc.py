@@ -10,8 +10,8 @@ from pydantic import Field
 from controllers.nmpc.config import NmpcParams
 from controllers.nmpc.controller import NMPCController, euler_to_rotation_np
 from controllers.nmpc.observer import HeldWrenchObserver
-from controllers.runtime import Measurement, run_controller
 from cosim.config.vehicle import Vehicle
+from cosim.sdk import Measurement, run_controller
 
 
 class DoNmpcParams(NmpcParams):

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 
 from controllers.geometric import GeometricProcess
-from controllers.runtime import Measurement, run_controller
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
+from cosim.sdk import Measurement, run_controller
 
 _TICK_SETS = ("slow_ticks", "nan_ticks", "wrong_length_ticks", "garbage_ticks", "raise_ticks", "degraded_ticks",
               "failed_ticks")

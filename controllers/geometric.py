@@ -7,7 +7,7 @@ clipped to the force limits. The whole law is one CasADi Function built from the
 plant, so a control tick is a single call.
 
 As a process (``python -m controllers.geometric --connect tcp/127.0.0.1:PORT --run RUN [--name pid]
-[--params '{"position_frequency": 2.5}']``) it is :class:`GeometricProcess` under the shared runtime.
+[--params '{"position_frequency": 2.5}']``) it is :class:`GeometricProcess` under the SDK runtime (cosim.sdk).
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from controllers.runtime import Controller, Measurement, run_controller
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
 from cosim.physics.rigid_body import quat_to_rotation
+from cosim.sdk import Controller, Measurement, run_controller
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ from controllers.do_nmpc import DoNmpcParams
 from controllers.gp_nmpc import GPNMPCController, GpNmpcParams, _features
 from controllers.nmpc.controller import euler_to_rotation_np
 from controllers.nmpc.observer import HeldWrenchObserver
-from controllers.runtime import Measurement, run_controller
 from cosim.config.vehicle import Vehicle
+from cosim.sdk import Measurement, run_controller
 
 
 class GpDoNmpcParams(GpNmpcParams, DoNmpcParams):

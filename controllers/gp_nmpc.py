@@ -28,9 +28,9 @@ from pydantic import Field, model_validator
 from controllers.nmpc.config import NmpcParams
 from controllers.nmpc.controller import NMPCController
 from controllers.nmpc.model import continuous_model, discrete_model
-from controllers.runtime import Measurement, run_controller
 from cosim.gp.model import GPModel, file_sha256, load_gp
 from cosim.physics.rigid_body import euler_to_rotation
+from cosim.sdk import Measurement, run_controller
 
 
 class GpNmpcParams(NmpcParams):

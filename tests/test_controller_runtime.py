@@ -14,8 +14,8 @@ import pytest
 
 from controllers.faulty import GARBAGE_PREFIX, FaultyController
 from controllers.geometric import GeometricProcess
-from controllers.runtime import run_controller
 from cosim.bus.messages import CommandMsg, MessageError, decode
+from cosim.sdk import run_controller
 from tests.bus_harness import REPO, BusMaster, finish
 
 SLOW_MS = 40.0

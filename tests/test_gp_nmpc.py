@@ -117,11 +117,11 @@ def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: P
     new part may reach the prediction as a per-rotor disturbance (nothing counted twice)."""
     from controllers.gp_do_nmpc import GPDONMPCController
     from controllers.nmpc.model import quaternion_to_euler
-    from controllers.runtime import Measurement
     from cosim.config.effects import Effects
     from cosim.config.environment import Environment
     from cosim.fmu.parameters import plant_parameters
     from cosim.fmu.plant_fmu import PlantFMU
+    from cosim.sdk import Measurement
 
     period = 0.004
     ctrl = GPDONMPCController(fiberthex, period, {"model": str(gp_file), "hold_time": 0.5})

@@ -13,12 +13,12 @@ import numpy as np
 
 from controllers.nmpc.controller import NMPCController
 from controllers.nmpc.hpipm_direct import DirectRti
-from controllers.runtime import Measurement
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
+from cosim.sdk import Measurement
 
 TIGHT = {"hpipm_mode": "balance", "qp_tol": 1e-9, "qp_max_iter": 100, "force_rate_limit": 20.0, "output": "states"}
 

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from controllers.nmpc.controller import NMPCController
-from controllers.runtime import Measurement
+from cosim.sdk import Measurement
 from cosim.timing.budgets import Check, TimingRegressionError, assert_checks, load_budgets, rewrite_baselines
 from cosim.timing.calibration import VERSION as CALIBRATION_VERSION
 from cosim.timing.instructions import Workload, unavailable_reason

@@ -17,11 +17,11 @@ from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
 from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
 from controllers.nmpc.output import state_output, thesis_output
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
-from controllers.runtime import Controller, Measurement
 from cosim.bus.messages import STATUS_FAILED, STATUS_OK
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.physics.rigid_body import euler_to_rotation
+from cosim.sdk import Controller, Measurement
 
 
 class NMPCController(Controller):

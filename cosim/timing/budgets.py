@@ -11,7 +11,7 @@ File layout (see docs/timing.md; the file itself is commented)::
     calibration_version = 1                   # cosim.timing.calibration.VERSION of the wall ratios
 
     [controllers.<name>]                      # one per controller under budget
-    factory = "package.module:Class"          # a controllers.runtime.Controller subclass
+    factory = "package.module:Class"          # a cosim.sdk.Controller subclass
     params = {}                               # its params (as a scenario's [[controllers]].params)
     scenario = "scenarios/thesis_nmpc.toml"   # the closed-loop workload (vehicle, period, effects, reference)
     [controllers.<name>.instructions_step]    # callgrind Ir per step(); optional

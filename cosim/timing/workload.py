@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from controllers.runtime import Controller, Measurement
 from cosim.config.loading import repo_root
 from cosim.fmu.build import ensure_fmu
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.scenario.schema import Scenario, load_scenario
+from cosim.sdk import Controller, Measurement
 
 
 def load_factory(spec: str) -> type[Controller]:
@@ -29,7 +29,7 @@ def load_factory(spec: str) -> type[Controller]:
         raise ValueError(f"controller factory must look like 'package.module:ClassName', got {spec!r}")
     cls = getattr(importlib.import_module(module), attr)
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise TypeError(f"{spec} is not a controllers.runtime.Controller subclass")
+        raise TypeError(f"{spec} is not a cosim.sdk.Controller subclass")
     return cls
 
 

@@ -1,4 +1,4 @@
-"""The one runtime every controller process shares: CLI, Zenoh plumbing, timing, failure handling.
+"""The one runtime every controller process shares: Zenoh plumbing, timing, failure handling.
 
 A controller is a :class:`Controller` subclass with a ``step(measurement) -> rotor forces`` method and a
 ``if __name__ == "__main__": raise SystemExit(run_controller(MyController))`` line. Everything else lives here,
@@ -23,33 +23,30 @@ so all controllers behave identically towards the master:
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import gc
-import json
-import math
 import os
 import queue
 import signal
 import sys
 import time
 import traceback
-from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Any, ClassVar, NoReturn
+from typing import Any
 
 import numpy as np
 import zenoh
 
 from cosim.bus import keys
 from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageError, StateMsg, decode, encode
-from cosim.bus.session import check_endpoint, declare_fast_publisher, open_session
+from cosim.bus.session import declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
-from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+from cosim.config.vehicle import default_vehicle_path, load_vehicle
 from cosim.scheduling import STANDBY_OFFSET, realtime_gil, role_cpus, set_process_priority
+from cosim.sdk.args import UsageError, parse_params, parser
+from cosim.sdk.controller import Controller, Measurement
 from cosim.sweep.remote import load_tls_entries
 from cosim.timing.collector import SlackCollector
 from cosim.timing.trace import CONTROLLER_COLUMNS, TickTrace
@@ -58,142 +55,9 @@ from cosim.timing.trace import CONTROLLER_COLUMNS, TickTrace
 _POLL_S = 0.1
 
 
-@dataclass
-class Measurement:
-    """What a controller sees each tick: the measured state (world p, v; body -> world q = (w, x, y, z); body
-    rates w), the reference, the time budget of this tick and whether this controller's command is applied."""
-
-    tick: int
-    t: float
-    p: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    w: np.ndarray
-    ref_p: np.ndarray
-    ref_v: np.ndarray
-    ref_a: np.ndarray
-    ref_yaw: float
-    budget_s: float
-    active: bool
-    #: The rotor forces applied over the last period (None: not sent, e.g. an older master or a test).
-    applied: np.ndarray | None = None
-
-    @classmethod
-    def from_state(cls, msg: StateMsg, name: str) -> Measurement:
-        """Unpack a state message (views into its arrays, no copies) for controller ``name``."""
-        x, r = msg.pose, msg.reference
-        return cls(msg.tick, msg.t, x[0:3], x[3:7], x[7:10], x[10:13], r[0:3], r[3:6], r[6:9], float(r[9]),
-                   msg.budget_s, msg.active == name, msg.applied if msg.applied.size else None)
-
-
-class Controller(ABC):
-    """Base of every controller process. ``step`` returns the rotor forces (``vehicle.n_rotors``, N).
-
-    After each step the runtime reads ``status`` (0 ok, 1 degraded / solver warning, 2 failed; reset to 0 before
-    every step) and ``raw_payload``: if a step sets it to bytes, those bytes are published instead of the command
-    (a hook for fault injection; see controllers/faulty.py). Constructor problems with ``params`` should raise
-    :class:`ConfigError` naming the parameter, which the runtime prints as one line before exiting with code 2.
-    """
-
-    name: ClassVar[str] = "controller"
-
-    def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
-        self.vehicle = vehicle
-        self.period = period
-        self.params = dict(params)
-        self.status: int = 0
-        self.raw_payload: bytes | None = None
-
-    @abstractmethod
-    def step(self, m: Measurement) -> np.ndarray:
-        """Rotor forces (N) for this tick's measurement."""
-
-
-# ------------------------------------------------------------------------------------------------ command line
-
-
 class _Terminate(BaseException):
     """Raised by a signal handler (during start-up, or inside a running step()) so that nothing can block exit."""
 
-
-class _UsageError(Exception):
-    """A bad command-line argument; printed as one ``error:`` line (argparse's own output is two)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise _UsageError(message)
-
-
-def _name_arg(value: str) -> str:
-    try:
-        keys.check_name(value)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-    return value
-
-
-def _endpoint_arg(value: str) -> str:
-    try:
-        return check_endpoint(value)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-
-
-def _positive_arg(value: str) -> float:
-    try:
-        x = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {value!r})")
-    return x
-
-
-def _priority_arg(value: str) -> int:
-    try:
-        prio = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {value!r}") from None
-    if not 11 <= prio <= 99:
-        raise argparse.ArgumentTypeError(f"must be 11..99 (got {prio})")
-    return prio
-
-
-def _parser(cls: type[Controller]) -> _Parser:
-    p = _Parser(prog=f"python -m {cls.__module__}", description=f"Controller process {cls.__name__}.")
-    p.add_argument("--connect", action="append", required=True, type=_endpoint_arg, metavar="ENDPOINT",
-                   help="master endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("--run", required=True, type=_name_arg, metavar="RUN_ID", help="run id (key namespace)")
-    p.add_argument("--name", default=cls.name, type=_name_arg, help=f"controller name (default {cls.name})")
-    p.add_argument("--vehicle", type=Path, default=None, metavar="PATH",
-                   help="vehicle file (default scenarios/vehicles/fiberthex.toml)")
-    p.add_argument("--period", type=_positive_arg, default=0.004, metavar="S", help="control period (s)")
-    p.add_argument("--params", default="{}", metavar="JSON", help="controller parameters, a JSON object")
-    p.add_argument("--idle-timeout", type=_positive_arg, default=30.0, metavar="S",
-                   help="exit 0 after this long without a state (default 30)")
-    p.add_argument("--verbose", action="store_true", help="print start-up and exit summaries on stderr")
-    p.add_argument("--rt-priority", type=_priority_arg, default=None, metavar="1-99",
-                   help="SCHED_FIFO priority while active (standby: 10 lower), where permitted (cosim/scheduling.py)")
-    p.add_argument("--role", choices=("active", "standby"), default=None,
-                   help="with --rt-priority: take this role's priority and CPU before the first state (the master "
-                        "passes the scenario's initial roles); without, the first state decides")
-    p.add_argument("--tls-config", type=Path, default=None, metavar="FILE",
-                   help="Zenoh TLS settings (JSON, `python -m cosim.sweep.remote controller ...`) for tls/ endpoints")
-    return p
-
-
-def _parse_params(text: str) -> dict[str, Any]:
-    def no_constants(name: str) -> Any:
-        raise ConfigError(f"{name} is not allowed in JSON", field="--params")
-
-    try:
-        params = json.loads(text, parse_constant=no_constants)
-    except ValueError as err:
-        raise ConfigError(f"not valid JSON ({err})", field="--params") from None
-    if not isinstance(params, dict):
-        raise ConfigError(f"must be a JSON object (got {type(params).__name__})", field="--params")
-    return params
 
 
 def _terminate(_signum: int, _frame: FrameType | None) -> None:
@@ -215,13 +79,13 @@ def run_controller(cls: type[Controller], argv: Sequence[str] | None = None) -> 
 
 def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
     try:
-        opts = _parser(cls).parse_args(argv)
+        opts = parser(cls).parse_args(argv)
         if opts.name == keys.MASTER:
-            raise _UsageError(f"argument --name: {keys.MASTER!r} is reserved for the master")
-        params = _parse_params(opts.params)
+            raise UsageError(f"argument --name: {keys.MASTER!r} is reserved for the master")
+        params = parse_params(opts.params)
         tls = load_tls_entries(opts.tls_config) if opts.tls_config is not None else None
         if any(e.startswith("tls/") for e in opts.connect) and tls is None:
-            raise _UsageError("argument --connect: tls/ endpoints need --tls-config FILE")
+            raise UsageError("argument --connect: tls/ endpoints need --tls-config FILE")
         vehicle = load_vehicle(opts.vehicle if opts.vehicle is not None else default_vehicle_path())
         try:
             controller = cls(vehicle, opts.period, params)
@@ -230,7 +94,7 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
         except Exception as err:  # a controller that validates its params less carefully: still one line
             raise ConfigError(f"{cls.__name__} could not be built: {type(err).__name__}: {err}",
                               field="--params") from None
-    except (_UsageError, ConfigError) as err:
+    except (UsageError, ConfigError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except SystemExit as done:  # --help
