@@ -25,9 +25,10 @@ def test_fmu_contains_binary_sources_and_description(fmu_path: Path) -> None:
 
 
 def test_generic_importer_runs_it_from_start_values(fmu_path: Path) -> None:
-    """FMPy's own simulate_fmu, knowing nothing of cosim: one rotor-less free fall, with start values only."""
+    """FMPy's own simulate_fmu, knowing nothing of cosim: a free fall (rotors off), with start values only."""
+    rotors_off = {f"f_cmd[{i}]": 0.0 for i in range(1, 9)} | {f"initial.gamma{i}": 0.0 for i in range(1, 9)}
     result = simulate_fmu(str(fmu_path), stop_time=0.5, output_interval=0.004,
-                          start_values={"initial.pz": 10.0}, output=["true_pz", "true_vz"])
+                          start_values={"initial.pz": 10.0} | rotors_off, output=["true_pz", "true_vz"])
     t = result["time"]
     np.testing.assert_allclose(result["true_pz"], 10.0 - 0.5 * 9.81 * t**2, atol=1e-9)
 

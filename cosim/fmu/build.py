@@ -22,6 +22,8 @@ from xml.sax.saxutils import quoteattr
 
 import casadi as ca
 
+from cosim.config.vehicle import default_vehicle_path
+from cosim.fmu.units import unit_definitions_xml
 from cosim.fmu.variables import VARIABLES, Variable
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, N_PARAMS, PARAM_INDEX
 from cosim.physics.plant import N_PROXIMITY, N_SENSOR_NOISE, NU, NW, NX, build_functions
@@ -30,8 +32,9 @@ MODEL_IDENTIFIER = "Multirotor"
 REPO_ROOT = Path(__file__).resolve().parents[2]
 C_SOURCE_DIR = REPO_ROOT / "fmus" / "src"
 DEFAULT_OUTPUT = REPO_ROOT / "fmus" / "build" / f"{MODEL_IDENTIFIER}.fmu"
-OUR_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-Wall", "-Wextra", "-Werror"]
-GENERATED_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-w"]  # CasADi's generated code
+# Hidden by default: only the FMI functions (marked by the FMI headers' FMI2_Export) leave the binary.
+OUR_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
+GENERATED_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-fvisibility=hidden", "-w"]  # CasADi's code
 
 
 class FmuBuildError(RuntimeError):
@@ -55,7 +58,9 @@ def inputs_hash() -> str:
     """sha256 over every input of the build, so a cached FMU is reused exactly when it would be identical."""
     h = hashlib.sha256()
     sources = sorted((REPO_ROOT / "cosim" / "physics").rglob("*.py"))
-    sources += [Path(__file__), Path(__file__).with_name("variables.py")]
+    sources += sorted((REPO_ROOT / "cosim" / "config").rglob("*.py"))
+    sources += [Path(__file__).with_name(f) for f in ("build.py", "variables.py", "parameters.py", "units.py")]
+    sources += [default_vehicle_path()]
     sources += sorted(C_SOURCE_DIR.glob("*.[ch]"))
     for path in sources:
         h.update(str(path.relative_to(REPO_ROOT)).encode())
@@ -173,7 +178,7 @@ def _fmt(x: float) -> str:
 
 
 def model_description(guid: str, source_files: list[str]) -> str:
-    units = sorted({v.unit for v in VARIABLES if v.unit})
+    units = {v.unit for v in VARIABLES if v.type == "Real"}
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_IDENTIFIER}" guid="{guid}"',
@@ -188,8 +193,7 @@ def model_description(guid: str, source_files: list[str]) -> str:
         "    </SourceFiles>",
         "  </CoSimulation>",
     ]
-    if units:
-        lines += ["  <UnitDefinitions>", *[f"    <Unit name={quoteattr(u)}/>" for u in units], "  </UnitDefinitions>"]
+    lines += unit_definitions_xml(units)
     lines += ['  <DefaultExperiment startTime="0" stopTime="10" stepSize="0.004"/>', "  <ModelVariables>"]
     outputs: list[int] = []
     for index, v in enumerate(VARIABLES, start=1):

@@ -11,10 +11,30 @@ from collections.abc import Sequence
 
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
-from cosim.config.vehicle import Vehicle
-from cosim.physics.params import MAX_ROTORS
+from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+from cosim.physics.params import MAX_ROTORS, PARAMS
+from cosim.physics.plant import INITIAL_NAMES
 
 Value = float | int | bool
+
+
+DEFAULT_HOVER_POSITION = (0.0, 0.0, 1.0)  # m: the FMU's own start pose, 1 m over the default floor
+
+
+def physics_baseline() -> dict[str, Value]:
+    """Every settable parameter at the physics table's default (no vehicle): the base a run overlays.
+
+    A run sets every parameter explicitly from this base, so the FMU's own start values (the flyable default
+    vehicle) never leak into a run that configures another vehicle or environment.
+    """
+    out: dict[str, Value] = {}
+    for spec in PARAMS:
+        if spec.kind == "boolean":
+            out[spec.name] = bool(spec.default)
+        elif spec.kind == "real":
+            out[spec.name] = float(spec.default)
+    out |= {name: (1.0 if name == "initial.qw" else 0.0) for name in INITIAL_NAMES}
+    return out | {"solver_step_max": 1.0e-3, "n_rotors": 6, "n_walls": 0, "seed": 0}
 
 
 def _xyz(prefix: str, v: Sequence[float]) -> dict[str, Value]:
@@ -97,9 +117,23 @@ def plant_parameters(
     """Every parameter the FMU needs for one run. ``start_in_hover`` starts the rotors at hover forces."""
     gammas = list(vehicle.hover_forces()) if start_in_hover else None
     return (
-        vehicle_parameters(vehicle)
+        physics_baseline()
+        | vehicle_parameters(vehicle)
         | environment_parameters(environment)
         | effect_parameters(effects or Effects(), vehicle.n_rotors)
         | initial_parameters(initial_position, initial_yaw, gammas)
         | {"seed": seed}
     )
+
+
+def flyable_defaults() -> dict[str, Value]:
+    """The FMU's start values: the default vehicle in the default environment, every effect off, at rest
+    1 m over the floor with its rotors at hover forces (a tool that sets nothing sees it hover)."""
+    vehicle = load_vehicle(default_vehicle_path())
+    return plant_parameters(vehicle, Environment(), Effects(), initial_position=DEFAULT_HOVER_POSITION)
+
+
+def hover_commands() -> list[float]:
+    """Start values of the rotor-force inputs ``f_cmd[1..8]``: the default vehicle's hover forces."""
+    forces = list(load_vehicle(default_vehicle_path()).hover_forces())
+    return [float(f) for f in forces] + [0.0] * (MAX_ROTORS - len(forces))

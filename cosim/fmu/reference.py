@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from cosim.fmu.prng import STREAM_SENSOR, STREAM_TURBULENCE, stream
-from cosim.fmu.variables import BY_NAME
+from cosim.fmu.variables import BY_NAME, VARIABLES
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, PARAM_INDEX, default_vector
 from cosim.physics.plant import INITIAL_NAMES, N_SENSOR_NOISE, NU, NW, build_functions
 
@@ -22,10 +22,14 @@ from cosim.physics.plant import INITIAL_NAMES, N_SENSOR_NOISE, NU, NW, build_fun
 class ReferencePlant:
     def __init__(self, values: Mapping[str, float | int | bool], functions: dict[str, ca.Function] | None = None):
         self.f = functions or build_functions()
+        # Unset values are the FMU's own start values (the flyable default), as in the FMU.
         P = default_vector()
-        initial = [BY_NAME[n].start or 0.0 for n in INITIAL_NAMES]
-        self.step_max = 1e-3
-        ints = {"n_rotors": 6, "n_walls": 0, "seed": 0}
+        for v in VARIABLES:
+            if v.p_index >= 0:
+                P[v.p_index] = float(v.start or 0.0)
+        initial = [float(BY_NAME[n].start or 0.0) for n in INITIAL_NAMES]
+        self.step_max = float(BY_NAME["solver_step_max"].start or 0.0)
+        ints = {n: int(BY_NAME[n].start or 0) for n in ("n_rotors", "n_walls", "seed")}
         for name, value in values.items():
             if name in ints:
                 ints[name] = int(value)
