@@ -1,5 +1,5 @@
 # Every target sets itself up: a fresh clone needs nothing but python3.11, gcc and make.
-#   make demo   build the plant FMU and fly the demo scenario next to a wall under real controller processes
+#   make demo   build the plant FMU and fly the NMPC family next to a wall in real time (report/index.html)
 #   make test   the whole test suite plus ruff and mypy (what CI runs)
 #   make bench  benchmarks, JSON under benchmarks/results/
 SHELL := /bin/bash
@@ -9,7 +9,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 FMU := fmus/build/Multirotor.fmu
 
-.PHONY: venv fmu demo test lint bench thesis beyond clean
+.PHONY: venv fmu demo test lint bench thesis beyond clean browser
 
 # torch==2.13.0 first: the CPU wheel on disk. Any other spec would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -33,7 +33,12 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check cosim controllers tests benchmarks
 	$(VENV)/bin/mypy
 
-test: fmu lint
+# The report's browser test (tests/test_report_browser.py) drives Debian's chromium over the DevTools protocol.
+browser:
+	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] || { echo "error: chromium missing (apt-get install -y chromium, as root)"; exit 2; }; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+test: fmu lint browser
 	$(VENV)/bin/pytest
 
 # The thesis's comparison (DESIGN.md §4, issue #5 deliverable 3): collect data with the nominal NMPC, train the

@@ -15,7 +15,7 @@ from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.scenario.schema import load_scenario
 
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "demo.toml"
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "pid_shadow.toml"
 
 
 def _fly(mode: str, duration: float, runs: Path) -> dict:

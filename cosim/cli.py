@@ -161,22 +161,42 @@ def run(
 
         master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
                                        tls=tls, progress=on_progress, rt_priority=rt_priority))
+        console.print(f"run [bold]{master.run_id}[/] → {master.run_dir}/", highlight=False, soft_wrap=True)
         try:
             manifest = master.run()
         except RunError as exc:
             raise _fail(str(exc), 1) from None
     _print_run_summary(master.run_dir, manifest, tracking_error(master.run_dir) if manifest["ticks"] else {})
+    if manifest["ticks"]:
+        _print_story(master.run_dir)
     if manifest["status"] == "interrupted":
         raise typer.Exit(130)
     if report and manifest["ticks"]:
         from cosim.analysis.report import write_report
 
-        with console.status("writing the report (tables, box plots, spectra, solve times)…"):
+        with console.status("writing the report (time series, tables, box plots, spectra, solve times)…"):
             path = write_report([master.run_dir])
-        console.print(f"report: {path}")
+        console.print(f"report: {path / 'index.html'} (open in a browser; {path / 'report.md'} beside it)",
+                      highlight=False, soft_wrap=True)
     if manifest["status"] == "diverged":
         console.print(f"[bold red]run ended early[/]: {manifest['stop_reason']} (recorded up to there)")
         raise typer.Exit(3)
+
+
+def _print_story(run_dir: Path) -> None:
+    """What the user just saw: who flew when, what switched and how the error answered, swaps, overruns."""
+    from cosim.analysis.report import AnalysisError, load_run
+    from cosim.analysis.story import story
+
+    try:
+        run = load_run(run_dir)
+    except AnalysisError as exc:
+        console.print(f"(no story: {exc})", highlight=False, soft_wrap=True)
+        return
+    console.print("[bold]what happened[/] (position error = true − reference; settled = median of each "
+                  "phase's second half)", highlight=False)
+    for line in story(run.ticks, run.events, run.manifest):
+        console.print("  " + line, highlight=False, soft_wrap=True)
 
 
 def _tls(path: Path | None) -> dict | None:

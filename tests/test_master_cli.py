@@ -19,7 +19,7 @@ from cosim.master.recorder import load_ticks
 from tests.master_helpers import REPO, deterministic_columns, events
 
 BAD = sorted((REPO / "tests" / "bad_scenarios").glob("*.toml"))
-DEMO = REPO / "scenarios" / "demo.toml"
+DEMO = REPO / "scenarios" / "pid_shadow.toml"  # PID: starts fast
 
 
 def cosim(*args: str, **kwargs: object) -> subprocess.Popen[str]:

@@ -101,17 +101,25 @@ def test_thesis_offset() -> None:
 
 
 def test_demo() -> None:
+    """`make demo`: the nominal NMPC flies next to the wall, the DO-NMPC in shadow; offsets at 4 s, swap at 8 s."""
     sc = load_scenario(SCENARIOS / "demo.toml")
-    assert sc.duration == pytest.approx(12.0, abs=3.0)
-    assert [c.name for c in sc.controllers] == ["pid", "pid_stiff"] and sc.active_controller == "pid"
-    assert sc.controller("pid_stiff").params["position_frequency"] > sc.controller("pid").params["position_frequency"]
+    assert sc.duration == pytest.approx(12.0, abs=3.0) and sc.timing.mode == "realtime"
+    assert [(c.name, c.module) for c in sc.controllers] == [("nmpc", "controllers.nmpc"),
+                                                            ("do_nmpc", "controllers.do_nmpc")]
+    assert sc.active_controller == "nmpc"
     set_effect, swap = sc.events
     assert isinstance(set_effect, SetEffectEvent) and set_effect.at == 4.0 and set_effect.effect == "force_offset"
-    assert isinstance(swap, SwapEvent) and swap.at == 8.0 and swap.controller == "pid_stiff"
-    assert not sc.effects.force_offset.enabled
+    assert isinstance(swap, SwapEvent) and swap.at == 8.0 and swap.controller == "do_nmpc"
+    assert not sc.effects.force_offset.enabled and sc.effects.wall.enabled
     after = sc.effects_after(0)
     assert after.force_offset.enabled and after.force_offset.offsets == [0.0, 0.0, 2.6, 0.0, 0.0, 2.6]
     assert after.wall == sc.effects.wall and sc.effects_after(1) == after
+
+
+def test_pid_shadow() -> None:
+    sc = load_scenario(SCENARIOS / "pid_shadow.toml")
+    assert [c.name for c in sc.controllers] == ["pid", "pid_stiff"] and sc.active_controller == "pid"
+    assert sc.controller("pid_stiff").params["position_frequency"] > sc.controller("pid").params["position_frequency"]
     enabled = {name for name in Effects.model_fields if getattr(sc.effects, name).enabled}
     assert enabled == {"wall", "ground", "turbulence", "noise"}
     wall = sc.environment_model.walls[0]
@@ -200,7 +208,7 @@ def test_set_effect_params_are_normalised() -> None:
 
 
 def test_with_overrides() -> None:
-    sc = load_scenario(SCENARIOS / "demo.toml")
+    sc = load_scenario(SCENARIOS / "pid_shadow.toml")
     assert sc.with_overrides() is sc
     short = sc.with_overrides(duration=6.0, mode="realtime")
     assert short.duration == 6.0 and short.timing.mode == "realtime"

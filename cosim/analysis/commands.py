@@ -61,7 +61,7 @@ def report_cmd(
                                                   "reports/<timestamp>/ for several)")] = None,
     skip: SkipOption = 2.0,
 ) -> None:
-    """Tables, spectra, solve times and overruns of one or more runs: report.md + PNGs + report.json."""
+    """Time series with the run's events, tables, spectra, solve times, overruns: index.html + report.md."""
     from cosim.analysis.report import write_report
 
     try:
@@ -69,7 +69,8 @@ def report_cmd(
             path = write_report(run_dirs, out, skip, step)
     except AnalysisError as exc:
         raise _fail(exc) from None
-    console.print(f"report: {path / 'report.md'} (report.json, PNGs)", highlight=False, soft_wrap=True)
+    console.print(f"report: {path / 'index.html'} (open in a browser; report.md, report.json and PNGs beside it)",
+                  highlight=False, soft_wrap=True)
 
 
 def compare_cmd(

@@ -1,5 +1,6 @@
 """``cosim report``: the thesis's per-run tables and figures for one or more runs (tables A.3/A.4, 6.1/6.2,
-fig. 6.1, overruns), as report.md with PNGs and report.json with every number.
+fig. 6.1, overruns), as report.md with PNGs, report.json with every number and index.html (time series with
+the run's events, headline tables; :mod:`cosim.analysis.html`).
 
 Also the run-directory reading shared with :mod:`cosim.analysis.compare`: every problem with the input becomes
 one :class:`AnalysisError` ``<path>: <what>``, which the CLI prints as one line and exits 2.
@@ -30,7 +31,7 @@ from cosim.analysis.stats import (
     sampling_rate,
     solve_time_stats,
 )
-from cosim.master.timing import format_causes
+from cosim.analysis.story import story
 
 Progress = Callable[[str], None]
 
@@ -247,7 +248,8 @@ def analyse_run(run: Run, label: str, skip_s: float) -> tuple[dict[str, Any], Si
         overruns["overrun_ticks"] = int(run.ticks["overrun"].to_numpy(dtype=bool).sum())
     result = {**run_meta(run, label, rows, fs), "stats": describe_signals(signals),
               "spectra": {g: {a: spectrum_summary(x, fs) for a, x in axes.items()} for g, axes in signals.items()},
-              "solve_time": solve_times(run), "overruns": overruns}
+              "solve_time": solve_times(run), "overruns": overruns,
+              "story": story(run.ticks, run.events, run.manifest, skip_s)}
     return result, signals
 
 
@@ -266,6 +268,8 @@ def write_report(run_dirs: Sequence[Path | str], out: Path | None = None, skip_s
                  progress: Progress | None = None) -> Path:
     """``cosim report``: tables A.3/A.4, FFT tables 6.1/6.2, solve times (fig. 6.1), overruns; returns the dir."""
     from cosim.analysis import plots
+    from cosim.analysis.html import headline_rows, write_html
+    from cosim.analysis.markdown import report_markdown
 
     step = progress or (lambda _msg: None)
     check_skip(skip_s)
@@ -306,63 +310,10 @@ def write_report(run_dirs: Sequence[Path | str], out: Path | None = None, skip_s
     figures["solve_ms"] = plots.solve_histogram(out / "solve_ms.png", hist, deadline).name
     report = {"kind": "report", "generated_utc": _utc_now(), "skip_s": skip_s, "runs": results, "figures": figures}
     write_json(out / "report.json", report)
-    (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
+    (out / "report.md").write_text(report_markdown(report, headline_rows(runs, names, skip_s)), encoding="utf-8")
+    step("index.html")
+    write_html(out / "index.html", runs, names, results, skip_s)
     return out
-
-
-def report_markdown(report: dict[str, Any]) -> str:
-    runs = report["runs"]
-    labs = [r["label"] for r in runs]
-    fig = report["figures"]
-    md = [f"# Run report\n\nGenerated {report['generated_utc']}. Statistics and spectra use the true state after "
-          f"the first {report['skip_s']:g} s (settling); solve times and overruns cover the whole run.\n"]
-    md.append("## Runs\n")
-    md.append(md_table(["label", "run id", "scenario", "mode", "status", "active (start → end)", "ticks analysed",
-                        "rate Hz"],
-                       [[r["label"], r["run_id"], r["scenario"], r["mode"], r["status"],
-                         f"{r['active']} → {r['active_at_end']}", r["ticks_analysed"], r["sample_rate_hz"]]
-                        for r in runs]))
-    md.append("\n## Errors and thrust (tables A.3 / A.4)\n\nError = true − reference; orientation error = ZYX "
-              "roll, pitch, yaw − reference yaw; angular-velocity error = body rates (reference 0); thrust = "
-              "applied commanded force f and actual force γ per rotor.\n")
-    stats = {r["label"]: r["stats"] for r in runs}
-    keys = ("median", "mean", "iqr", "range")
-    header = ["signal", "axis", *(f"{NAMES[k]} {lab}" if len(labs) > 1 else NAMES[k] for k in keys for lab in labs)]
-    md.append(md_table(header, stat_rows(stats, keys)))
-    md += [f"\n![{k}]({v})\n" for k, v in fig.items() if k.startswith("box_")]
-    md.append("\n## Frequency analysis (tables 6.1 / 6.2)\n\nOne-sided amplitude spectrum of the mean-removed "
-              "signal (a sine of amplitude A peaks at A), DC ignored; cumulative RMS ends at the signal's std.\n")
-    spec = {r["label"]: r["spectra"] for r in runs}
-    header = ["signal", "axis", *(f"{k} {lab}" if len(labs) > 1 else k
-                                  for k in ("dominant Hz", "peak amplitude") for lab in labs)]
-    md.append(md_table(header, stat_rows(spec, ("dominant_hz", "peak_amplitude"))))
-    md += [f"\n![{k}]({v})\n" for k, v in fig.items() if k.startswith("fft_")]
-    md.append("\n## Solve times (fig. 6.1)\n\n`applied` is the applied command's solve time (`solve_ms`), "
-              "the others each controller's own proposals (`<name>__solve_ms`, shadow mode included).\n")
-    rows = []
-    for r in runs:
-        st = r["solve_time"]
-        entries = ([("applied", st["active"])] if "active" in st else []) + list(st["controllers"].items())
-        rows += [[r["label"], name, s["n"], s["mean"], s["p50"], s["p90"], s["p99"], s["max"], st["deadline_ms"],
-                  100 * s["above_deadline_fraction"]] for name, s in entries]
-    md.append(md_table(["run", "controller", "n", "mean ms", "p50 ms", "p90 ms", "p99 ms", "max ms", "deadline ms",
-                        "% > deadline"], rows))
-    md.append(f"\n![solve times]({fig['solve_ms']})\n")
-    md.append("\n## Overruns\n")
-    md.append(md_table(["run", "overrun events", "overrun ticks", "late commands", "missed cycles", "swaps",
-                        "failovers", "lost", "unresponsive", "invalid commands", "master lag"],
-                       [[r["label"], o["overrun_events"], o.get("overrun_ticks"), o["late_commands"],
-                         o["missed_cycles"], o["swaps"], o["failovers"], o["controller_lost"],
-                         o["controller_unresponsive"], o["invalid_commands"], o["master_lag"]]
-                        for r in runs for o in [r["overruns"]]]))
-    rows = [[r["label"], name, t.get("proposals"), t.get("overruns"), format_causes(t.get("overrun_causes")),
-             t.get("missed_cycles"), t.get("late"), t.get("invalid")]
-            for r in runs for name, t in r["overruns"]["per_controller"].items()]
-    if rows:
-        md.append("\nPer controller (manifest `timing`; causes: docs/timing.md):\n\n")
-        md.append(md_table(["run", "controller", "proposals", "overruns", "causes", "missed cycles", "late",
-                            "invalid"], rows))
-    return blocks(md)
 
 
 # --- output helpers ----------------------------------------------------------------------------------------
