@@ -175,7 +175,8 @@ def overrun_lines(manifest: dict[str, Any], events: list[dict[str, Any]]) -> lis
     parts = [f"{name} {t.get('overruns', 0)} (missed cycles {t.get('missed_cycles', 0)}, solve p99 "
              f"{t.get('p99_ms', float('nan')):.2f} ms)" for name, t in timing.items()]
     lag = sum(1 for ev in events if ev.get("event") == "master_lag")
-    return [f"deadline {deadline:g} ms ({manifest.get('mode')}): overruns {', '.join(parts)}"
+    what = "overruns" if manifest.get("mode") == "realtime" else "late (would have overrun in realtime)"
+    return [f"deadline {deadline:g} ms ({manifest.get('mode')}): {what} {', '.join(parts)}"
             + (f"; master stalls {lag}" if lag else "")]
 
 
