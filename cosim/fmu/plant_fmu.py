@@ -1,6 +1,7 @@
-"""Thin, fast wrapper around FMPy's ``FMU2Slave`` for stepping the plant FMU in our own loop.
+"""Thin, fast wrapper around FMPy's ``FMU2Slave`` / ``FMU3Slave`` for stepping the plant FMU in our own loop.
 
-FMPy loads the binary and binds the FMI functions; the per-tick path (setReal inputs, doStep, getReal
+The same class steps the FMI 2.0 and the FMI 3.0 FMU (read from the model description); only the bound
+functions differ. FMPy loads the binary and binds the FMI functions; the per-tick path (setReal inputs, doStep, getReal
 outputs) calls the raw C functions with preallocated ctypes arrays that share memory with numpy, so a tick
 costs a few microseconds instead of the tens that building arrays per call would. Every non-OK status raises
 :class:`FmuError` carrying the FMU's own log messages.
@@ -23,6 +24,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.fmi3 import FMU3Slave
 
 from cosim.physics.params import MAX_ROTORS
 from cosim.physics.plant import EXTERNAL_NAMES, MEASURED_NAMES, NU, OUTPUT_NAMES
@@ -61,23 +63,13 @@ class PlantFMU:
         self.variables = {v.name: v for v in md.modelVariables}
         self._unzip_dir = extract(str(self.path))
         self.messages: list[str] = []
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip_dir,
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
-        self._callbacks = self._make_callbacks()
-        self._fmu.instantiate(callbacks=self._callbacks)
+        self.fmi_version = 3 if md.fmiVersion.startswith("3") else 2
+        self._bind(md, instance_name)
         self._component = self._fmu.component
-        dll = self._fmu.dll
-        # Raw C entry points, called without argtypes conversion: every argument below is already a ctypes
-        # object pointing at preallocated memory, which is what keeps a tick at a few microseconds.
-        # (Own prototypes: FMPy has set stricter argtypes on the dll's shared function objects.)
-        real_io = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
-        do_step = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-        self._set_real = real_io(_address(dll.fmi2SetReal))
-        self._get_real = real_io(_address(dll.fmi2GetReal))
-        self._do_step = do_step(_address(dll.fmi2DoStep))
 
         self.n_inputs = NU
-        self._in_vr = self._vrs([f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)] + EXTERNAL_NAMES)
+        commands = ["f_cmd"] if self.fmi_version == 3 else [f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)]
+        self._in_vr = self._vrs(commands + EXTERNAL_NAMES)
         self._out_names = OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
         self._out_vr = self._vrs(self._out_names)
         self.inputs = np.zeros(NU)
@@ -86,15 +78,53 @@ class PlantFMU:
         self._out_values = np.zeros(len(self._out_names))
         self.output_index = {n: k for k, n in enumerate(self._out_names)}
         self._c_component = ctypes.c_void_p(self._component)
-        self._c_in = (ctypes.c_void_p(self._in_vr.ctypes.data), ctypes.c_size_t(NU),
-                      ctypes.c_void_p(self.inputs.ctypes.data))
-        self._c_out = (ctypes.c_void_p(self._out_vr.ctypes.data), ctypes.c_size_t(len(self._out_vr)),
-                       ctypes.c_void_p(self._out_values.ctypes.data))
-        self._c_true = ctypes.c_int(1)
+        in_args = [ctypes.c_void_p(self._in_vr.ctypes.data), ctypes.c_size_t(len(self._in_vr)),
+                   ctypes.c_void_p(self.inputs.ctypes.data)]
+        out_args = [ctypes.c_void_p(self._out_vr.ctypes.data), ctypes.c_size_t(len(self._out_vr)),
+                    ctypes.c_void_p(self._out_values.ctypes.data)]
+        if self.fmi_version == 3:  # FMI 3 get/set also take the number of values (arrays)
+            in_args.append(ctypes.c_size_t(NU))
+            out_args.append(ctypes.c_size_t(len(self._out_vr)))
+        self._c_in, self._c_out = tuple(in_args), tuple(out_args)
         self.time = 0.0
         self._initialized = False
 
     # --- set-up ---------------------------------------------------------------------------------------------
+    def _bind(self, md: Any, instance_name: str) -> None:
+        """Instantiate through FMPy; bind raw setReal/doStep/getReal (FMI 2) or their FMI 3 counterparts.
+
+        Own prototypes without argtypes conversion: every argument is already a ctypes object pointing at
+        preallocated memory, which is what keeps a tick at a few microseconds."""
+        common = {"guid": md.guid, "unzipDirectory": self._unzip_dir,
+                  "modelIdentifier": md.coSimulation.modelIdentifier, "instanceName": instance_name}
+        p = ctypes.c_void_p
+        if self.fmi_version == 3:
+            self._fmu: Any = FMU3Slave(**common)
+            self._fmu.instantiate(logMessage=self._log3)
+            io = ctypes.CFUNCTYPE(ctypes.c_int, p, p, ctypes.c_size_t, p, ctypes.c_size_t)
+            step = ctypes.CFUNCTYPE(ctypes.c_int, p, ctypes.c_double, ctypes.c_double, ctypes.c_bool, p, p, p, p)
+            self._flags = (ctypes.c_bool * 3)()
+            self._last_time = ctypes.c_double()
+            base = ctypes.addressof(self._flags)
+            self._step_tail: tuple[Any, ...] = (ctypes.c_bool(True), p(base), p(base + 1), p(base + 2),
+                                                p(ctypes.addressof(self._last_time)))
+            names = ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        else:
+            self._fmu = FMU2Slave(**common)
+            self._callbacks = self._make_callbacks()
+            self._fmu.instantiate(callbacks=self._callbacks)
+            io = ctypes.CFUNCTYPE(ctypes.c_int, p, p, ctypes.c_size_t, p)
+            step = ctypes.CFUNCTYPE(ctypes.c_int, p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+            self._step_tail = (ctypes.c_int(1),)
+            names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+        dll = self._fmu.dll
+        self._set_real = io(_address(getattr(dll, names[0])))
+        self._do_step = step(_address(getattr(dll, names[1])))
+        self._get_real = io(_address(getattr(dll, names[2])))
+
+    def _log3(self, _env: Any, status: int, category: Any, message: bytes) -> None:
+        self.messages.append(message.decode("utf-8", "replace") if message else "")
+
     def _make_callbacks(self) -> fmi2CallbackFunctions:
         from fmpy import calloc, free
         from fmpy.logging import addLoggerProxy
@@ -130,8 +160,12 @@ class PlantFMU:
             try:
                 if var.type == "Real":
                     self._fmu.setReal(vr, [float(value)])
+                elif var.type == "Float64":
+                    self._fmu.setFloat64(vr, [float(value)])
                 elif var.type == "Integer":
                     self._fmu.setInteger(vr, [int(value)])
+                elif var.type == "Int32":
+                    self._fmu.setInt32(vr, [int(value)])
                 elif var.type == "Boolean":
                     self._fmu.setBoolean(vr, [bool(value)])
                 else:
@@ -143,8 +177,11 @@ class PlantFMU:
 
     def initialize(self, start_time: float = 0.0) -> None:
         try:
-            self._fmu.setupExperiment(startTime=start_time)
-            self._fmu.enterInitializationMode()
+            if self.fmi_version == 3:
+                self._fmu.enterInitializationMode(startTime=start_time)
+            else:
+                self._fmu.setupExperiment(startTime=start_time)
+                self._fmu.enterInitializationMode()
             self._fmu.exitInitializationMode()
         except Exception:
             raise FmuError("initialize", 3, list(self.messages)) from None
@@ -164,7 +201,7 @@ class PlantFMU:
         if status != 0:
             raise FmuError("fmi2SetReal", status, list(self.messages))
         status = self._do_step(self._c_component, ctypes.c_double(self.time), ctypes.c_double(step_size),
-                               self._c_true)
+                               *self._step_tail)
         if status != 0:
             raise FmuError(f"fmi2DoStep at t = {self.time:.6f} s", status, list(self.messages))
         self.time += step_size
@@ -196,7 +233,8 @@ class PlantFMU:
 
     def get_real(self, names: list[str]) -> np.ndarray:
         """Any Real variables by name (slow path, for parameters and checks)."""
-        return np.array(self._fmu.getReal([self.variables[n].valueReference for n in names]))
+        vrs = [self.variables[n].valueReference for n in names]
+        return np.array(self._fmu.getFloat64(vrs) if self.fmi_version == 3 else self._fmu.getReal(vrs))
 
     def close(self) -> None:
         if getattr(self, "_fmu", None) is None:

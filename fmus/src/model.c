@@ -2,6 +2,7 @@
  * seeded noise. All physics is in the CasADi-generated mr_model.c (from cosim/physics); nothing here computes
  * a force. */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "instance.h"
@@ -14,30 +15,30 @@ typedef int (*casadi_work_fn)(casadi_int *sz_arg, casadi_int *sz_res, casadi_int
 static const casadi_work_fn WORK_FNS[] = {mr_derive_work, mr_proximity_work, mr_step_work,
                                           mr_outputs_work, mr_measure_work, mr_init_work};
 
-fmi2Status model_allocate(Instance *inst) {
+int model_allocate(Instance *inst) {
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
     size_t k;
     for (k = 0; k < sizeof WORK_FNS / sizeof WORK_FNS[0]; k++) {
         casadi_int a, r, i, w;
-        if (WORK_FNS[k](&a, &r, &i, &w)) return fmi2Error;
+        if (WORK_FNS[k](&a, &r, &i, &w)) return MR_ERROR;
         if (a > sz_arg) sz_arg = a;
         if (r > sz_res) sz_res = r;
         if (i > sz_iw) sz_iw = i;
         if (w > sz_w) sz_w = w;
     }
-    inst->arg = (const double **)inst->cb.allocateMemory((size_t)sz_arg + 1, sizeof(double *));
-    inst->res = (double **)inst->cb.allocateMemory((size_t)sz_res + 1, sizeof(double *));
-    inst->iw = (long long *)inst->cb.allocateMemory((size_t)sz_iw + 1, sizeof(long long));
-    inst->w = (double *)inst->cb.allocateMemory((size_t)sz_w + 1, sizeof(double));
-    if (!inst->arg || !inst->res || !inst->iw || !inst->w) return fmi2Error;
-    return fmi2OK;
+    inst->arg = (const double **)calloc((size_t)sz_arg + 1, sizeof(double *));
+    inst->res = (double **)calloc((size_t)sz_res + 1, sizeof(double *));
+    inst->iw = (long long *)calloc((size_t)sz_iw + 1, sizeof(long long));
+    inst->w = (double *)calloc((size_t)sz_w + 1, sizeof(double));
+    if (!inst->arg || !inst->res || !inst->iw || !inst->w) return MR_ERROR;
+    return MR_OK;
 }
 
 void model_free(Instance *inst) {
-    if (inst->arg) inst->cb.freeMemory((void *)inst->arg);
-    if (inst->res) inst->cb.freeMemory(inst->res);
-    if (inst->iw) inst->cb.freeMemory(inst->iw);
-    if (inst->w) inst->cb.freeMemory(inst->w);
+    free((void *)inst->arg);
+    free(inst->res);
+    free(inst->iw);
+    free(inst->w);
     inst->arg = NULL;
     inst->res = NULL;
     inst->iw = NULL;
@@ -54,7 +55,7 @@ void model_set_defaults(Instance *inst) {
 
 static int call(Instance *inst, casadi_fn fn, const char *what) {
     if (fn(inst->arg, inst->res, (casadi_int *)inst->iw, inst->w, 0) != 0) {
-        log_message(inst, fmi2Error, "logStatusError", "%s failed", what);
+        log_message(inst, MR_ERROR, "logStatusError", "%s failed", what);
         return 0;
     }
     return 1;
@@ -62,7 +63,7 @@ static int call(Instance *inst, casadi_fn fn, const char *what) {
 
 /* ---------------------------------------------------------------------------------------------------------- */
 static int invalid(Instance *inst, const char *name, double value, const char *why) {
-    log_message(inst, fmi2Error, "logStatusError", "invalid parameter %s = %.17g: %s", name, value, why);
+    log_message(inst, MR_ERROR, "logStatusError", "invalid parameter %s = %.17g: %s", name, value, why);
     return 0;
 }
 
@@ -70,7 +71,7 @@ static int check_unit(Instance *inst, unsigned vr, const char *what) {
     const double *v = &inst->real[vr];
     double norm = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
     if (fabs(norm - 1.0) > 1e-6) {
-        log_message(inst, fmi2Error, "logStatusError", "invalid parameter %s (%s): norm %.9g, must be a unit vector",
+        log_message(inst, MR_ERROR, "logStatusError", "invalid parameter %s (%s): norm %.9g, must be a unit vector",
                     mr_real_names[vr], what, norm);
         return 0;
     }
@@ -85,12 +86,12 @@ static int validate(Instance *inst) {
     const double *J = inst->real;
     double jxx, jyy, jzz, jxy, jxz, jyz, m2, det;
     if (n_rotors < 1 || n_rotors > MR_MAX_ROTORS) {
-        log_message(inst, fmi2Error, "logStatusError", "invalid parameter n_rotors = %d: must be 1..%d", n_rotors,
+        log_message(inst, MR_ERROR, "logStatusError", "invalid parameter n_rotors = %d: must be 1..%d", n_rotors,
                     MR_MAX_ROTORS);
         return 0;
     }
     if (n_walls < 0 || n_walls > MR_MAX_WALLS) {
-        log_message(inst, fmi2Error, "logStatusError", "invalid parameter n_walls = %d: must be 0..%d", n_walls,
+        log_message(inst, MR_ERROR, "logStatusError", "invalid parameter n_walls = %d: must be 0..%d", n_walls,
                     MR_MAX_WALLS);
         return 0;
     }
@@ -163,7 +164,7 @@ static int refresh_params(Instance *inst) {
     return inst->mode == MODE_STEP ? update_proximity(inst) : 1;
 }
 
-fmi2Status model_after_parameter_change(Instance *inst) { return refresh_params(inst) ? fmi2OK : fmi2Error; }
+int model_after_parameter_change(Instance *inst) { return refresh_params(inst) ? MR_OK : MR_ERROR; }
 
 /* Outputs and measured outputs at the current state; sensor noise drawn from its own stream. */
 static int compute_outputs(Instance *inst) {
@@ -183,24 +184,24 @@ static int compute_outputs(Instance *inst) {
     return call(inst, mr_measure, "mr_measure");
 }
 
-fmi2Status model_initialize(Instance *inst) {
+int model_initialize(Instance *inst) {
     inst->params_dirty = 1;
-    if (!refresh_params(inst)) return fmi2Error;
+    if (!refresh_params(inst)) return MR_ERROR;
     inst->rng_turbulence = prng_stream_seed(inst->integer[MR_VRI_SEED], PRNG_STREAM_TURBULENCE);
     inst->rng_sensor = prng_stream_seed(inst->integer[MR_VRI_SEED], PRNG_STREAM_SENSOR);
     inst->arg[0] = inst->P;
     inst->arg[1] = &inst->real[MR_VR_INITIAL0];
     inst->res[0] = inst->x;
-    if (!call(inst, mr_init, "mr_init")) return fmi2Error;
-    if (!update_proximity(inst)) return fmi2Error;
-    return compute_outputs(inst) ? fmi2OK : fmi2Error;
+    if (!call(inst, mr_init, "mr_init")) return MR_ERROR;
+    if (!update_proximity(inst)) return MR_ERROR;
+    return compute_outputs(inst) ? MR_OK : MR_ERROR;
 }
 
-fmi2Status model_do_step(Instance *inst, double step) {
+int model_do_step(Instance *inst, double step) {
     double h_max, h;
     long n, s;
     int k;
-    if (!refresh_params(inst)) return fmi2Error;
+    if (!refresh_params(inst)) return MR_ERROR;
     h_max = inst->real[MR_VR_STEP_MAX];
     n = (long)ceil(step / h_max - 1e-9);
     if (n < 1) n = 1;
@@ -216,16 +217,16 @@ fmi2Status model_do_step(Instance *inst, double step) {
         inst->arg[6] = &h;
         inst->res[0] = inst->x_next;
         inst->res[1] = inst->prox_next;
-        if (!call(inst, mr_step, "mr_step")) return fmi2Error;
+        if (!call(inst, mr_step, "mr_step")) return MR_ERROR;
         memcpy(inst->x, inst->x_next, sizeof inst->x);
         memcpy(inst->prox, inst->prox_next, sizeof inst->prox);
     }
     for (k = 0; k < MR_NX; k++) {
         if (!isfinite(inst->x[k])) {
-            log_message(inst, fmi2Error, "logStatusError",
+            log_message(inst, MR_ERROR, "logStatusError",
                         "state became non-finite at t = %.6f s (state %d): the vehicle diverged", inst->time + step, k);
-            return fmi2Error;
+            return MR_ERROR;
         }
     }
-    return compute_outputs(inst) ? fmi2OK : fmi2Error;
+    return compute_outputs(inst) ? MR_OK : MR_ERROR;
 }
