@@ -102,11 +102,11 @@ def test_missing_log_and_bad_vehicle_file(tmp_path: Path) -> None:
 
 
 MAPS = {
-    "unknown_top_level_key": ('time_units = "us"\n', "time_units", "Extra inputs are not permitted"),
+    "unknown_top_level_key": ('time_units = "us"\n', "time_units", "unknown key `time_units`"),
     "unknown_target_name": ('[columns]\nzz = "x[m]"\n', "columns", "unknown measured-log name 'zz'"),
     "bad_time_unit": ('time_unit = "minutes"\n', "time_unit", "Input should be"),
     "unknown_thrust_key": ('[thrust]\nkind = "pwm_polynomial"\npwm = ["a"]\ncoefficients = { c10 = 1.0 }\n'
-                           'gain = 2.0\n', "thrust.gain", "Extra inputs are not permitted"),
+                           'gain = 2.0\n', "thrust.gain", "unknown key `gain` in [thrust]"),
     "bad_coefficient": ('[thrust]\nkind = "pwm_polynomial"\npwm = ["a"]\ncoefficients = { k10 = 1.0 }\n',
                         "thrust.coefficients", "unknown coefficient 'k10'"),
 }

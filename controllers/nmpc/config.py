@@ -40,5 +40,5 @@ def parse(model: type[BaseModel], params: dict[str, Any]) -> Any:
     try:
         return model(**params)
     except ValidationError as exc:
-        err = format_validation_error(None, exc)
+        err = format_validation_error(None, exc, model)
         raise ConfigError(err.message, field=f"--params.{err.field}" if err.field else "--params") from None

@@ -85,4 +85,4 @@ def load_toml(path: str | Path, model: type[T]) -> T:
     try:
         return model.model_validate(data)
     except ValidationError as err:
-        raise format_validation_error(p, err) from None
+        raise format_validation_error(p, err, model) from None

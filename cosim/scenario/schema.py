@@ -113,7 +113,15 @@ from pydantic import (
 
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment, load_environment
-from cosim.config.errors import ConfigError, LocatedValueError, format_loc, format_validation_error
+from cosim.config.errors import (
+    ConfigError,
+    LocatedValueError,
+    first_errors,
+    format_loc,
+    format_validation_error,
+    unknown_key_message,
+    valid_keys,
+)
 from cosim.config.loading import FiniteFloat, Vec3, load_toml
 from cosim.config.vehicle import Vehicle, load_vehicle
 from cosim.physics.params import PARAM_INDEX, PARAMS
@@ -670,7 +678,7 @@ class Scenario(BaseModel):
         try:
             new = type(self).model_validate(data)
         except ValidationError as err:
-            raise _condense(None, err) from None
+            raise _condense(None, err, type(self)) from None
         new._adopt(self)
         return new
 
@@ -705,17 +713,21 @@ def _strip_tags(loc: tuple[str | int, ...]) -> tuple[str | int, ...]:
     return tuple(out)
 
 
-def _condense(path: Path | None, err: ValidationError) -> ConfigError:
+def _condense(path: Path | None, err: ValidationError, model: type[BaseModel]) -> ConfigError:
     """Like :func:`format_validation_error`, with union tags out of the field path and tag errors at the tag."""
-    condensed = format_validation_error(path, err)
-    first = err.errors()[0]
+    condensed = format_validation_error(path, err, model)
+    first = first_errors(err)[0]
     loc = tuple(first.get("loc", ()))
+    raw_loc = loc
     cause = (first.get("ctx") or {}).get("error")
     if isinstance(cause, LocatedValueError):
         loc += cause.loc
     loc = _strip_tags(loc)
     message = condensed.message
     kind = first.get("type")
+    if kind == "extra_forbidden" and loc:
+        others = message[message.index(" (and "):] if " (and " in message else ""
+        message = unknown_key_message(str(loc[-1]), format_loc(loc[:-1]), valid_keys(model, raw_loc[:-1])) + others
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tag, choices = ("kind", _REFERENCE_KINDS) if loc[-1:] == ("reference",) else ("action", _EVENT_ACTIONS)
         loc += (tag,)
@@ -825,7 +837,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, base_dir: str | Path, path: s
     try:
         scenario = Scenario.model_validate(dict(data))
     except ValidationError as err:
-        raise _condense(where, err) from None
+        raise _condense(where, err, Scenario) from None
     base = Path(base_dir)
     loaded: dict[str, Any] = {}
     for field, loader in (("vehicle", load_vehicle), ("environment", load_environment)):
