@@ -56,7 +56,8 @@ class PlantFMU:
     :meth:`step` (read :attr:`outputs` / :attr:`measured` after each) → :meth:`close`.
     """
 
-    def __init__(self, fmu_path: str | Path, instance_name: str = "plant") -> None:
+    def __init__(self, fmu_path: str | Path, instance_name: str = "plant", inputs: list[str] | None = None,
+                 outputs: list[str] | None = None) -> None:
         self.path = Path(fmu_path)
         md = read_model_description(str(self.path))
         self.model_description = md
@@ -67,12 +68,13 @@ class PlantFMU:
         self._bind(md, instance_name)
         self._component = self._fmu.component
 
-        self.n_inputs = NU
         commands = ["f_cmd"] if self.fmi_version == 3 else [f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)]
-        self._in_vr = self._vrs(commands + EXTERNAL_NAMES)
-        self._out_names = OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
+        # inputs / outputs: another FMU's scalar variables by name (cosim/plant/); default the multirotor's.
+        self.n_inputs = NU if inputs is None else len(inputs)
+        self._in_vr = self._vrs(commands + EXTERNAL_NAMES if inputs is None else inputs)
+        self._out_names = outputs if outputs is not None else OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
         self._out_vr = self._vrs(self._out_names)
-        self.inputs = np.zeros(NU)
+        self.inputs = np.zeros(self.n_inputs)
         """Inputs applied by the next :meth:`advance`: 8 rotor force commands then the external wrench
         [F; τ] (body frame, about the declared origin). Write in place for the fastest path."""
         self._out_values = np.zeros(len(self._out_names))
@@ -83,7 +85,7 @@ class PlantFMU:
         out_args = [ctypes.c_void_p(self._out_vr.ctypes.data), ctypes.c_size_t(len(self._out_vr)),
                     ctypes.c_void_p(self._out_values.ctypes.data)]
         if self.fmi_version == 3:  # FMI 3 get/set also take the number of values (arrays)
-            in_args.append(ctypes.c_size_t(NU))
+            in_args.append(ctypes.c_size_t(self.n_inputs))
             out_args.append(ctypes.c_size_t(len(self._out_vr)))
         self._c_in, self._c_out = tuple(in_args), tuple(out_args)
         self.time = 0.0

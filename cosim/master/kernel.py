@@ -1,0 +1,143 @@
+"""The execution kernel (libcosim's shape): integer ticks k (t = k·h) over a plant and a controller fleet.
+
+Per tick: manipulators change the run (scenario events, operator requests) → the clock says when the tick
+starts → the fleet gets the measured state → answers are collected until the clock says stop waiting → the
+active controller's command (or the overrun policy's replacement) steps the plant by exactly h → observers
+watch the finished tick (recorder, accounting, live status, trace, divergence check).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from cosim.master.accounting import OverrunAccounting
+from cosim.master.clocks import Clock
+from cosim.master.fleet import ControllerFleet, Got
+from cosim.master.state import RunState
+from cosim.plant.protocol import Plant
+
+
+@dataclass
+class TickRecord:
+    """Everything one tick did, at its time t: what observers see."""
+
+    k: int
+    t: float
+    pose: np.ndarray  # measured, as the controllers got it
+    true_pose: np.ndarray
+    extras: np.ndarray  # plant.record_columns at t
+    reference: np.ndarray
+    applied: np.ndarray  # over [t, t + h)
+    active: str
+    got: Got
+    solve_ms: float
+    latency_ms: float
+    late: bool
+    wall_lag_ms: float
+    start_ns: int
+    prepared_ns: int
+    base_ns: int
+    publish_ns: int
+    published_ns: int
+    waited_ns: int
+
+
+class Observer(Protocol):
+    def step_complete(self, tick: TickRecord) -> None: ...
+
+
+class Manipulator(Protocol):
+    def apply(self, run: RunState, plant: Plant, t: float) -> None: ...
+
+
+class Execution:
+    """Runs ticks until the scenario's duration or until something ends the run (``run.stop_reason``)."""
+
+    def __init__(self, run: RunState, plant: Plant, fleet: ControllerFleet, clock: Clock,
+                 accounting: OverrunAccounting, manipulators: Sequence[Manipulator],
+                 observers: Sequence[Observer], initial_command: np.ndarray) -> None:
+        self.run, self.plant, self.fleet, self.clock = run, plant, fleet, clock
+        self.accounting, self.manipulators, self.observers = accounting, manipulators, observers
+        self.applied = np.asarray(initial_command, dtype=float)
+        self.ticks_done = 0
+
+    def run_ticks(self, ticks: int) -> None:
+        self.clock.start()
+        for k in range(ticks):
+            if not self.step(k):
+                break
+
+    def step(self, k: int) -> bool:
+        """One tick; False once the run has ended."""
+        run, clock, fleet, plant = self.run, self.clock, self.fleet, self.plant
+        run.tick, t = k, k * run.period
+        start = time.perf_counter_ns()
+        for m in self.manipulators:
+            m.apply(run, plant, t)
+        if run.stop_reason:
+            return False
+        ref, pose = run.reference.at(t).as_array(), plant.measured()
+        prepared = time.perf_counter_ns()
+        clock.begin(k, t, run)
+        publish_ns = time.perf_counter_ns()
+        base = clock.deadline_base(t, publish_ns)
+        self.accounting.published(k, base)
+        fleet.publish(k, t, pose, ref, run.roles.active, self.applied)
+        published = time.perf_counter_ns()
+        got: Got = {}
+        wanted = clock.wanted(run)
+        fleet.collect(k, got, wanted, clock.wait_until(base))
+        waited = time.perf_counter_ns() - published
+        active = run.roles.active
+        applied, solve_ms, latency_ms, late = self._decide(k, t, got, publish_ns)
+        clock.missing(k, wanted, got, run)
+        true_pose, extras = plant.true_state(), plant.record()
+        self.applied = applied
+        plant.step(applied, run.period)
+        waited += clock.after_step(k, t, fleet, got, run)
+        tick = TickRecord(k, t, pose, true_pose, extras, ref, applied, active, got, solve_ms, latency_ms, late,
+                          clock.wall_lag_ms(t, publish_ns), start, prepared, base, publish_ns, published, waited)
+        for o in self.observers:
+            o.step_complete(tick)
+        self.ticks_done = k + 1
+        return not run.stop_reason
+
+    def _decide(self, k: int, t: float, got: Got, publish_ns: int) -> tuple[np.ndarray, float, float, bool]:
+        """What reaches the plant: the active command, or hold / fallback when it is missing, invalid, or (when
+        the clock enforces deadlines) late. Every miss counts towards failing the active controller over."""
+        run, roles, n = self.run, self.run.roles, self.run.n_rotors
+        timing_cfg = run.scenario.timing
+        active = roles.active
+        entry = got.get(active)
+        cmd_ok = entry is not None and len(entry[1].forces) == n
+        latency_ms = (entry[0] - publish_ns) / 1e6 if entry is not None else math.nan
+        late = (not cmd_ok) or latency_ms > run.deadline * 1e3
+        solve_ms = entry[1].solve_ms if entry is not None else math.nan
+        if cmd_ok and not (self.clock.enforces_deadline and late):
+            assert entry is not None
+            applied = np.asarray(entry[1].forces, dtype=float)
+        else:
+            applied, used = self.applied, "hold"
+            fb = timing_cfg.fallback if timing_cfg.overrun_policy == "fallback" else None
+            if fb and fb in got and len(got[fb][1].forces) == n:
+                applied, used = np.asarray(got[fb][1].forces, dtype=float), f"fallback:{fb}"
+            if entry is None:
+                self.accounting.pending[k] = active  # classified when (if) its command lands
+            elif not cmd_ok:
+                roles.timing[active].causes["invalid"] += 1
+            run.event("overrun", tick=k, t=t, controller=active, deadline_ms=run.deadline * 1e3,
+                      lateness_ms=(latency_ms - run.deadline * 1e3) if cmd_ok else None, solve_ms=solve_ms,
+                      missing=entry is None, invalid=entry is not None and not cmd_ok, policy=used)
+        if late and cmd_ok and not self.clock.enforces_deadline:
+            assert entry is not None
+            self.clock.late_but_applied(k, t, run, entry, publish_ns, solve_ms, latency_ms)
+        if late:
+            self.accounting.overrun(k, active)
+        roles.count_miss(active, not cmd_ok)
+        return applied, solve_ms, latency_ms, late
