@@ -25,8 +25,9 @@ _fail = fail
 def build_fmu_cmd(
     force: Annotated[bool, typer.Option(help="rebuild even if the cached FMU is up to date")] = False,
     output: Annotated[Path | None, typer.Option(help="where to write the .fmu")] = None,
+    reference: Annotated[bool, typer.Option(help="also rewrite fmus/reference/ and the SSP files")] = False,
 ) -> None:
-    """Generate, compile and package the plant FMU (cached by a hash of its inputs)."""
+    """Generate, compile and package the plant FMUs, FMI 2.0 and 3.0 (cached by a hash of their inputs)."""
     from cosim.fmu.build import DEFAULT_OUTPUT, FmuBuildError, ensure_fmu
 
     try:
@@ -35,6 +36,11 @@ def build_fmu_cmd(
     except FmuBuildError as exc:
         raise _fail(str(exc), 1) from None
     console.print(f"{'built' if rebuilt else 'up to date'}: {path}")
+    if reference:
+        from cosim.fmu.products import write_products
+
+        for written in write_products(path):
+            console.print(f"wrote {written}")
 
 
 _EFFECT_CHOICES = ["none", "all", *Effects.model_fields]
