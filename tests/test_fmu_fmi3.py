@@ -107,3 +107,36 @@ def test_fmi3_errors_are_statuses_with_messages(fmu3_path: Path, fiberthex: Vehi
         plant.initialize()
         with pytest.raises(FmuError, match="fixed parameter"):
             plant.configure({"mass": 3.0})
+
+
+def test_the_master_plant_steps_either_fmu(fmu_path: Path, fmu3_path: Path, fiberthex: Vehicle,
+                                            small_room: Environment) -> None:
+    """The kernel's FmuPlant, built from each model description and the packaged mapping, gives the same
+    measured state, true state and recorded columns from the FMI 2.0 and the FMI 3.0 FMU."""
+    from cosim.plant.fmi2 import FmuPlant
+    from cosim.plant.mapping import ModelVariables, load_mapping, mapping_path
+
+    params = plant_parameters(fiberthex, small_room, Effects.all_on(), initial_position=(0.5, 0.3, 0.4), seed=2)
+    plants = []
+    for path in (fmu_path, fmu3_path):
+        variables = ModelVariables.read(path)
+        assert "f_cmd[1]" in variables.inputs
+        plant = FmuPlant(path, variables, load_mapping(mapping_path(path, variables.model_name), variables, 6))
+        plant.configure(params)
+        plant.initialize()
+        plants.append(plant)
+    a, b = plants
+    try:
+        assert a.record_columns == b.record_columns
+        rng = np.random.default_rng(5)
+        for _ in range(200):
+            cmd = fiberthex.hover_forces() + 0.2 * rng.standard_normal(6)
+            a.step(cmd, 0.004)
+            b.step(cmd, 0.004)
+            for got, want in ((b.measured(), a.measured()), (b.true_state(), a.true_state()),
+                              (b.record(), a.record())):
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        assert abs(a.true_state()[2] - 0.4) > 1e-4  # it moved
+    finally:
+        a.close()
+        b.close()

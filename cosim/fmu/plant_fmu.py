@@ -68,8 +68,9 @@ class PlantFMU:
         self._bind(md, instance_name)
         self._component = self._fmu.component
 
-        commands = ["f_cmd"] if self.fmi_version == 3 else [f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)]
+        commands = [f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)]
         # inputs / outputs: another FMU's scalar variables by name (cosim/plant/); default the multirotor's.
+        # Elements of an FMI 3 array are named name[k] as in FMI 2 (and must come whole and in order).
         self.n_inputs = NU if inputs is None else len(inputs)
         self._in_vr = self._vrs(commands + EXTERNAL_NAMES if inputs is None else inputs)
         self._out_names = outputs if outputs is not None else OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
@@ -143,10 +144,24 @@ class PlantFMU:
         return cb
 
     def _vrs(self, names: list[str]) -> np.ndarray:
-        missing = [n for n in names if n not in self.variables]
-        if missing:
-            raise KeyError(f"{self.path}: FMU has no variable(s) {missing[:5]}")
-        return np.array([self.variables[n].valueReference for n in names], dtype=np.uint32)
+        """Value references of scalar names; an FMI 3 array's elements ``a[1]..a[n]`` give ``a``'s one vr."""
+        vrs: list[int] = []
+        k = 0
+        while k < len(names):
+            name = names[k]
+            var = self.variables.get(name)
+            if var is not None:
+                vrs.append(var.valueReference)
+                k += 1
+                continue
+            base = name.rsplit("[", 1)[0]
+            array = self.variables.get(base)
+            size = int(array.dimensions[0].start) if array is not None and array.dimensions else 0
+            if size == 0 or names[k : k + size] != [f"{base}[{i}]" for i in range(1, size + 1)]:
+                raise KeyError(f"{self.path}: FMU has no variable {name!r} (array elements must come whole, in order)")
+            vrs.append(array.valueReference)  # type: ignore[union-attr]
+            k += size
+        return np.array(vrs, dtype=np.uint32)
 
     def _check(self, call: str, status: int) -> None:
         if status != 0:

@@ -40,9 +40,14 @@ class ModelVariables:
         by: dict[str, list[str]] = {"input": [], "output": [], "parameter": []}
         start: dict[str, float | None] = {}
         for v in md.modelVariables:
-            if v.causality in by:
-                by[v.causality].append(v.name)
-            start[v.name] = float(v.start) if v.start is not None and v.type == "Real" else None
+            real = v.type in ("Real", "Float64")
+            # An FMI 3 array a of n is named a[1]..a[n], as FMI 2 names them (PlantFMU steps either).
+            names = [f"{v.name}[{k}]" for k in range(1, int(v.dimensions[0].start) + 1)] if v.dimensions else [v.name]
+            starts = str(v.start).split() if v.start is not None and real else [None] * len(names)
+            for name, value in zip(names, starts, strict=True):
+                if v.causality in by:
+                    by[v.causality].append(name)
+                start[name] = float(value) if value is not None else None
         return cls(md.modelName, by["input"], by["output"], by["parameter"], start)
 
 
