@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from cosim.bus.credentials import cli_entries
 from cosim.config.effects import Effects
 from cosim.config.environment import load_environment
 from cosim.config.errors import ConfigError
@@ -125,12 +126,14 @@ def run(
     tls_config: Annotated[Path | None, typer.Option(help="Zenoh TLS settings (JSON) for a tls/ --listen")] = None,
     rt_priority: Annotated[bool, typer.Option(help="realtime mode: SCHED_FIFO for the master and its controllers "
                                                    "where permitted (see docs/timing.md)")] = True,
+    insecure: Annotated[bool, typer.Option(help="allow --listen beyond loopback without TLS (trusted network "
+                                                "only; see docs/security.md)")] = False,
 ) -> None:
     """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from cosim.bus.keys import check_name
-    from cosim.bus.session import check_endpoint
+    from cosim.bus.session import check_endpoint, exposure_error
     from cosim.master.loop import Master, RunError, RunOptions
     from cosim.master.summary import tracking_error
     from cosim.scenario.schema import load_scenario
@@ -144,6 +147,9 @@ def run(
             check_name(run_id, "--run-id")
         if listen is not None:
             check_endpoint(listen)
+            exposed = exposure_error(listen)
+            if exposed and not insecure:
+                raise ValueError(f"--listen: {exposed}")
     except ValueError as exc:
         raise _fail(str(exc)) from None
     try:
@@ -248,13 +254,14 @@ def _running_manifest(run: str, runs_dir: Path) -> dict:
     return manifest
 
 
-def _query_status(manifest: dict, timeout: float = 2.0, tls: dict | None = None) -> dict | None:
+def _query_status(manifest: dict, timeout: float = 2.0, tls: dict | None = None,
+                  auth: dict | None = None) -> dict | None:
     import json
 
     from cosim.bus.keys import status_key
     from cosim.bus.session import open_session
 
-    session = open_session(connect=[manifest["endpoint"]], tls=tls)
+    session = open_session(connect=[manifest["endpoint"]], tls=tls, auth=auth)
     try:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -277,7 +284,7 @@ def status(
     """Live tick, active controller and overruns of a running run (or the final numbers of a finished one)."""
     manifest = _running_manifest(run, runs_dir)
     try:
-        tls = _tls(tls_config)
+        tls, auth = _tls(tls_config), cli_entries(runs_dir / run)
     except ConfigError as exc:
         raise _fail(str(exc)) from None
     if manifest["status"] != "running":
@@ -286,7 +293,7 @@ def status(
         for name, t in manifest.get("timing", {}).items():
             console.print(f"  {name}: p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, overruns {t['overruns']}")
         return
-    live = _query_status(manifest, tls=tls)
+    live = _query_status(manifest, tls=tls, auth=auth)
     if live is None:
         raise _fail(f"{run}: manifest says running but the master at {manifest['endpoint']} does not answer", 1)
     console.print(f"{run}: tick {live['tick']} (t = {live['t']:.2f} s), active {live['active']}, "
@@ -312,16 +319,16 @@ def swap(
     if controller not in names:
         raise _fail(f"controller {controller!r} is not in run {run} (has: {', '.join(names)})")
     try:
-        tls = _tls(tls_config)
+        tls, auth = _tls(tls_config), cli_entries(runs_dir / run)
     except ConfigError as exc:
         raise _fail(str(exc)) from None
-    session = open_session(connect=[manifest["endpoint"]], tls=tls)
+    session = open_session(connect=[manifest["endpoint"]], tls=tls, auth=auth)
     try:
         pub = session.declare_publisher(control_key(run))
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
             pub.put(encode(ControlMsg(run, 0, 0.0, 1, "swap", {"controller": controller})))
-            live = _query_status(manifest, timeout=0.5, tls=tls)
+            live = _query_status(manifest, timeout=0.5, tls=tls, auth=auth)
             if live is not None and live["active"] == controller:
                 console.print(f"{run}: active controller is now {controller} (tick {live['tick']})")
                 return

@@ -81,7 +81,7 @@ def _relaxed_demo(tmp_path: Path) -> Path:
 
 
 def test_swap_and_status_from_the_command_line(tmp_path: Path) -> None:
-    run = cosim("run", str(_relaxed_demo(tmp_path)), "--mode", "realtime", "--duration", "6", "--out", str(tmp_path),
+    run = cosim("run", str(_relaxed_demo(tmp_path)), "--mode", "realtime", "--duration", "10", "--out", str(tmp_path),
                 "--run-id", "cli-swap")
     try:
         _wait_running(tmp_path, "cli-swap")
@@ -153,7 +153,7 @@ def test_two_runs_at_once_do_not_cross_talk(tmp_path: Path) -> None:
     pd.testing.assert_frame_equal(deterministic_columns(a), deterministic_columns(b))  # lockstep, same seed
     for i in range(2):
         m = json.loads((tmp_path / f"par-{i}" / "manifest.json").read_text())
-        assert m["bus"] == {"garbage": 0, "foreign": 0} and m["status"] == "completed"
+        assert m["bus"] == {"garbage": 0, "foreign": 0, "authenticated_sessions": 2} and m["status"] == "completed"
 
 
 def test_a_lost_vehicle_ends_the_run_with_exit_3_and_keeps_its_log(tmp_path: Path) -> None:

@@ -117,15 +117,19 @@ def test_attach_to_a_controller_started_by_hand(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    from cosim.bus.session import free_port
+    from cosim.bus.session import free_port, wait_for
 
     port = free_port()
     attach = [{"name": "mine", "module": "controllers.geometric", "active": True, "attach": True}]
     sc = scenario(attach, duration=1.0, timing={"mode": "realtime"})
     _master, thread, result = run_in_thread(sc, tmp_path, run_id="attached", listen=f"tcp/127.0.0.1:{port}")
-    # Started by the user, not by the master: it connects to the master's endpoint under the run id.
+    # Started by the user, not by the master: it connects to the master's endpoint under the run id, with the
+    # credentials file the master wrote for it.
+    credentials = tmp_path / "attached" / "private" / "mine.json"
+    assert wait_for(lambda: credentials.exists(), 60.0)
     proc = subprocess.Popen([sys.executable, "-m", "controllers.geometric", "--connect", f"tcp/127.0.0.1:{port}",
-                             "--run", "attached", "--name", "mine"], stderr=subprocess.PIPE, text=True)
+                             "--run", "attached", "--name", "mine", "--credentials", str(credentials)],
+                            stderr=subprocess.PIPE, text=True)
     try:
         thread.join(timeout=60)
         assert not thread.is_alive() and "error" not in result

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.bus.session import free_port
+from cosim.bus.session import free_port, wait_for
 from cosim.config.errors import ConfigError
 from cosim.master.recorder import load_ticks
 from cosim.sweep.remote import (
@@ -195,12 +195,14 @@ def test_controller_in_another_namespace_flies_against_a_master_on_the_veth(netn
         attach = true
     """))
     master = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--listen", endpoint,
-                               "--run-id", run_id, "--out", str(tmp_path / "runs")], cwd=REPO, text=True,
+                               "--run-id", run_id, "--out", str(tmp_path / "runs"), "--insecure"], cwd=REPO, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     controller = None
     try:
+        credentials = tmp_path / "runs" / run_id / "private" / "pid.json"
+        assert wait_for(lambda: credentials.exists() or master.poll() is not None, 60.0), "no credentials file"
         controller = subprocess.Popen(netns.exec(sys.executable, "-m", "controllers.geometric", "--connect", endpoint,
-                                                 "--run", run_id, "--name", "pid"),
+                                                 "--run", run_id, "--name", "pid", "--credentials", str(credentials)),
                                       cwd=REPO, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         out, err = master.communicate(timeout=90)
         assert master.returncode == 0, (out, err)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
-from cosim.bus.session import free_port
+from cosim.bus.session import free_port, wait_for
 from cosim.sweep.remote import controller_tls, master_tls, write_tls_entries
 from tests.master_helpers import REPO
 from tests.test_remote_namespace import _make_certificates, needs_openssl
@@ -42,8 +43,13 @@ attach = true
     run = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--listen", endpoint,
                             "--tls-config", str(master_cfg), "--run-id", "tls-run", "--out", str(tmp_path)],
                            cwd=REPO, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # The run's credentials for the attached controller: a 0600 file the master writes as it starts.
+    credentials = tmp_path / "tls-run" / "private" / "remote.json"
+    assert wait_for(lambda: credentials.exists() or run.poll() is not None, 60.0) and run.poll() is None
+    time.sleep(0.1)  # written whole by one write() after an exclusive create
     ctl = subprocess.Popen([sys.executable, "-m", "controllers.geometric", "--connect", endpoint, "--run",
-                            "tls-run", "--name", "remote", "--tls-config", str(ctl_cfg)],
+                            "tls-run", "--name", "remote", "--tls-config", str(ctl_cfg),
+                            "--credentials", str(credentials)],
                            cwd=REPO, text=True, stderr=subprocess.PIPE)
     try:
         _, err = run.communicate(timeout=120)
@@ -56,6 +62,31 @@ attach = true
     manifest = json.loads((tmp_path / "tls-run" / "manifest.json").read_text())
     assert manifest["status"] == "completed" and manifest["endpoint"] == endpoint
     assert manifest["timing"]["remote"]["proposals"] >= 190
+    assert manifest["bus"]["authenticated_sessions"] == 1
+
+
+@needs_openssl
+def test_a_tls_controller_without_the_run_credentials_is_refused(tmp_path: Path) -> None:
+    """mTLS alone admits any holder of a CA-signed certificate; the run's ACL still wants its own password."""
+    certs = _make_certificates(tmp_path / "tls", "127.0.0.1")
+    master_cfg = master_tls(certs["ca"], certs["master_cert"], certs["master_key"], mutual=True)
+    ctl_cfg = controller_tls(certs["ca"], certs["controller_cert"], certs["controller_key"])
+    from cosim.bus.credentials import RunCredentials, make_private_dir
+    from cosim.bus.session import open_session
+
+    creds = RunCredentials("r", ["remote"])
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    master = open_session(listen=[endpoint], tls=master_cfg, auth=creds.master_entries(make_private_dir(tmp_path)))
+    good = open_session(connect=[endpoint], tls=ctl_cfg, auth=creds.controller_entries("remote"))
+    bad = open_session(connect=[endpoint], tls=ctl_cfg)
+    try:
+        assert wait_for(lambda: len(list(master.info.peers_zid())) == 1, 10.0)
+        time.sleep(1.0)
+        assert len(list(master.info.peers_zid())) == 1 and list(bad.info.peers_zid()) == []
+        assert len(list(good.info.peers_zid())) == 1
+    finally:
+        for s in (good, bad, master):
+            s.close()
 
 
 def test_tls_endpoint_without_settings_is_a_clear_error(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ multicast scouting off, listening and connecting exactly where asked (DESIGN.md 
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
 import socket
@@ -32,11 +33,12 @@ def check_endpoint(endpoint: str, *, allow_port_zero: bool = False) -> str:
 
 
 def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
-                   tls: Mapping[str, Any] | None = None) -> zenoh.Config:
+                   tls: Mapping[str, Any] | None = None, auth: Mapping[str, Any] | None = None) -> zenoh.Config:
     """Peer-mode config: no multicast scouting, listening/connecting only on the given endpoints.
 
     ``tls``: Zenoh config entries for ``tls/`` endpoints (``transport/link/tls/...``, built by
     :func:`cosim.sweep.remote.tls_entries` or read by ``load_tls_entries`` from a ``--tls-config`` file).
+    ``auth``: Zenoh entries for authentication and access control (:mod:`cosim.bus.credentials`).
     """
     if isinstance(listen, str) or isinstance(connect, str):
         raise TypeError("listen and connect are sequences of endpoints, not one string")
@@ -50,16 +52,16 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
     config.insert_json5("connect/endpoints", json.dumps(connect))
     if any(e.startswith("tls/") for e in [*listen, *connect]) and not tls:
         raise ValueError("tls/ endpoints need TLS settings (--tls-config FILE; see docs/remote.md)")
-    for path, value in (tls or {}).items():
+    for path, value in [*(tls or {}).items(), *(auth or {}).items()]:
         config.insert_json5(path, json.dumps(value))  # zenoh rejects unknown keys: a typo fails loudly here
     return config
 
 
 def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (),
-                 tls: Mapping[str, Any] | None = None) -> zenoh.Session:
+                 tls: Mapping[str, Any] | None = None, auth: Mapping[str, Any] | None = None) -> zenoh.Session:
     """Open a peer session (see module doc). Connecting to an endpoint nobody listens on yet is not an error:
     Zenoh keeps retrying in the background, so a controller may start before the master."""
-    return zenoh.open(session_config(listen, connect, tls))
+    return zenoh.open(session_config(listen, connect, tls, auth))
 
 
 def declare_fast_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -86,3 +88,23 @@ def wait_for(predicate: Callable[[], bool], timeout: float, interval: float = 0.
         if time.monotonic() >= deadline:
             return False
         time.sleep(interval)
+
+
+def exposure_error(endpoint: str) -> str | None:
+    """Why listening on ``endpoint`` would expose the run, or None (loopback, or TLS-encrypted).
+
+    Authentication keeps strangers out of the run, but plain TCP beyond loopback still shows every state and
+    command to anyone on the network path, and lets them probe the listener; so it needs an explicit opt-in.
+    """
+    m = _ENDPOINT.fullmatch(check_endpoint(endpoint, allow_port_zero=True))
+    assert m is not None
+    host = m["host"].strip("[]")
+    if m["proto"] == "tls" or host == "localhost":
+        return None
+    try:
+        if ipaddress.ip_address(host).is_loopback:
+            return None
+    except ValueError:
+        pass  # a host name: it may resolve to any interface
+    return (f"{endpoint} listens beyond loopback without TLS: anyone on that network can read the run's traffic; "
+            "use tls/ with --tls-config (docs/remote.md) or an SSH tunnel, or pass --insecure on a trusted network")

@@ -19,8 +19,9 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from cosim.bus import keys
+from cosim.bus import credentials, keys
 from cosim.bus.messages import CommandMsg, ControlMsg, MessageError, StateMsg, decode, encode
+from cosim.bus.peers import PeerWatch
 from cosim.bus.session import declare_fast_publisher, open_session
 from cosim.master.accounting import Answer, InvalidAnswer, OverrunAccounting
 from cosim.master.processes import ControllerProcess, start_controller, stop_controllers
@@ -93,7 +94,14 @@ class ZenohFleet:
         self._entities: list[Any] = []
         self._status = b"{}"
         self._seq = 0
-        self.session = open_session(listen=setup.listen, tls=setup.tls)
+        # Fresh credentials per run; the master's ACL admits only this run's participants (cosim/bus/credentials).
+        controllers = accounting.run.scenario.controllers
+        self.credentials = credentials.RunCredentials(setup.run_id, [c.name for c in controllers])
+        private = credentials.make_private_dir(setup.run_dir)
+        auth = self.credentials.master_entries(private)
+        self.credentials.write_client_files(private, [c.name for c in controllers if c.attach])
+        self.session = open_session(listen=setup.listen, tls=setup.tls, auth=auth)
+        self.peers = PeerWatch(self.session)
 
     # --- set-up ----------------------------------------------------------------------------------------------
     def _declare(self) -> None:
@@ -148,7 +156,8 @@ class ZenohFleet:
                 continue
             role = ("active" if c.name == roles.active else "standby") if s.rt_priority is not None else None
             proc = start_controller(c.name, c.module, s.listen[-1], s.run_id, s.vehicle_path, run.period,
-                                    c.params, s.run_dir / "controllers", rt_priority=s.rt_priority, role=role)
+                                    c.params, s.run_dir / "controllers", rt_priority=s.rt_priority, role=role,
+                                    credentials=self.credentials.controller_entries(c.name))
             self.procs.append(proc)
             if proc.log_path is not None:
                 roles.logs[c.name] = str(proc.log_path.relative_to(s.run_dir))
@@ -166,13 +175,15 @@ class ZenohFleet:
                                    f"before connecting:\n{p.log_tail()}")
             if time.monotonic() > deadline:
                 missing = [n for n, ok in alive.items() if not ok]
-                hint = f" (attach: start them with --connect {self.setup.listen[0]} --run {self.setup.run_id})"
+                hint = (f" (attach: start them with --connect {self.setup.listen[0]} --run {self.setup.run_id} "
+                        f"--credentials {self.setup.run_dir / credentials.PRIVATE_DIR}/NAME.json)")
                 raise RunError(f"controllers {missing} did not connect within "
                                f"{self.setup.startup_timeout_s:.0f} s" + hint)
             time.sleep(0.02)
 
     # --- per tick --------------------------------------------------------------------------------------------
     def _drain_presence(self, run: RunState, during_startup: bool = False) -> None:
+        self.peers.drain(run.event, run.tick)
         roles = run.roles
         while True:
             try:
@@ -229,7 +240,8 @@ class ZenohFleet:
         self._status = status
 
     def counters(self) -> dict[str, int]:
-        return {"garbage": self.inbox.garbage, "foreign": self.inbox.foreign}
+        return {"garbage": self.inbox.garbage, "foreign": self.inbox.foreign,
+                "authenticated_sessions": self.peers.opened}
 
     def close(self) -> None:
         run = self.accounting.run
@@ -242,5 +254,7 @@ class ZenohFleet:
         for entity in self._entities:
             with contextlib.suppress(Exception):
                 entity.undeclare()
+        self.peers.drain(run.event, run.tick)
         self.session.close()
+        credentials.discard(self.setup.run_dir)
 

@@ -1,4 +1,8 @@
-"""Controller processes: started as ``python -m <module> --connect … --run …``, logged, stopped cleanly."""
+"""Controller processes: started as ``python -m <module> --connect … --run …``, logged, stopped cleanly.
+
+A child's Zenoh credentials reach it through an inherited pipe (``--credentials-fd N``; only the descriptor's
+number is on the command line), never through argv or the environment, which other local users can read.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +16,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from cosim.bus.credentials import credential_pipe
 
 
 @dataclass
@@ -32,7 +38,7 @@ class ControllerProcess:
 
 def start_controller(name: str, module: str, endpoint: str, run_id: str, vehicle: Path, period: float,
                      params: dict[str, Any], log_dir: Path, rt_priority: int | None = None,
-                     role: str | None = None) -> ControllerProcess:
+                     role: str | None = None, credentials: dict[str, Any] | None = None) -> ControllerProcess:
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
     cmd = [sys.executable, "-m", module, "--connect", endpoint, "--run", run_id, "--name", name,
@@ -41,12 +47,20 @@ def start_controller(name: str, module: str, endpoint: str, run_id: str, vehicle
         cmd += ["--rt-priority", str(rt_priority)]
         if role is not None:
             cmd += ["--role", role]
+    fds: tuple[int, ...] = ()
+    if credentials is not None:
+        fds = (credential_pipe(credentials),)
+        cmd += ["--credentials-fd", str(fds[0])]
     log = log_path.open("wb")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    # Own process group: Ctrl-C in the terminal reaches the master, which then stops its children in order.
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                            start_new_session=True)
-    log.close()
+    try:
+        # Own process group: Ctrl-C in the terminal reaches the master, which then stops its children in order.
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True, pass_fds=fds)
+    finally:
+        log.close()
+        for fd in fds:
+            os.close(fd)
     return ControllerProcess(name, module, proc, log_path)
 
 

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any, NoReturn
 
-from cosim.bus import keys
+from cosim.bus import credentials, keys
 from cosim.bus.session import check_endpoint
 from cosim.config.errors import ConfigError
 from cosim.sdk.controller import Controller
@@ -78,6 +78,7 @@ def parser(cls: type[Controller]) -> Parser:
                         "passes the scenario's initial roles); without, the first state decides")
     p.add_argument("--tls-config", type=Path, default=None, metavar="FILE",
                    help="Zenoh TLS settings (JSON, `python -m cosim.sweep.remote controller ...`) for tls/ endpoints")
+    credentials.add_arguments(p)
     return p
 
 

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from cosim.bus import keys
+from cosim.bus import credentials, keys
 from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageError, StateMsg, decode, encode
 from cosim.bus.session import declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
@@ -86,6 +86,7 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
         tls = load_tls_entries(opts.tls_config) if opts.tls_config is not None else None
         if any(e.startswith("tls/") for e in opts.connect) and tls is None:
             raise UsageError("argument --connect: tls/ endpoints need --tls-config FILE")
+        auth = credentials.from_arguments(opts)
         vehicle = load_vehicle(opts.vehicle if opts.vehicle is not None else default_vehicle_path())
         try:
             controller = cls(vehicle, opts.period, params)
@@ -104,7 +105,7 @@ def _run(cls: type[Controller], argv: Sequence[str] | None) -> int:
     gc.collect()
     gc.freeze()
     return _Runtime(controller, opts.run, opts.name, opts.connect, opts.idle_timeout, opts.verbose, tls,
-                    opts.rt_priority, opts.role).serve()
+                    opts.rt_priority, opts.role, auth).serve()
 
 
 # ------------------------------------------------------------------------------------------------ the runtime
@@ -115,8 +116,8 @@ class _Runtime:
 
     def __init__(self, controller: Controller, run: str, name: str, connect: Sequence[str], idle_timeout: float,
                  verbose: bool, tls: dict[str, Any] | None = None, rt_priority: int | None = None,
-                 role: str | None = None) -> None:
-        self.controller, self.run, self.name, self.tls = controller, run, name, tls
+                 role: str | None = None, auth: dict[str, Any] | None = None) -> None:
+        self.controller, self.run, self.name, self.tls, self.auth = controller, run, name, tls, auth
         self.rt_priority, self.initial_role = rt_priority, role
         self._priority_active: bool | None = None  # the role the current scheduling priority was set for
         self._hot = False  # poll the queue instead of sleeping (see _next)
@@ -172,7 +173,7 @@ class _Runtime:
     # -- lifecycle --
     def serve(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-        session = open_session(connect=self.connect, tls=self.tls)
+        session = open_session(connect=self.connect, tls=self.tls, auth=self.auth)
         declared: list[Any] = []
         try:
             run, live = self.run, session.liveliness()
