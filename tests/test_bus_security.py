@@ -117,7 +117,7 @@ def _attack_run(tmp_path: Path, seconds: float) -> tuple[dict[str, Any], Path, d
     deadline = time.monotonic() + 120
     while getattr(master, "status", "") != "running" and time.monotonic() < deadline and thread.is_alive():
         time.sleep(0.02)
-    assert master.status == "running", result
+    assert master.status == "running", (master.status, result)
     hostile = subprocess.run([sys.executable, "-m", "tests.hostile_peer", master.endpoint, master.run_id, "do_nmpc",
                               "nmpc", "--seconds", str(seconds)], cwd=REPO, capture_output=True, text=True,
                              timeout=60, env=dict(os.environ, PYTHONPATH=str(REPO)))
