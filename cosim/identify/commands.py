@@ -197,10 +197,10 @@ def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, mod
 
 
 def _print_summary(outcome: Outcome) -> None:
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    from cosim.console import console  # full width when stdout is not a terminal
+
     ident = outcome.identification
     if not ident.effects:
         console.print("[bold]no significant effect[/]: the declared model explains the log")
