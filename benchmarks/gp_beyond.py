@@ -36,6 +36,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from benchmarks.common import write_result
+from cosim.physics import registry
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
@@ -146,11 +147,11 @@ BOUND = "bound_perfect_model"
 #: with a perfect GP would still leave; if it is no lower than the DO-NMPC's, no model of the effects can help
 #: the observer in that case.
 BOUND_DO = "bound_observer"
-DETERMINISTIC_EFFECTS = ("ground", "ceiling", "wall")
+DETERMINISTIC_EFFECTS = tuple(e.name for e in registry.stage("proximity"))
 
 
 def without_deterministic_effects(name: str) -> dict[str, Any]:
-    """The effects table of ``scenarios/<name>.toml`` with ground, ceiling and wall effects switched off."""
+    """The effects table of ``scenarios/<name>.toml`` with the proximity effects switched off."""
     effects = dict(tomllib.loads((SCENARIOS / f"{name}.toml").read_text()).get("effects", {}))
     for effect in DETERMINISTIC_EFFECTS:
         if effect in effects:

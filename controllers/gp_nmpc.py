@@ -27,7 +27,6 @@ from pydantic import Field, model_validator
 
 from controllers.nmpc.config import NmpcParams
 from controllers.nmpc.controller import NMPCController
-from controllers.nmpc.model import continuous_model, discrete_model
 from cosim.gp.model import GPModel, file_sha256, load_gp
 from cosim.physics.rigid_body import euler_to_rotation
 from cosim.sdk import Measurement, run_controller
@@ -92,7 +91,7 @@ class GPNMPCController(NMPCController):
 
     def prediction_model(self) -> ca.Function:
         n, nx = self.dims.n, self.dims.nx
-        nominal = discrete_model(continuous_model(self.vehicle), self.cfg.dt, self.cfg.substeps)
+        nominal = self.prediction().discrete(self.cfg.dt, self.cfg.substeps)
         x, u, d = ca.SX.sym("x", nx), ca.SX.sym("u", n), ca.SX.sym("d", n + 1)
         a, alpha = self._residual(x, u)
         w, dt = d[n], self.cfg.dt

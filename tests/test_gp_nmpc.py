@@ -116,11 +116,11 @@ def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: P
     """The GP knows the 2.6 N on rotors 3 and 6; 1 N more on rotor 1 is new. The observer sees both, and only the
     new part may reach the prediction as a per-rotor disturbance (nothing counted twice)."""
     from controllers.gp_do_nmpc import GPDONMPCController
-    from controllers.nmpc.model import quaternion_to_euler
     from cosim.config.effects import Effects
     from cosim.config.environment import Environment
     from cosim.fmu.parameters import plant_parameters
     from cosim.fmu.plant_fmu import PlantFMU
+    from cosim.physics.prediction import quaternion_to_euler
     from cosim.sdk import Measurement
 
     period = 0.004

@@ -10,13 +10,13 @@ import pytest
 
 from controllers.do_nmpc import DONMPCController
 from controllers.nmpc.controller import NMPCController
-from controllers.nmpc.model import quaternion_to_euler
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
+from cosim.physics.prediction import quaternion_to_euler
 from cosim.sdk import Measurement
 from tests.master_helpers import run, scenario, ticks
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.nmpc.controller import euler_to_rotation_np
-from controllers.nmpc.model import allocation
 from controllers.nmpc.observer import WrenchObserver
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
+from cosim.physics.prediction import allocation
 
 
 def test_momentum_form_equals_eq_4_36_with_backward_difference_acceleration(fiberthex: Vehicle) -> None:

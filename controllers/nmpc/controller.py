@@ -14,12 +14,12 @@ import numpy as np
 
 from controllers.nmpc.config import NmpcParams, parse
 from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
-from controllers.nmpc.model import ModelDims, allocation, continuous_model, discrete_model, quaternion_to_euler
 from controllers.nmpc.output import state_output, thesis_output
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
 from cosim.bus.messages import STATUS_FAILED, STATUS_OK
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
+from cosim.physics.prediction import ModelDims, PredictionModel, allocation, quaternion_to_euler
 from cosim.physics.rigid_body import euler_to_rotation
 from cosim.sdk import Controller, Measurement
 
@@ -102,16 +102,21 @@ class NMPCController(Controller):
                 "n_params": self.n_model_params, "output": self.cfg.output}
 
     # --- internals -----------------------------------------------------------------------------------------
+    def prediction(self) -> PredictionModel:
+        """The model object φ and y are built from: the nominal rigid body; a subclass may include identified
+        effects with ``PredictionModel(vehicle).with_effects({...}, environment)``."""
+        return PredictionModel(self.vehicle)
+
     def prediction_model(self) -> ca.Function:
-        """φ(x, u, d) over one shooting interval: the nominal rigid body (the GP-NMPC adds its residual)."""
-        return discrete_model(continuous_model(self.vehicle), self.cfg.dt, self.cfg.substeps)
+        """φ(x, u, d) over one shooting interval (the GP-NMPC adds its residual)."""
+        return self.prediction().discrete(self.cfg.dt, self.cfg.substeps)
 
     def output_model(self) -> ca.Function:
         """y(x, u, d), the tracked output: eq. 4.19's accelerations from the same continuous model as φ (the
         GP-NMPC adds its residual to them too), or the states themselves."""
         if self.cfg.output == "states":
             return state_output(self.dims.nx, self.n_model_params, self.dims.nu)
-        return thesis_output(continuous_model(self.vehicle))
+        return thesis_output(self.prediction().continuous())
 
     def _compile(self, vehicle: Vehicle) -> ca.Function | DirectRti:
         phi = self.prediction_model()

@@ -8,7 +8,7 @@ the same QP (tests/test_nmpc_backends.py compares the two), uses the HPIPM and B
 wheel, and is still one call per tick (ctypes, preallocated buffers).
 
 Build: ``lin(x, u, d) -> (φ, ∂φ/∂x, ∂φ/∂u)`` generated to C, compiled with hpipm_rti.c into one shared library,
-cached under build/nmpc/<hash of every input> like the conic build.
+cached by :mod:`cosim.codegen` under build/nmpc/<hash of the generated code, driver and flags>.
 """
 
 from __future__ import annotations
@@ -19,8 +19,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.nmpc.model import ModelDims
-from controllers.nmpc.rti import BUILD_DIR, RtiLayout, RtiShape, build_key, build_once, generate_c, link_shared
+from controllers.nmpc.rti import BUILD_DIR, CFLAGS, RtiLayout, RtiShape, link_args
+from cosim import codegen
+from cosim.physics.prediction import ModelDims
 
 DRIVER = Path(__file__).with_name("hpipm_rti.c")
 N_STATS = 6  # status, iterations, max residuals (stat, eq, ineq, comp)
@@ -101,14 +102,8 @@ def compile_direct(phi: ca.Function, output: ca.Function, dims: ModelDims, shape
     layout = RtiLayout(dims.nx, dims.nu, shape.horizon, n_params, duals=False, ny=ny)
     defines = {"RTI_N": shape.horizon, "RTI_NX": dims.nx, "RTI_NU": dims.nu, "RTI_NY": ny, "RTI_NP": n_params,
                "RTI_NBX": dims.n, "RTI_IBX0": 12}
-    out = build_dir / build_key({**key, "backend": "hpipm_direct", "defines": defines,
-                                 "driver": DRIVER.read_text()})
-    lib = out / "nmpc_rti_direct.so"
-
-    def build() -> None:
-        lin_c = generate_c(linearisation(phi, output, dims, n_params), out, "nmpc_lin", with_header=True)
-        cmd = link_shared([DRIVER, lin_c], lib, [f"-D{k}={v}" for k, v in defines.items()])
-        (out / "key.txt").write_text(" ".join(cmd) + "\n")
-
-    build_once(lib, build)
+    sources = codegen.generate_sources(linearisation(phi, output, dims, n_params), "nmpc_lin", with_header=True)
+    lib = codegen.cached_library(build_dir.name, "nmpc_rti_direct", sources, CFLAGS,
+                                 [*(f"-D{k}={v}" for k, v in defines.items()), *link_args()], extra_files=[DRIVER],
+                                 note={**key, "backend": "hpipm_direct"}, root=build_dir.parent)
     return DirectRti(lib, layout, shape)

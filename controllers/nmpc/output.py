@@ -1,7 +1,7 @@
 """The NMPC's tracked output y(x, u, d) (thesis eq. 4.19), kept apart from the prediction model.
 
 Why a module of its own: the output is cost, not dynamics — a GP model file records a hash of the code that
-defines the nominal dynamics (controllers/nmpc/model.py and the physics), and changing how the controller weighs
+defines the nominal dynamics (cosim/physics), and changing how the controller weighs
 its errors must not make every trained residual stale.
 """
 

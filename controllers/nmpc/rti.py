@@ -18,24 +18,17 @@ are reported by status instead of raising (an iteration-capped QP is accepted), 
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
-import json
-import os
 import re
-import subprocess
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 
-from controllers.nmpc.model import ModelDims
+from cosim import codegen
+from cosim.physics.prediction import ModelDims
 
-REPO = Path(__file__).resolve().parents[2]
-BUILD_DIR = REPO / "build" / "nmpc"
+BUILD_DIR = codegen.BUILD_ROOT / "nmpc"
 CFLAGS = ["-O3", "-march=x86-64-v2", "-fPIC", "-shared", "-fno-math-errno"]
 
 
@@ -188,7 +181,7 @@ def _slices(sizes: list[tuple[str, int]]) -> dict[str, slice]:
     return out
 
 
-# --- code generation, cached by a hash of its inputs -------------------------------------------------------
+# --- code generation (cached by cosim.codegen) -------------------------------------------------------------
 _UNINITIALISED = {  # HPIPM's defaults for the fields CasADi's generated code leaves unset (pitfall 8)
     "dual_gap_max": "1e15", "lam0_min": "1e-16", "t0_min": "1e-16", "t0_init": "2", "update_fact_exit": "0",
 }
@@ -218,82 +211,20 @@ def casadi_dir() -> Path:
     return Path(ca.__file__).resolve().parent
 
 
-def build_key(key: dict) -> str:
-    """Directory name of a build: a hash of what determines it (model, shape, toolchain flags, our sources)."""
-    return hashlib.sha256(json.dumps({**key, "casadi": ca.CasadiMeta.version(), "cflags": CFLAGS,
-                                      "src": _source_hash()}, sort_keys=True, default=str).encode()).hexdigest()[:16]
+def link_args() -> list[str]:
+    """Against the HPIPM and BLASFEO that ship in the casadi wheel."""
+    cdir = casadi_dir()
+    return ["-I", str(cdir / "include"), "-L", str(cdir), "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
 
 
 def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tuple[ca.Function, Path]:
-    """Generate C for ``fn``, compile it (once per distinct ``key``), load it; return it and its library."""
-    out = build_dir / build_key(key)
-    lib = out / "nmpc_rti.so"
-
-    def build() -> None:
-        c_file = generate_c(fn, out, "nmpc_rti", with_header=False)
-        source = _patch_hpipm_arg(c_file.read_text())
-        if key.get("shape", key).get("riccati", "square_root") == "classical":
-            source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
-                            source)
-        c_file.write_text(source)
-        link_shared([c_file], lib)
-        (out / "key.json").write_text(json.dumps(key, indent=2, default=str))
-
-    build_once(lib, build)
+    """Generate C for ``fn``, patch it, compile it once per distinct code (:mod:`cosim.codegen`), load it."""
+    sources = codegen.generate_sources(fn, "nmpc_rti", with_header=False)
+    source = _patch_hpipm_arg(sources["nmpc_rti.c"])
+    if key.get("shape", key).get("riccati", "square_root") == "classical":
+        source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
+                        source)
+    lib = codegen.cached_library(build_dir.name, "nmpc_rti", {"nmpc_rti.c": source}, CFLAGS, link_args(),
+                                 note=key, root=build_dir.parent)
     return ca.external("nmpc_rti", str(lib)), lib
 
-
-@contextmanager
-def _build_lock(out: Path) -> Iterator[None]:
-    """Serialise builds of one directory across processes: a master starts several NMPC processes at once."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def build_once(lib: Path, build: Callable[[], None]) -> None:
-    """Run ``build`` (which must write ``lib``) unless ``lib`` exists; one process builds, the others wait."""
-    if lib.exists():
-        return
-    with _build_lock(lib.parent):
-        if not lib.exists():
-            build()
-
-
-def generate_c(fns: ca.Function | Sequence[ca.Function], out: Path, name: str, with_header: bool) -> Path:
-    """Generate ``<name>.c`` holding ``fns`` (and its header) in ``out``."""
-    gen = ca.CodeGenerator(f"{name}.c", {"with_header": with_header})
-    for fn in [fns] if isinstance(fns, ca.Function) else fns:
-        gen.add(fn)
-    gen.generate(f"{out}/")
-    return out / f"{name}.c"
-
-
-def link_shared(sources: Sequence[Path], lib: Path, extra: Sequence[str] = ()) -> list[str]:
-    """gcc the sources into ``lib`` against the HPIPM and BLASFEO of the casadi wheel; atomic (temp + rename)."""
-    cdir = casadi_dir()
-    tmp = lib.with_name(lib.name + f".partial{os.getpid()}")
-    cmd = ["gcc", *CFLAGS, *extra, "-I", str(lib.parent), "-I", str(cdir / "include"), *map(str, sources),
-           "-o", str(tmp), "-L", str(cdir), "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}", "-lm"]
-    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if result.returncode != 0:
-        raise RuntimeError(f"compiling the NMPC failed:\n{' '.join(cmd)}\n{result.stderr[-4000:]}")
-    tmp.replace(lib)
-    return cmd
-
-
-def _source_hash() -> str:
-    h = hashlib.sha256()
-    nmpc = REPO / "controllers" / "nmpc"
-    sources = sorted(nmpc.glob("*.py")) + sorted(nmpc.glob("*.c")) + sorted((REPO / "cosim" / "physics").rglob("*.py"))
-    for path in sources:
-        h.update(path.read_bytes())
-    return h.hexdigest()
-
-
-def shape_key(shape: RtiShape) -> dict:
-    return asdict(shape)

@@ -1,33 +1,21 @@
 """Which plant effects are on, and their parameters (the ``[effects]`` part of a scenario).
 
-Defaults, ranges and descriptions come from the plant's parameter table (``cosim.physics.params``), so the
-file format and the FMU can never disagree on them. Every section has ``enabled``; the model documentation
-of each effect is in its module under ``cosim/physics/effects``.
+The sections are generated from the effect registry (:mod:`cosim.physics.registry`): one section per
+declared effect with a ``config`` class name, with ``enabled`` and one field per parameter, its default,
+unit and physical range from the declaration — so the file format, the FMU and identification can never
+disagree. A scalar parameter is a number, a vec3 a list of three, a per-rotor parameter a list (rotor 1 first;
+missing rotors keep the default). The model documentation of each effect is in its module under
+``cosim/physics/effects`` and the table in ``docs/effects.md``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from cosim.physics.params import PARAM_INDEX, PARAMS
-
-
-def _field(name: str, **overrides: Any) -> Any:
-    spec = PARAMS[PARAM_INDEX[name]]
-    kwargs: dict[str, Any] = {"default": spec.default, "description": f"{spec.description} [{spec.unit}]"}
-    if spec.min is not None:
-        kwargs["gt" if spec.min_exclusive else "ge"] = spec.min
-    if spec.max is not None:
-        kwargs["le"] = spec.max
-    kwargs.update(overrides)
-    return Field(**kwargs)
-
-
-def _vec(prefix: str) -> Any:
-    default = tuple(PARAMS[PARAM_INDEX[f"{prefix}.{c}"]].default for c in "xyz")
-    return Field(default=default, description=f"{prefix} (x, y, z)")
+from cosim.physics import registry
+from cosim.physics.effects import Effect, Param
 
 
 class _Section(BaseModel):
@@ -35,80 +23,61 @@ class _Section(BaseModel):
     enabled: bool = False
 
 
-class GroundEffect(_Section):
-    body_coefficient: float = _field("ground.body_coefficient")
-    z_min_ratio: float = _field("ground.z_min_ratio")
+def _field(p: Param) -> tuple[Any, Any]:
+    description = f"{p.description} [{p.unit}]"
+    bounds: dict[str, Any] = {}
+    if p.min is not None:
+        bounds["ge"] = p.min
+    if p.max is not None:
+        bounds["le"] = p.max
+    if p.shape == "scalar":
+        return float, Field(default=p.default, description=description, **bounds)
+    if p.shape == "vec3":
+        item = Annotated[float, Field(**bounds)]
+        return tuple[item, item, item], Field(default=p.default, description=description)
+    # Per-rotor lists: length and range are checked against the vehicle by the scenario (cosim.scenario.schema),
+    # which names the rotor in its message.
+    return list[float], Field(default_factory=list, description=description + ", per rotor")
 
 
-class CeilingEffect(_Section):
-    gain: float = _field("ceiling.gain")
-    d_min_ratio: float = _field("ceiling.d_min_ratio")
+def section_class(e: Effect) -> type[_Section]:
+    """The pydantic section of one effect, named by its declaration (e.g. ``GroundEffect``)."""
+    fields: dict[str, Any] = {p.key: _field(p) for p in e.params}
+    cls = create_model(e.config, __base__=_Section, __doc__=e.summary, **fields)
+    cls.__module__ = __name__
+    return cls
 
 
-class WallEffect(_Section):
-    attraction: float = _field("wall.attraction")
-    thrust_loss: float = _field("wall.thrust_loss")
-    d_min_ratio: float = _field("wall.d_min_ratio")
+_SECTIONS: dict[str, type[_Section]] = {e.name: section_class(e) for e in registry.configurable()}
+globals().update({cls.__name__: cls for cls in _SECTIONS.values()})  # GroundEffect, WallEffect, … importable
 
 
-class Turbulence(_Section):
-    force_base: float = _field("turbulence.force_base")
-    force_proximity: float = _field("turbulence.force_proximity")
-    torque_base: float = _field("turbulence.torque_base")
-    torque_proximity: float = _field("turbulence.torque_proximity")
-    hf_torque_base: float = _field("turbulence.hf_torque_base")
-    hf_torque_proximity: float = _field("turbulence.hf_torque_proximity")
-    lf_corner: float = _field("turbulence.lf_corner")
-    hf_center: float = _field("turbulence.hf_center")
-    hf_bandwidth: float = _field("turbulence.hf_bandwidth")
-    proximity_length: float = _field("turbulence.proximity_length")
-
-
-class Drag(_Section):
-    coefficient: tuple[float, float, float] = _vec("drag.coefficient")
-    wind: tuple[float, float, float] = _vec("wind")
-
-
-class RotorLoss(_Section):
-    """Per-rotor thrust efficiency, rotor 1 first; missing rotors keep 1.0."""
-
-    efficiency: list[float] = Field(default_factory=list)
-
-
-class ForceOffset(_Section):
-    """Per-rotor constant force along the axis (the thesis's virtual 2.6 N on rotors 3 and 6)."""
-
-    offsets: list[float] = Field(default_factory=list)
-
-
-class ComOffset(_Section):
-    offset: tuple[float, float, float] = _vec("com_offset")
-
-
-class SensorNoise(_Section):
-    position: float = _field("noise.position")
-    attitude: float = _field("noise.attitude")
-    velocity: float = _field("noise.velocity")
-    angular_rate: float = _field("noise.angular_rate")
-
-
-class Effects(BaseModel):
-    """All effect switches; everything off by default (a plain rigid body with lagged rotors)."""
-
+class _EffectsBase(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    ground: GroundEffect = GroundEffect()
-    ceiling: CeilingEffect = CeilingEffect()
-    wall: WallEffect = WallEffect()
-    turbulence: Turbulence = Turbulence()
-    drag: Drag = Drag()
-    rotor_loss: RotorLoss = RotorLoss()
-    force_offset: ForceOffset = ForceOffset()
-    com_offset: ComOffset = ComOffset()
-    noise: SensorNoise = SensorNoise()
 
     @classmethod
     def all_on(cls) -> Effects:
         """Every effect enabled with its default parameters (tests and benchmarks)."""
-        sections = {name: field.annotation().model_copy(update={"enabled": True})  # type: ignore[misc]
-                    for name, field in cls.model_fields.items()}
-        return cls(**sections)
+        return cls(**{name: section(enabled=True) for name, section in _SECTIONS.items()})  # type: ignore[return-value]
+
+    def section(self, name: str) -> _Section:
+        """The section of effect ``name``."""
+        value: _Section = getattr(self, name)
+        return value
+
+
+if TYPE_CHECKING:  # the sections are generated: to a type checker every section and its fields are Any
+
+    class Effects(_EffectsBase):
+        """All effect switches; everything off by default (a plain rigid body with lagged rotors)."""
+
+        def __getattr__(self, name: str) -> Any: ...
+
+    def __getattr__(name: str) -> Any: ...
+else:
+    Effects = create_model(
+        "Effects", __base__=_EffectsBase,
+        __doc__="All effect switches; everything off by default (a plain rigid body with lagged rotors).",
+        **{name: (cls, cls()) for name, cls in _SECTIONS.items()},
+    )
+    Effects.__module__ = __name__

@@ -8,9 +8,10 @@ distance to these planes.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal, NamedTuple
+from typing import Annotated, NamedTuple
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -21,22 +22,20 @@ from pydantic import (
 
 from cosim.config.errors import LocatedValueError
 from cosim.config.loading import FiniteFloat, Pair, Vec3, check_unit, load_toml
+from cosim.physics import registry
 from cosim.physics.params import MAX_WALLS
 
-#: The effect vocabulary of DESIGN.md §3 (shared with the identification result).
-EffectName = Literal[
-    "ground",
-    "ceiling",
-    "wall",
-    "rotor_loss",
-    "com_offset",
-    "mass_error",
-    "inertia_error",
-    "drag_wind",
-    "force_bias",
-    "torque_bias",
-    "motor_lag",
-]
+_CANDIDATES = {c.name: c for _, c in registry.candidates()}
+
+
+def _known_effect(name: str) -> str:
+    if name not in _CANDIDATES:
+        raise ValueError(f"unknown effect {name!r}; known: {', '.join(_CANDIDATES)}")
+    return name
+
+
+#: The effect vocabulary of DESIGN.md §3 (shared with the identification result): the registry's candidates.
+EffectName = Annotated[str, AfterValidator(_known_effect)]
 
 #: A [min, max] interval of world coordinates, m.
 Extent = Pair
@@ -119,8 +118,8 @@ class DeclaredEffect(BaseModel):
         return v
 
 
-# Which surfaces a proximity effect may name.
-_SURFACE_KIND: dict[str, str] = {"ground": "floor", "ceiling": "ceiling", "wall": "wall"}
+# Which surfaces a proximity effect may name (its candidate's ``per``).
+_SURFACE_KINDS = ("floor", "ceiling", "wall")
 
 
 class Environment(BaseModel):
@@ -157,18 +156,19 @@ class Environment(BaseModel):
         labels = {"floor"} | ({"ceiling"} if has_ceiling else set())
         labels |= {f"wall{j}" for j in range(1, (n_walls or 0) + 1)}
         for i, effect in enumerate(v):
-            if effect.name == "rotor_loss" and effect.rotor is None:
-                raise LocatedValueError((i, "rotor"), "a rotor_loss effect must say which rotor (rotor = 1..n)")
-            if "ceiling" in info.data and effect.name == "ceiling" and not has_ceiling:
-                raise LocatedValueError((i, "name"), "a ceiling effect is declared but there is no ceiling")
-            if n_walls == 0 and effect.name == "wall":
-                raise LocatedValueError((i, "name"), "a wall effect is declared but there are no walls")
+            per = _CANDIDATES[effect.name].per
+            if per == "rotor" and effect.rotor is None:
+                raise LocatedValueError((i, "rotor"), f"a {effect.name} effect must say which rotor (rotor = 1..n)")
+            if "ceiling" in info.data and per == "ceiling" and not has_ceiling:
+                raise LocatedValueError((i, "name"), f"a {effect.name} effect is declared but there is no ceiling")
+            if n_walls == 0 and per == "wall":
+                raise LocatedValueError((i, "name"), f"a {effect.name} effect is declared but there are no walls")
             if effect.surface is None or n_walls is None or "ceiling" not in info.data:
                 continue
             if effect.surface not in labels:
                 known = ", ".join(sorted(labels))
                 raise LocatedValueError((i, "surface"), f"unknown surface {effect.surface!r} (known: {known})")
-            kind = _SURFACE_KIND.get(effect.name)
+            kind = per if per in _SURFACE_KINDS else None
             if kind is not None and not effect.surface.startswith(kind):
                 raise LocatedValueError(
                     (i, "surface"), f"a {effect.name} effect needs a {kind} surface (got {effect.surface!r})"

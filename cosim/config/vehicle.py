@@ -26,10 +26,9 @@ from cosim.config.loading import (
     repo_root,
 )
 from cosim.physics.params import MAX_ROTORS
+from cosim.physics.rigid_body import STANDARD_GRAVITY
 from cosim.physics.rotors import allocation_column
 
-#: Gravitational acceleration of DESIGN.md §2, m/s².
-STANDARD_GRAVITY = 9.81
 #: Relative tolerance of the inertia symmetry check (TOML decimals round-trip exactly, so this is generous).
 _SYMMETRY_RTOL = 1e-9
 

@@ -9,8 +9,6 @@ hash of everything that goes into them changes (sources, CasADi and compiler ver
 
 from __future__ import annotations
 
-import hashlib
-import os
 import platform
 import shutil
 import subprocess
@@ -20,8 +18,7 @@ import uuid
 import zipfile
 from pathlib import Path
 
-import casadi as ca
-
+from cosim import codegen
 from cosim.config.vehicle import default_vehicle_path
 from cosim.fmu.description import (
     MODEL_IDENTIFIER,
@@ -53,28 +50,22 @@ def _fmi_headers() -> Path:
 
 
 def _compiler() -> str:
-    cc = os.environ.get("CC", "gcc")
-    if shutil.which(cc) is None:
-        raise FmuBuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
-    return cc
+    try:
+        return codegen.compiler()
+    except codegen.CodegenError as exc:
+        raise FmuBuildError(str(exc)) from None
 
 
 def inputs_hash() -> str:
     """sha256 over every input of the build, so a cached FMU is reused exactly when it would be identical."""
-    h = hashlib.sha256()
     sources = sorted((REPO_ROOT / "cosim" / "physics").rglob("*.py"))
     sources += sorted((REPO_ROOT / "cosim" / "config").rglob("*.py"))
     generators = ("build.py", "variables.py", "parameters.py", "units.py", "description.py", "documentation.py")
     sources += [Path(__file__).with_name(f) for f in generators]
     sources += [default_vehicle_path()]
     sources += sorted(C_SOURCE_DIR.glob("*.[ch]"))
-    for path in sources:
-        h.update(str(path.relative_to(REPO_ROOT)).encode())
-        h.update(path.read_bytes())
-    cc = _compiler()
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False).stdout
-    h.update(f"{ca.CasadiMeta.version()}|{version}|{OUR_CFLAGS}|{GENERATED_CFLAGS}|{platform.machine()}".encode())
-    return h.hexdigest()
+    _compiler()
+    return codegen.digest(codegen.file_digest(sources, REPO_ROOT), codegen.toolchain(), OUR_CFLAGS, GENERATED_CFLAGS)
 
 
 # --- generated C tables ------------------------------------------------------------------------------------
@@ -188,16 +179,8 @@ LAYERS = {2: ["fmi2_layer.c"], 3: ["fmi3_layer.c", "fmi3_unsupported.c"]}
 
 def _generate(src: Path, guid: str) -> None:
     """Write every C source into ``src``."""
-    gen = ca.CodeGenerator("mr_model.c", {"with_header": True})
     functions = build_functions()
-    for fn in functions.values():
-        gen.add(fn)
-    cwd = Path.cwd()
-    os.chdir(src)
-    try:
-        gen.generate()
-    finally:
-        os.chdir(cwd)
+    codegen.generate_c(list(functions.values()), src, "mr_model", with_header=True)
     header, table = layout_sources(guid, functions["mr_derive"].size1_out(0))
     (src / "mr_layout.h").write_text(header)
     (src / "mr_layout.c").write_text(table)

@@ -9,19 +9,7 @@ from html import escape
 
 from cosim.fmu.parameters import DEFAULT_HOVER_POSITION, hover_commands
 from cosim.fmu.variables import VARIABLES
-from cosim.physics.plant import EFFECTS
-
-_EFFECT_TEXT = {
-    "ground": "ground effect of each rotor over the floor (Sanchez-Cuevas 2017), partial over a platform edge",
-    "ceiling": "ceiling effect: thrust gain of rotors close under the ceiling",
-    "wall": "wall effect: lateral pull toward and thrust loss near each wall plane",
-    "turbulence": "confined-space turbulence: seeded coloured-noise force and torque, stronger near surfaces",
-    "drag": "linear rotor drag against the air velocity (steady wind)",
-    "rotor_loss": "per-rotor thrust efficiency (a damaged propeller)",
-    "force_offset": "per-rotor constant force along the axis (a mis-calibrated motor)",
-    "com_offset": "true centre of mass away from the declared origin (torque residual)",
-    "external": "the ext.* input wrench, for disturbances the library does not model",
-}
+from cosim.physics import registry
 
 
 def _row(cells: list[str]) -> str:
@@ -30,9 +18,9 @@ def _row(cells: list[str]) -> str:
 
 def index_html() -> str:
     forces = ", ".join(f"{f:.4f}" for f in hover_commands())
-    effects = "".join(f"<li><code>{e}</code>: {escape(_EFFECT_TEXT[e])} (switch <code>{e}.enabled</code>)</li>"
-                      if e not in ("external",) else f"<li><code>{e}</code>: {escape(_EFFECT_TEXT[e])}</li>"
-                      for e in EFFECTS)
+    effects = "".join(f"<li><code>{e.name}</code>: {escape(e.summary)}"
+                      + (f" (switch <code>{e.enabled_name}</code>)" if e.fmu_enabled is not None else "") + "</li>"
+                      for e in registry.plant_effects())
     rows = "\n".join(_row([v.name, v.causality, v.variability, v.type, v.unit or "-",
                            "" if v.start is None else str(v.start), v.description]) for v in VARIABLES)
     return f"""<!DOCTYPE html>

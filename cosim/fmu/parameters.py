@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
+from cosim.physics import registry
 from cosim.physics.params import MAX_ROTORS, PARAMS
 from cosim.physics.plant import INITIAL_NAMES
 
@@ -77,24 +78,10 @@ def environment_parameters(environment: Environment) -> dict[str, Value]:
 
 
 def effect_parameters(effects: Effects, n_rotors: int = MAX_ROTORS) -> dict[str, Value]:
-    """Switches and parameters of every effect section, named as FMU variables."""
+    """Switches and parameters of every effect section, named as FMU variables (from the effect registry)."""
     out: dict[str, Value] = {}
-    for section in ("ground", "ceiling", "wall", "turbulence", "noise"):
-        model = getattr(effects, section)
-        for key, value in model.model_dump().items():
-            out[f"{section}.{key}"] = value
-    out["drag.enabled"] = effects.drag.enabled
-    out |= _xyz("drag.coefficient", effects.drag.coefficient) | _xyz("wind", effects.drag.wind)
-    out["com_offset.enabled"] = effects.com_offset.enabled
-    out |= _xyz("com_offset", effects.com_offset.offset)
-    out["rotor_loss.enabled"] = effects.rotor_loss.enabled
-    out["force_offset.enabled"] = effects.force_offset.enabled
-    for name, values, default in (("efficiency", effects.rotor_loss.efficiency, 1.0),
-                                  ("force_offset", effects.force_offset.offsets, 0.0)):
-        if len(values) > n_rotors:
-            raise ValueError(f"{len(values)} per-rotor {name} values for a vehicle with {n_rotors} rotors")
-        for i in range(1, MAX_ROTORS + 1):
-            out[f"rotor[{i}].{name}"] = values[i - 1] if i <= len(values) else default
+    for e in registry.configurable():
+        out |= registry.fmu_values(e, effects.section(e.name).model_dump(), n_rotors, MAX_ROTORS)
     return out
 
 

@@ -33,11 +33,11 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
-from controllers.nmpc.model import continuous_model, discrete_model, quaternion_to_euler
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.gp.feature_sets import feature_set
 from cosim.master.recorder import load_ticks
+from cosim.physics.prediction import continuous_model, discrete_model, quaternion_to_euler
 from cosim.physics.rigid_body import euler_to_rotation
 
 

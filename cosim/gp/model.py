@@ -41,7 +41,7 @@ def vehicle_hash(vehicle: Vehicle) -> str:
 def nominal_model_hash() -> str:
     """Hash of the code defining the nominal model the residual was computed against."""
     h = hashlib.sha256()
-    for path in [REPO / "controllers" / "nmpc" / "model.py", *sorted((REPO / "cosim" / "physics").rglob("*.py"))]:
+    for path in sorted((REPO / "cosim" / "physics").rglob("*.py")):
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
 

@@ -18,6 +18,7 @@ import numpy as np
 import typer
 
 from cosim.config.errors import ConfigError, config_errors_exit
+from cosim.physics import registry
 
 if TYPE_CHECKING:  # the heavy modules (CasADi models, matplotlib, torch) load when a command runs, not at import
     from cosim.config.environment import Environment
@@ -144,7 +145,8 @@ def open_loop_errors(residual: Residual, vehicle: Vehicle, env: Environment, mod
 
 # --- closed loop: fly a scenario on the declared and on the augmented plant ----------------------------------
 
-_MODEL_SECTIONS = ("ground", "ceiling", "wall", "drag", "rotor_loss", "force_offset", "com_offset")
+#: The deterministic effect sections, which the closed loop takes from the model (the effect registry's).
+_MODEL_SECTIONS = tuple(e.name for e in registry.deterministic())
 
 
 def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, model: AugmentedModel, out: Path,

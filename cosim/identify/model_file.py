@@ -86,7 +86,7 @@ def _same(a: DeclaredEffect, name: str, rotor: int | None, surface: str | None) 
 
 def _effect_entry(e: FittedEffect) -> DeclaredEffect:
     params = {**e.candidate.fixed, **e.params}
-    return DeclaredEffect(name=e.name, params=params, rotor=e.candidate.rotor, surface=e.candidate.surface)  # type: ignore[arg-type]
+    return DeclaredEffect(name=e.name, params=params, rotor=e.candidate.rotor, surface=e.candidate.surface)
 
 
 def model_from_identification(ident: Identification, vehicle_file: str | Path, environment_file: str | Path,

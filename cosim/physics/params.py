@@ -2,7 +2,8 @@
 
 Every number the plant needs (vehicle, environment geometry, effect parameters, disturbances) is one entry
 here. The CasADi model reads them by name from a symbolic vector ``P``; the FMU build turns each entry into an
-FMI variable (Real or Boolean) and a range check in C. Adding a parameter is one line in this file.
+FMI variable (Real or Boolean) and a range check in C. Vehicle and geometry entries are written here; every
+effect's switch and parameters come from its declaration in the registry (:mod:`cosim.physics.registry`).
 
 Vehicle and environment geometry are ``fixed``; every effect switch and parameter is ``tunable``, so scenario
 events can change disturbances mid-run.
@@ -17,6 +18,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import casadi as ca
+
+from cosim.physics import registry
+from cosim.physics.effects import Effect
 
 MAX_ROTORS = 8
 MAX_WALLS = 4
@@ -42,6 +46,25 @@ class ParamSpec:
     # For per-rotor / per-wall entries: which rotor or wall the range check applies to (checked only if active).
     rotor: int | None = None
     wall: int | None = None
+    effect: str | None = None  # the registry effect this parameter belongs to
+
+
+def _effect_specs(e: Effect, rotor: int | None = None) -> list[ParamSpec]:
+    """The plant parameters of one effect: its switch and its scalar/vec3 parameters, or (``rotor`` given) its
+    per-rotor parameters for that rotor."""
+    out: list[ParamSpec] = []
+    if rotor is None and e.fmu_enabled is not None:
+        out.append(ParamSpec(e.enabled_name, e.fmu_enabled, kind="boolean", variability="tunable",
+                             description=e.summary, effect=e.name))
+    for p in e.params:
+        if (p.shape == "rotor") != (rotor is not None):
+            continue
+        comps = [(c, k) for k, c in enumerate("xyz")] if p.shape == "vec3" else [("", 0)]
+        for c, k in comps:
+            out.append(ParamSpec(p.fmu_name(e.name, c=c, i=rotor or 0), p.component_default(k), p.unit,
+                                 p.description if k == 0 else "", variability="tunable", min=p.min, max=p.max,
+                                 rotor=rotor, effect=e.name))
+    return out
 
 
 def _rotor_specs(i: int) -> list[ParamSpec]:
@@ -51,14 +74,10 @@ def _rotor_specs(i: int) -> list[ParamSpec]:
         out.append(ParamSpec(f"{r}.position.{c}", 0.0, "m", f"rotor hub position {c}, body frame", rotor=i))
     for c in "xyz":
         out.append(ParamSpec(f"{r}.axis.{c}", 1.0 if c == "z" else 0.0, "1", f"unit thrust axis {c}, body", rotor=i))
-    out += [
-        ParamSpec(f"{r}.spin", 1.0, "1", "+1 counter-clockwise seen from above, -1 clockwise", rotor=i,
-                  min=-1.0, max=1.0),
-        ParamSpec(f"{r}.efficiency", 1.0, "1", "thrust efficiency (rotor_loss effect): force = efficiency * gamma",
-                  variability="tunable", min=0.0, max=2.0, rotor=i),
-        ParamSpec(f"{r}.force_offset", 0.0, "N", "constant force added along the axis (force_offset effect)",
-                  variability="tunable", min=-100.0, max=100.0, rotor=i),
-    ]
+    out.append(ParamSpec(f"{r}.spin", 1.0, "1", "+1 counter-clockwise seen from above, -1 clockwise", rotor=i,
+                         min=-1.0, max=1.0))
+    for e in registry.plant_effects():
+        out += _effect_specs(e, rotor=i)
     return out
 
 
@@ -94,83 +113,18 @@ def _build_specs() -> tuple[ParamSpec, ...]:
     for i in range(1, MAX_ROTORS + 1):
         s += _rotor_specs(i)
     s += [
-        # --- effects: switches and parameters ----------------------------------------------------------------
-        ParamSpec("rotor_loss.enabled", 1.0, kind="boolean", variability="tunable",
-                  description="apply rotor[i].efficiency"),
-        ParamSpec("force_offset.enabled", 1.0, kind="boolean", variability="tunable",
-                  description="apply rotor[i].force_offset"),
-        ParamSpec("com_offset.enabled", 0.0, kind="boolean", variability="tunable",
-                  description="shift the true centre of mass"),
-        ParamSpec("com_offset.x", 0.0, "m", "true centre of mass in the declared body frame", variability="tunable",
-                  min=-1.0, max=1.0),
-        ParamSpec("com_offset.y", 0.0, "m", variability="tunable", min=-1.0, max=1.0),
-        ParamSpec("com_offset.z", 0.0, "m", variability="tunable", min=-1.0, max=1.0),
+        # --- environment geometry ------------------------------------------------------------------------------
         ParamSpec("floor.z", 0.0, "m", "floor height, world"),
         ParamSpec("floor.x_min", -FAR, "m", "floor extent (a platform edge gives partial ground effect)"),
         ParamSpec("floor.x_max", FAR, "m"),
         ParamSpec("floor.y_min", -FAR, "m"),
         ParamSpec("floor.y_max", FAR, "m"),
-        ParamSpec("ground.enabled", 0.0, kind="boolean", variability="tunable", description="ground effect"),
-        ParamSpec("ground.body_coefficient", 2.0, "1", "K_b of Sanchez-Cuevas 2017 (fuselage term)",
-                  variability="tunable", min=0.0, max=20.0),
-        ParamSpec("ground.z_min_ratio", 0.5, "1", "saturation height / R (model diverges at z = R/4)",
-                  variability="tunable", min=0.3, max=10.0),
         ParamSpec("ceiling.z", FAR, "m", "ceiling height, world (far away if none)"),
-        ParamSpec("ceiling.enabled", 0.0, kind="boolean", variability="tunable", description="ceiling effect"),
-        ParamSpec("ceiling.gain", 0.1444, "1", "1/K1 of Sanchez-Cuevas 2017 ceiling model (K1 = 6.924)",
-                  variability="tunable", min=0.0, max=0.5),
-        ParamSpec("ceiling.d_min_ratio", 1.0, "1", "saturation distance / R", variability="tunable",
-                  min=0.6, max=10.0),
     ]
     for j in range(1, MAX_WALLS + 1):
         s += _wall_specs(j)
-    s += [
-        ParamSpec("wall.enabled", 0.0, kind="boolean", variability="tunable", description="wall effect"),
-        ParamSpec("wall.attraction", 0.03, "1", "lateral pull toward the wall per unit thrust at d = R",
-                  variability="tunable", min=0.0, max=1.0),
-        ParamSpec("wall.thrust_loss", 0.03, "1", "thrust loss of a rotor at d = R from a wall",
-                  variability="tunable", min=0.0, max=0.5),
-        ParamSpec("wall.d_min_ratio", 1.0, "1", "saturation distance / R", variability="tunable",
-                  min=0.5, max=10.0),
-        ParamSpec("drag.enabled", 0.0, kind="boolean", variability="tunable", description="rotor drag / wind"),
-        ParamSpec("drag.coefficient.x", 0.3, "N.s/m", "linear rotor-drag coefficient, body x",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("drag.coefficient.y", 0.3, "N.s/m", variability="tunable", min=0.0, max=100.0),
-        ParamSpec("drag.coefficient.z", 0.1, "N.s/m", variability="tunable", min=0.0, max=100.0),
-        ParamSpec("wind.x", 0.0, "m/s", "steady wind velocity, world", variability="tunable", min=-100, max=100),
-        ParamSpec("wind.y", 0.0, "m/s", variability="tunable", min=-100.0, max=100.0),
-        ParamSpec("wind.z", 0.0, "m/s", variability="tunable", min=-100.0, max=100.0),
-        ParamSpec("turbulence.enabled", 0.0, kind="boolean", variability="tunable",
-                  description="confined-space turbulence (seeded)"),
-        ParamSpec("turbulence.force_base", 0.02, "N", "std of the low-frequency force far from surfaces",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("turbulence.force_proximity", 0.4, "N", "extra force std at a surface",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("turbulence.torque_base", 0.002, "N.m", "std of the low-frequency torque far from surfaces",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("turbulence.torque_proximity", 0.03, "N.m", "extra low-frequency torque std at a surface",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("turbulence.hf_torque_base", 0.002, "N.m", "std of the band-pass (40-60 Hz) torque, far",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("turbulence.hf_torque_proximity", 0.03, "N.m", "extra band-pass torque std at a surface",
-                  variability="tunable", min=0.0, max=100.0),
-        ParamSpec("turbulence.lf_corner", 1.0, "Hz", "corner frequency of the low-frequency part",
-                  variability="tunable", min=0.01, max=50.0),
-        ParamSpec("turbulence.hf_center", 50.0, "Hz", "centre of the band-pass part", variability="tunable",
-                  min=1.0, max=150.0),
-        ParamSpec("turbulence.hf_bandwidth", 20.0, "Hz", "-3 dB bandwidth of the band-pass part",
-                  variability="tunable", min=1.0, max=150.0),
-        ParamSpec("turbulence.proximity_length", 2.0, "1", "decay length of the intensity, in rotor radii",
-                  variability="tunable", min=0.1, max=100.0),
-        ParamSpec("noise.enabled", 0.0, kind="boolean", variability="tunable",
-                  description="seeded sensor noise on the meas_* outputs"),
-        ParamSpec("noise.position", 5.0e-4, "m", "position noise std", variability="tunable", min=0.0, max=10.0),
-        ParamSpec("noise.attitude", 2.0e-3, "rad", "attitude noise std (small rotation)", variability="tunable",
-                  min=0.0, max=1.0),
-        ParamSpec("noise.velocity", 5.0e-3, "m/s", "velocity noise std", variability="tunable", min=0.0, max=10.0),
-        ParamSpec("noise.angular_rate", 5.0e-3, "rad/s", "angular-rate noise std", variability="tunable",
-                  min=0.0, max=10.0),
-    ]
+    for e in registry.plant_effects():  # --- effects: switches and parameters, from the registry ---------------
+        s += _effect_specs(e)
     names = [p.name for p in s]
     assert len(names) == len(set(names)), "duplicate parameter names"
     return tuple(s)

@@ -25,18 +25,19 @@ The CasADi functions built here are what the FMU's C code is generated from:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
 
-from cosim.physics import rigid_body
-from cosim.physics.effects import RotorContext, turbulence
-from cosim.physics.effects.ceiling import ceiling_wrench
-from cosim.physics.effects.drag import drag_wrench
-from cosim.physics.effects.ground import ground_wrench
-from cosim.physics.effects.wall import wall_wrench
+from cosim.physics import registry, rigid_body
+from cosim.physics.effects import Effect, EffectContext, RotorContext, Surfaces, turbulence, values_from
+from cosim.physics.effects import com_offset as com_offset_effect
+from cosim.physics.effects import noise as noise_effect
+from cosim.physics.effects import rotor_loss as rotor_loss_effect
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, ParamView, symbolic
 from cosim.physics.rotors import allocation_column, rotor_lag
+from cosim.physics.types import Expr
 
 NX = 13 + MAX_ROTORS + turbulence.N_STATES
 N_EXTERNAL = 6  # external wrench input [F; τ], body frame, about the declared origin
@@ -45,9 +46,7 @@ NW = turbulence.N_WHITE
 N_SENSOR_NOISE = 12
 
 POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
-EFFECTS = [
-    "ground", "ceiling", "wall", "turbulence", "drag", "rotor_loss", "force_offset", "com_offset", "external",
-]
+EFFECTS: list[str] = [e.name for e in registry.wrench_effects()]
 WRENCH_NAMES = ["fx", "fy", "fz", "tx", "ty", "tz"]
 OUTPUT_NAMES: list[str] = (
     [f"true_{n}" for n in POSE_NAMES]
@@ -92,8 +91,18 @@ class StateView:
         return self.x[13 + MAX_ROTORS :]
 
 
+def values(e: Effect, P: ParamView) -> dict[str, ca.SX]:
+    """An effect's parameter values from the plant's parameter vector (the term's ``values``)."""
+    return values_from(e, P.__getitem__, MAX_ROTORS, lambda v: ca.vertcat(*v))
+
+
+def enabled(e: Effect, P: ParamView) -> ca.SX:
+    return P[e.enabled_name] if e.fmu_enabled is not None else ca.SX(1)
+
+
 def _com_offset(P: ParamView) -> ca.SX:
-    return P["com_offset.enabled"] * P.vec3("com_offset")
+    e = com_offset_effect.EFFECT
+    return enabled(e, P) * values(e, P)["offset"]
 
 
 def _origin_pose(s: StateView, P: ParamView) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -103,84 +112,66 @@ def _origin_pose(s: StateView, P: ParamView) -> tuple[ca.SX, ca.SX, ca.SX]:
     return R, s.p - R @ c, s.v - R @ ca.cross(s.w, c)
 
 
-def _rotor_context(s: StateView, P: ParamView) -> RotorContext:
-    R, origin, _ = _origin_pose(s, P)
-    efficiency_on = P["rotor_loss.enabled"]
+def _context(s: StateView, P: ParamView, weight: Expr = None, external: Expr = None) -> EffectContext:
+    R, origin, origin_velocity = _origin_pose(s, P)
+    loss = rotor_loss_effect.EFFECT
+    efficiency, loss_on = values(loss, P)["efficiency"], enabled(loss, P)
     positions = [P.rotor(i, "position") for i in range(MAX_ROTORS)]
     axes = [P.rotor(i, "axis") for i in range(MAX_ROTORS)]
     active = [P.rotor(i, "active") for i in range(MAX_ROTORS)]
-    thrust = [(1.0 + efficiency_on * (P.rotor(i, "efficiency") - 1.0)) * s.gamma[i] for i in range(MAX_ROTORS)]
-    hubs = [origin + R @ r for r in positions]
-    return RotorContext(R, positions, axes, hubs, active, thrust, P["rotor_radius"])
+    gamma = [s.gamma[i] for i in range(MAX_ROTORS)]
+    thrust = [rotor_loss_effect.thrust(gamma[i], efficiency[i], loss_on) for i in range(MAX_ROTORS)]
+    rotors = RotorContext(R, positions, axes, [origin + R @ r for r in positions], active, thrust, P["rotor_radius"])
+    extent = (P["floor.x_min"], P["floor.x_max"], P["floor.y_min"], P["floor.y_max"])
+    walls = [(P.wall(j, "point"), P.wall(j, "normal"), P.wall(j, "active")) for j in range(MAX_WALLS)]
+    surfaces = Surfaces(P["floor.z"], extent, P["ceiling.z"], walls)
+    kt = P["torque_coefficient"]
+    columns = [active[i] * allocation_column(positions[i], axes[i], P.rotor(i, "spin"), kt) for i in range(MAX_ROTORS)]
+    return EffectContext(rotors, surfaces, origin, origin_velocity, columns, gamma, s.z, weight, external)
 
 
-def _walls(P: ParamView) -> list[tuple[ca.SX, ca.SX, ca.SX]]:
-    return [(P.wall(j, "point"), P.wall(j, "normal"), P.wall(j, "active")) for j in range(MAX_WALLS)]
+def _terms(stage: str, ctx: EffectContext, P: ParamView) -> dict[str, ca.SX]:
+    """Each effect of ``stage``: its switch times its term."""
+    out: dict[str, ca.SX] = {}
+    for e in registry.stage(stage):
+        assert e.term is not None, e.name
+        out[e.name] = enabled(e, P) * e.term(ctx, values(e, P))
+    return out
 
 
 def proximity_terms(s: StateView, P: ParamView) -> tuple[dict[str, ca.SX], ca.SX]:
-    """Ground, ceiling and wall wrenches and the turbulence intensity weight: the geometric, costly part.
+    """The proximity-stage wrenches (ground, ceiling, wall) and the turbulence intensity weight: the geometric,
+    costly part.
 
     The integrator evaluates these once per internal step (≤ 1 ms) and holds them over the RK4 stages: they
     vary with position on a scale of rotor radii, i.e. far slower than the step, and this keeps a 4 ms
     communication step within the per-tick budget.
     """
-    ctx = _rotor_context(s, P)
-    extent = (P["floor.x_min"], P["floor.x_max"], P["floor.y_min"], P["floor.y_max"])
-    walls = _walls(P)
-    origin = s.p - ctx.rotation @ _com_offset(P)
-    distances = [origin[2] - P["floor.z"], P["ceiling.z"] - origin[2]]
-    distances += [ca.dot(origin - point, normal) for point, normal, _ in walls]
-    surface_on = [ca.SX(1), ca.SX(1)] + [on for _, _, on in walls]
-    weight = turbulence.proximity_weight(distances, surface_on, P["turbulence.proximity_length"] * ctx.radius)
-    wrenches = {
-        "ground": P["ground.enabled"]
-        * ground_wrench(ctx, P["floor.z"], extent, P["ground.body_coefficient"], P["ground.z_min_ratio"]),
-        "ceiling": P["ceiling.enabled"]
-        * ceiling_wrench(ctx, P["ceiling.z"], P["ceiling.gain"], P["ceiling.d_min_ratio"]),
-        "wall": P["wall.enabled"]
-        * wall_wrench(ctx, walls, P["wall.attraction"], P["wall.thrust_loss"], P["wall.d_min_ratio"], origin),
-    }
-    return wrenches, weight
+    ctx = _context(s, P)
+    surf = ctx.surfaces
+    distances = [ctx.origin[2] - surf.floor_z, surf.ceiling_z - ctx.origin[2]]
+    distances += [ca.dot(ctx.origin - point, normal) for point, normal, _ in surf.walls]
+    surface_on = [ca.SX(1), ca.SX(1)] + [on for _, _, on in surf.walls]
+    length = values(turbulence.EFFECT, P)["proximity_length"] * ctx.rotors.radius
+    weight = turbulence.proximity_weight(distances, surface_on, length)
+    return _terms("proximity", ctx, P), weight
 
 
-def live_terms(s: StateView, P: ParamView, weight: ca.SX) -> tuple[ca.SX, dict[str, ca.SX]]:
-    """Nominal rotor wrench G γ and the cheap effects, evaluated at every RK4 stage."""
-    R, _, origin_velocity = _origin_pose(s, P)
-    kt = P["torque_coefficient"]
-    efficiency_on, offset_on = P["rotor_loss.enabled"], P["force_offset.enabled"]
-    nominal = ca.SX.zeros(6)
-    loss = ca.SX.zeros(6)
-    offset = ca.SX.zeros(6)
-    for i in range(MAX_ROTORS):
-        column = P.rotor(i, "active") * allocation_column(
-            P.rotor(i, "position"), P.rotor(i, "axis"), P.rotor(i, "spin"), kt
-        )
-        nominal += column * s.gamma[i]
-        loss += column * efficiency_on * (P.rotor(i, "efficiency") - 1.0) * s.gamma[i]
-        offset += column * offset_on * P.rotor(i, "force_offset")
-    effects = {
-        "turbulence": P["turbulence.enabled"]
-        * turbulence.turbulence_wrench(
-            s.z, weight, P["turbulence.hf_center"], P["turbulence.hf_bandwidth"],
-            P["turbulence.force_base"], P["turbulence.force_proximity"], P["turbulence.torque_base"],
-            P["turbulence.torque_proximity"], P["turbulence.hf_torque_base"], P["turbulence.hf_torque_proximity"],
-        ),
-        "drag": P["drag.enabled"]
-        * drag_wrench(R, origin_velocity, P.vec3("wind"), P.vec3("drag.coefficient")),
-        "rotor_loss": loss,
-        "force_offset": offset,
-    }
-    return nominal, effects
+def live_terms(s: StateView, P: ParamView, weight: ca.SX, external: ca.SX) -> tuple[ca.SX, EffectContext,
+                                                                                   dict[str, ca.SX]]:
+    """Nominal rotor wrench G γ, the context, and the cheap effects evaluated at every RK4 stage (with the input
+    ones: the external wrench)."""
+    ctx = _context(s, P, weight, external)
+    nominal = sum((c * g for c, g in zip(ctx.columns, ctx.gamma)), ca.SX.zeros(6))
+    return nominal, ctx, {**_terms("live", ctx, P), **_terms("input", ctx, P)}
 
 
-def _with_com_offset(nominal: ca.SX, effects: dict[str, ca.SX], P: ParamView) -> dict[str, ca.SX]:
-    """Add the com_offset term: rotation about the true centre of mass sees τ_c = τ_O − c × F.
-
-    Seen from the declared origin this is a torque residual −c × F, reported as the com_offset "effect".
-    """
-    force = nominal[0:3] + sum((e[0:3] for e in effects.values()), ca.SX.zeros(3))
-    return {**effects, "com_offset": ca.vertcat(ca.SX.zeros(3), -ca.cross(_com_offset(P), force))}
+def _with_total_stage(nominal: ca.SX, effects: dict[str, ca.SX], ctx: EffectContext, P: ParamView
+                      ) -> dict[str, ca.SX]:
+    """Add the effects of the total body force (com_offset: rotation about the true centre of mass sees
+    τ_c = τ_O − c × F, a torque residual −c × F seen from the declared origin)."""
+    ctx.force = nominal[0:3] + sum((e[0:3] for e in effects.values()), ca.SX.zeros(3))
+    return {**effects, **_terms("total", ctx, P)}
 
 
 def continuous_dynamics(
@@ -191,8 +182,8 @@ def continuous_dynamics(
     ``white`` are the turbulence samples held over the current step of length h.
     """
     s = StateView(x)
-    nominal, effects = live_terms(s, P, weight)
-    effects = _with_com_offset(nominal, {**effects, "proximity": held, "external": u[MAX_ROTORS:]}, P)
+    nominal, ctx, effects = live_terms(s, P, weight, u[MAX_ROTORS:])
+    effects = _with_total_stage(nominal, {**effects, "held proximity terms": held}, ctx, P)
     total = nominal + sum(effects.values(), ca.SX.zeros(6))
     R = rigid_body.quat_to_rotation(s.q)
     acc, omega_dot = rigid_body.newton_euler(
@@ -200,13 +191,12 @@ def continuous_dynamics(
     )
     active = ca.vertcat(*(P.rotor(i, "active") for i in range(MAX_ROTORS)))
     gamma_dot = active * rotor_lag(s.gamma, u[0:MAX_ROTORS], P["force_min"], P["force_max"], P["rotor_time_constant"])
-    z_dot = turbulence.filter_derivative(
-        s.z, white, h, P["turbulence.lf_corner"], P["turbulence.hf_center"], P["turbulence.hf_bandwidth"]
-    )
+    tv = values(turbulence.EFFECT, P)
+    z_dot = turbulence.filter_derivative(s.z, white, h, tv["lf_corner"], tv["hf_center"], tv["hf_bandwidth"])
     return ca.vertcat(s.v, rigid_body.quat_derivative(s.q, s.w), acc, omega_dot, gamma_dot, z_dot)
 
 
-PROXIMITY_EFFECTS = ["ground", "ceiling", "wall"]
+PROXIMITY_EFFECTS = [e.name for e in registry.stage("proximity")]
 N_PROXIMITY = 6 * len(PROXIMITY_EFFECTS) + 1
 
 
@@ -248,8 +238,8 @@ def outputs(x: ca.SX, u: ca.SX, P: ParamView, prox: ca.SX) -> ca.SX:
     s = StateView(x)
     _, origin, origin_velocity = _origin_pose(s, P)
     proximity, weight = _unpack_proximity(prox)
-    nominal, live = live_terms(s, P, weight)
-    effects = _with_com_offset(nominal, {**proximity, **live, "external": u[MAX_ROTORS:]}, P)
+    nominal, ctx, live = live_terms(s, P, weight, u[MAX_ROTORS:])
+    effects = _with_total_stage(nominal, {**proximity, **live}, ctx, P)
     total = sum(effects.values(), ca.SX.zeros(6))
     wrenches = [effects[e] for e in EFFECTS] + [total]
     return ca.vertcat(origin, s.q, origin_velocity, s.w, s.gamma, *wrenches)
@@ -259,13 +249,13 @@ def measure(x: ca.SX, noise: ca.SX, P: ParamView) -> ca.SX:
     """Measured pose of the declared origin: additive noise, attitude perturbed by a small rotation."""
     s = StateView(x)
     _, origin, origin_velocity = _origin_pose(s, P)
-    on = P["noise.enabled"]
-    p = origin + on * P["noise.position"] * noise[0:3]
-    dtheta = on * P["noise.attitude"] * noise[3:6]
+    on, std = enabled(noise_effect.EFFECT, P), values(noise_effect.EFFECT, P)
+    p = origin + on * std["position"] * noise[0:3]
+    dtheta = on * std["attitude"] * noise[3:6]
     dq = ca.vertcat(1.0, 0.5 * dtheta)
     q = rigid_body.quat_multiply(s.q, dq / ca.norm_2(dq))
-    v = origin_velocity + on * P["noise.velocity"] * noise[6:9]
-    w = s.w + on * P["noise.angular_rate"] * noise[9:12]
+    v = origin_velocity + on * std["velocity"] * noise[6:9]
+    w = s.w + on * std["angular_rate"] * noise[9:12]
     return ca.vertcat(p, q, v, w)
 
 
@@ -281,12 +271,18 @@ def initial_state(P: ParamView, s0: ca.SX) -> ca.SX:
 
 
 def build_functions() -> dict[str, ca.Function]:
-    """The CasADi Functions the FMU is generated from (SX: straight-line C, no VM overhead).
+    """The CasADi Functions the FMU is generated from (SX: straight-line C, no VM overhead), assembled once per
+    process and shared by the FMU build and the in-process reference plant (cosim.fmu.reference).
 
     Everything that depends on parameters only (allocation columns, rotor-pair distances, inertia solve...)
     is extracted into ``mr_derive(P) -> D``, which the FMU evaluates once per parameter change; the per-step
     functions take both P and D.
     """
+    return dict(_functions())
+
+
+@functools.cache
+def _functions() -> dict[str, ca.Function]:
     P = symbolic()
     x = ca.SX.sym("x", NX)
     u = ca.SX.sym("u", NU)

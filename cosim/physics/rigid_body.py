@@ -12,6 +12,9 @@ import casadi as ca
 
 from cosim.physics.types import Expr
 
+#: Gravitational acceleration of DESIGN.md §2, m/s².
+STANDARD_GRAVITY = 9.81
+
 
 def quat_to_rotation(q: Expr) -> Expr:
     """Rotation matrix of a unit quaternion (w, x, y, z), body -> world."""

@@ -124,6 +124,7 @@ from cosim.config.errors import (
 )
 from cosim.config.loading import FiniteFloat, Vec3, load_toml
 from cosim.config.vehicle import Vehicle, load_vehicle
+from cosim.physics import registry
 from cosim.physics.params import PARAM_INDEX, PARAMS
 from cosim.scenario.reference import (
     Circle,
@@ -790,7 +791,8 @@ def _check_reference(spec: HoverSpec | WaypointsSpec | CircleSpec | LemniscateSp
 
 
 #: Per-rotor effect lists: (section, key, the plant parameter giving the range of each value).
-_PER_ROTOR = (("rotor_loss", "efficiency", "rotor[1].efficiency"), ("force_offset", "offsets", "rotor[1].force_offset"))
+_PER_ROTOR = tuple((e.name, p.key, p.fmu_name(e.name, i=1)) for e in registry.configurable() for p in e.params
+                   if p.shape == "rotor")
 
 
 def _check_rotor_list(values: list[float], n_rotors: int, param: str, loc: tuple[str | int, ...],

@@ -1,15 +1,27 @@
-"""Environment and vehicle-fault effects, one module each, as CasADi terms with explicit parameters.
+"""Environment and vehicle-fault effects, one module each: the physics and its declaration (:class:`Effect`).
 
 Each effect returns a body-frame wrench ``[F; τ]`` about the declared body origin, so its contribution can be
 reported separately (FMU diagnostics, identification ground truth) and summed by the plant. Parameters are
-plain arguments, not the plant's parameter vector, so identification can make them free symbols.
+plain arguments, not the plant's parameter vector, so identification can make them free symbols and the
+NMPC's prediction model can fix them at identified values. Every list of effects is derived from the
+declarations by :mod:`cosim.physics.registry`, which also says how to add one.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 from cosim.physics.types import Expr
+
+Shape = Literal["scalar", "vec3", "rotor"]
+#: When the plant evaluates the term: once per internal step and held over the RK4 stages ("proximity": the
+#: costly geometric laws), at every stage ("live"), after the others from their total force ("total"), never
+#: as a wrench ("sensor": measurement noise; "input": a wrench the co-simulation feeds in; "vehicle": a
+#: correction of the vehicle's own parameters that only identification proposes).
+Stage = Literal["proximity", "live", "total", "sensor", "input", "vehicle"]
+AXES = ("x", "y", "z")
 
 
 @dataclass(frozen=True)
@@ -23,3 +35,133 @@ class RotorContext:
     active: list[Expr]  # 1 for a rotor that exists, else 0
     thrust: list[Expr]  # force each rotor makes out of proximity (after efficiency), N
     radius: Expr  # rotor radius R, m
+
+
+@dataclass(frozen=True)
+class Surfaces:
+    """The environment's planes as expressions: floor height and extent, ceiling height, walls."""
+
+    floor_z: Expr
+    floor_extent: tuple[Expr, Expr, Expr, Expr]  # x_min, x_max, y_min, y_max
+    ceiling_z: Expr
+    walls: list[tuple[Expr, Expr, Expr]]  # (point, inward unit normal, active), world frame
+
+
+@dataclass
+class EffectContext:
+    """Everything an effect term may read, filled by whoever assembles a model (plant, NMPC, identification).
+
+    ``columns`` are the rotors' allocation columns G_i (with reaction torque), ``gamma`` the rotor forces
+    before any efficiency; ``force`` (total stage only) the body force of every other term.
+    """
+
+    rotors: RotorContext
+    surfaces: Surfaces
+    origin: Expr  # declared body origin, world
+    origin_velocity: Expr  # its velocity, world
+    columns: list[Expr]
+    gamma: list[Expr]
+    turbulence_state: Expr = None
+    turbulence_weight: Expr = None
+    external: Expr = None
+    force: Expr = None
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of an effect: its key in the scenario's section, default, unit and physical range.
+
+    ``fmu`` names the FMU variable (``{effect}``, ``{key}``, ``{c}`` for a vec3 component, ``{i}`` the 1-based
+    rotor); empty: ``{effect}.{key}`` (+ ``.{c}``), or ``rotor[{i}].{key}`` for a per-rotor value.
+    """
+
+    key: str
+    default: float | tuple[float, float, float]
+    unit: str = "1"
+    description: str = ""
+    min: float | None = None
+    max: float | None = None
+    shape: Shape = "scalar"
+    fmu: str = ""
+
+    def fmu_name(self, effect: str, c: str = "", i: int = 0) -> str:
+        pattern = self.fmu or {"scalar": "{effect}.{key}", "vec3": "{effect}.{key}.{c}",
+                               "rotor": "rotor[{i}].{key}"}[self.shape]
+        return pattern.format(effect=effect, key=self.key, c=c, i=i)
+
+    def component_default(self, k: int = 0) -> float:
+        return float(self.default[k]) if isinstance(self.default, tuple) else float(self.default)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """How identification looks for the effect: which parameters it fits, which it holds, what it scales with.
+
+    ``params`` are the names in the identification result; ``sources`` the matching ``Param`` keys (``key`` or
+    ``key.c``) that give each one's default and bounds (empty for a vehicle correction, whose bounds come from
+    the vehicle). ``per``: one candidate per vehicle, per rotor, or about a surface (floor, the ceiling, each
+    wall). ``signature`` labels the signal the effect grows with (the evidence plot's x axis).
+    """
+
+    name: str
+    params: tuple[str, ...]
+    sources: tuple[str, ...] = ()
+    fixed: tuple[str, ...] = ()
+    per: Literal["vehicle", "rotor", "floor", "ceiling", "wall"] = "vehicle"
+    signature: str = "t [s]"
+    linear: bool = False
+
+
+Term = Callable[[EffectContext, Mapping[str, Any]], Expr]
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One effect, declared once. ``term(ctx, values)`` is its wrench, ``values`` mapping each ``Param.key`` to
+    an expression (a 3-vector for vec3, a list per rotor for rotor-shaped parameters).
+
+    ``config`` names its scenario section class (empty: no section); ``fmu_enabled`` the FMU's default of its
+    ``{name}.enabled`` switch (None: no switch); ``deterministic`` whether a prediction model may include it.
+    """
+
+    name: str
+    order: int
+    stage: Stage
+    summary: str
+    params: tuple[Param, ...] = ()
+    term: Term | None = None
+    config: str = ""
+    fmu_enabled: float | None = 0.0
+    deterministic: bool = True
+    candidates: tuple[Candidate, ...] = ()
+    reference: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def param(self, key: str) -> Param:
+        for p in self.params:
+            if p.key == key:
+                return p
+        raise KeyError(f"effect {self.name!r} has no parameter {key!r}")
+
+    @property
+    def enabled_name(self) -> str:
+        return f"{self.name}.enabled"
+
+    @property
+    def wrench(self) -> bool:
+        """Whether the plant reports this effect's wrench as an output."""
+        return self.stage in ("proximity", "live", "total", "input")
+
+
+def values_from(effect: Effect, lookup: Callable[[str], Expr], n_rotors: int,
+                vec3: Callable[[list[Expr]], Expr]) -> dict[str, Any]:
+    """The ``values`` argument of a term from a lookup by FMU name (the plant's parameter vector)."""
+    out: dict[str, Any] = {}
+    for p in effect.params:
+        if p.shape == "scalar":
+            out[p.key] = lookup(p.fmu_name(effect.name))
+        elif p.shape == "vec3":
+            out[p.key] = vec3([lookup(p.fmu_name(effect.name, c=c)) for c in AXES])
+        else:
+            out[p.key] = [lookup(p.fmu_name(effect.name, i=i + 1)) for i in range(n_rotors)]
+    return out

@@ -11,9 +11,12 @@ than about one radius), which also keeps it finite for a rotor that would pierce
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import casadi as ca
 
-from cosim.physics.effects import RotorContext
+from cosim.physics.effects import Candidate, Effect, EffectContext, Param, RotorContext
 from cosim.physics.rotors import thrust_column
 from cosim.physics.smooth import smooth_max
 from cosim.physics.types import Expr
@@ -33,3 +36,20 @@ def ceiling_wrench(ctx: RotorContext, ceiling_z: Expr, gain: Expr, d_min_ratio: 
         inc = ceiling_increment(ceiling_z - ctx.hubs_world[i][2], ctx.radius, gain, d_min_ratio)
         wrench += ctx.active[i] * inc * ctx.thrust[i] * thrust_column(ctx.positions[i], ctx.axes[i])
     return wrench
+
+
+def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
+    return ceiling_wrench(ctx.rotors, ctx.surfaces.ceiling_z, v["gain"], v["d_min_ratio"])
+
+
+EFFECT = Effect(
+    "ceiling", 20, "proximity", "ceiling effect: thrust gain of each rotor below a ceiling",
+    params=(
+        Param("gain", 0.1444, "1", "1/K1 of Sanchez-Cuevas 2017 ceiling model (K1 = 6.924)", 0.0, 0.5),
+        Param("d_min_ratio", 1.0, "1", "saturation distance / R", 0.6, 10.0),
+    ),
+    term=_term, config="CeilingEffect",
+    candidates=(Candidate("ceiling", ("gain",), ("gain",), fixed=("d_min_ratio",), per="ceiling",
+                          signature="distance to the ceiling [m]"),),
+    reference="Sanchez-Cuevas, Heredia & Ollero 2017 (bridge inspection)",
+)

@@ -16,9 +16,12 @@ no ground effect (a smoothstep edge of width R).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import casadi as ca
 
-from cosim.physics.effects import RotorContext
+from cosim.physics.effects import Candidate, Effect, EffectContext, Param, RotorContext
 from cosim.physics.rotors import thrust_column
 from cosim.physics.smooth import smooth_max, smoothstep
 from cosim.physics.types import Expr
@@ -77,3 +80,21 @@ def ground_wrench(
         gain = ctx.active[i] * over_floor(ctx.hubs_world[i], ctx.radius, extent) * increment
         wrench += gain * ctx.thrust[i] * thrust_column(ctx.positions[i], ctx.axes[i])
     return wrench
+
+
+def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
+    return ground_wrench(ctx.rotors, ctx.surfaces.floor_z, ctx.surfaces.floor_extent, v["body_coefficient"],
+                         v["z_min_ratio"])
+
+
+EFFECT = Effect(
+    "ground", 10, "proximity", "ground effect: thrust gain of each rotor over the floor (partial at an edge)",
+    params=(
+        Param("body_coefficient", 2.0, "1", "K_b of Sanchez-Cuevas 2017 (fuselage term)", 0.0, 20.0),
+        Param("z_min_ratio", 0.5, "1", "saturation height / R (model diverges at z = R/4)", 0.3, 10.0),
+    ),
+    term=_term, config="GroundEffect",
+    candidates=(Candidate("ground", ("body_coefficient",), ("body_coefficient",), fixed=("z_min_ratio",), per="floor",
+                          signature="height above the floor [m]"),),
+    reference="Cheeseman & Bennett 1955; Sanchez-Cuevas, Heredia & Ollero 2017",
+)

@@ -17,9 +17,12 @@ distance from the body origin to each surface.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import casadi as ca
 
+from cosim.physics.effects import Effect, EffectContext, Param
 from cosim.physics.smooth import smooth_max
 from cosim.physics.types import Expr
 
@@ -67,3 +70,29 @@ def turbulence_wrench(
     force = (force_base + force_prox * weight) * lf_force
     torque = (torque_base + torque_prox * weight) * lf_torque + (hf_base + hf_prox * weight) * hf_torque
     return ca.vertcat(force, torque)
+
+
+def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
+    return turbulence_wrench(ctx.turbulence_state, ctx.turbulence_weight, v["hf_center"], v["hf_bandwidth"],
+                             v["force_base"], v["force_proximity"], v["torque_base"], v["torque_proximity"],
+                             v["hf_torque_base"], v["hf_torque_proximity"])
+
+
+_STD = (0.0, 100.0)
+EFFECT = Effect(
+    "turbulence", 40, "live", "confined-space turbulence: seeded band-limited force and torque, stronger near surfaces",
+    params=(
+        Param("force_base", 0.02, "N", "std of the low-frequency force far from surfaces", *_STD),
+        Param("force_proximity", 0.4, "N", "extra force std at a surface", *_STD),
+        Param("torque_base", 0.002, "N.m", "std of the low-frequency torque far from surfaces", *_STD),
+        Param("torque_proximity", 0.03, "N.m", "extra low-frequency torque std at a surface", *_STD),
+        Param("hf_torque_base", 0.002, "N.m", "std of the band-pass (40-60 Hz) torque, far", *_STD),
+        Param("hf_torque_proximity", 0.03, "N.m", "extra band-pass torque std at a surface", *_STD),
+        Param("lf_corner", 1.0, "Hz", "corner frequency of the low-frequency part", 0.01, 50.0),
+        Param("hf_center", 50.0, "Hz", "centre of the band-pass part", 1.0, 150.0),
+        Param("hf_bandwidth", 20.0, "Hz", "-3 dB bandwidth of the band-pass part", 1.0, 150.0),
+        Param("proximity_length", 2.0, "1", "decay length of the intensity, in rotor radii", 0.1, 100.0),
+    ),
+    term=_term, config="Turbulence", deterministic=False,
+    reference="thesis ch. 3 (flight data: low-frequency force, 40-60 Hz angular rates)",
+)

@@ -15,9 +15,12 @@ The forces act at the hubs, so unequal rotor distances also produce a disturbing
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import casadi as ca
 
-from cosim.physics.effects import RotorContext
+from cosim.physics.effects import Candidate, Effect, EffectContext, Param, RotorContext
 from cosim.physics.rotors import point_force_wrench, thrust_column
 from cosim.physics.smooth import smooth_max
 from cosim.physics.types import Expr
@@ -52,3 +55,22 @@ def wall_wrench(
         wrench += ctx.active[i] * point_force_wrench(ctx.positions[i], force)
         wrench += ctx.active[i] * (-thrust_loss * ctx.thrust[i] * loss) * thrust_column(ctx.positions[i], ctx.axes[i])
     return wrench
+
+
+def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
+    return wall_wrench(ctx.rotors, ctx.surfaces.walls, v["attraction"], v["thrust_loss"], v["d_min_ratio"],
+                       ctx.origin)
+
+
+EFFECT = Effect(
+    "wall", 30, "proximity", "wall effect: pull toward each wall plane and thrust loss of the rotors near it",
+    params=(
+        Param("attraction", 0.03, "1", "lateral pull toward the wall per unit thrust at d = R", 0.0, 1.0),
+        Param("thrust_loss", 0.03, "1", "thrust loss of a rotor at d = R from a wall", 0.0, 0.5),
+        Param("d_min_ratio", 1.0, "1", "saturation distance / R", 0.5, 10.0),
+    ),
+    term=_term, config="WallEffect",
+    candidates=(Candidate("wall", ("attraction", "thrust_loss"), ("attraction", "thrust_loss"),
+                          fixed=("d_min_ratio",), per="wall", signature="distance to the wall [m]", linear=True),),
+    reference="thesis ch. 3; Conyers et al. 2018; McKinnon & Schoellig 2016",
+)

@@ -1,0 +1,218 @@
+"""The prediction model of the NMPC family (thesis eq. 4.14–4.17), from the one physics source.
+
+It lives in physics, not in the controllers, because the GP dataset builder and identification predict with
+the same model the NMPC optimises over.
+
+State x = [p (3), η (3), ṗ (3), ω (3), γ (n)] (world position and velocity, ZYX Euler angles, body rates,
+rotor forces), input u = γ̇ (n). The rigid body and the allocation are the plant's own CasADi code
+(cosim.physics.rigid_body, cosim.physics.rotors); what the NMPC leaves out is exactly the environment effects
+and the motor lag. Two hooks make the same model serve the other controllers:
+
+- ``d`` (n): per-rotor force disturbances added to γ in the wrench, G (γ + d) — the DO-NMPC feeds the
+  observer's estimate here (thesis §4.4.1);
+- ``residual``: a function (x, u) -> (Δp̈, Δω̇) added to the accelerations — the GP-NMPC's learned residual.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import casadi as ca
+import numpy as np
+
+from cosim.physics import registry, rigid_body
+from cosim.physics.effects import EffectContext, RotorContext, Surfaces
+from cosim.physics.effects import rotor_loss as rotor_loss_effect
+from cosim.physics.params import FAR
+from cosim.physics.rigid_body import STANDARD_GRAVITY
+from cosim.physics.rotors import allocation_column
+
+Residual = Callable[[ca.SX, ca.SX], tuple[ca.SX, ca.SX]]
+#: Effect name -> parameter values (``Param.key`` -> a number, a 3-vector or a per-rotor list); missing keys
+#: take the registry's defaults.
+EffectValues = Mapping[str, Mapping[str, Any]]
+
+
+class _Rotor(Protocol):
+    position: Any
+    axis: Any
+    spin: Any
+
+
+class VehicleLike(Protocol):
+    """What the model reads of a vehicle (``cosim.config.vehicle.Vehicle``; physics does not import config)."""
+
+    mass: float
+    torque_coefficient: float
+    rotor_radius: float
+
+    @property
+    def rotors(self) -> Sequence[_Rotor]: ...
+    @property
+    def n_rotors(self) -> int: ...
+    @property
+    def inertia_matrix(self) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class ModelDims:
+    n: int  # rotors
+
+    @property
+    def nx(self) -> int:
+        return 12 + self.n
+
+    @property
+    def nu(self) -> int:
+        return self.n
+
+
+def allocation(vehicle: VehicleLike) -> ca.DM:
+    """G (6 × n) of the declared vehicle, through the plant's allocation_column."""
+    cols = [allocation_column(ca.DM(r.position), ca.DM(r.axis), float(r.spin), vehicle.torque_coefficient)
+            for r in vehicle.rotors]
+    return ca.horzcat(*cols)
+
+
+def surfaces_of(environment: Any) -> Surfaces:
+    """The planes of a ``cosim.config.environment.Environment`` as constants (no ceiling: far away)."""
+    if environment is None:
+        return Surfaces(0.0, (-FAR, FAR, -FAR, FAR), FAR, [])
+    floor = environment.floor
+    extent = (*(floor.x or (-FAR, FAR)), *(floor.y or (-FAR, FAR)))
+    ceiling = FAR if environment.ceiling is None else environment.ceiling.z
+    walls = [(ca.DM(w.point), ca.DM(w.normal), 1.0) for w in environment.walls]
+    return Surfaces(floor.z, extent, ceiling, walls)
+
+
+@dataclass(frozen=True)
+class PredictionModel:
+    """The NMPC family's model, one object reused by the OCP (the RTI step), the GP dataset and identification:
+    the rigid body with G (γ + d), optionally the deterministic effects of the registry at given parameter
+    values (identified ones) in the environment's geometry.
+
+    ``PredictionModel(vehicle).with_effects({"ground": {"body_coefficient": 2.3}}, environment)``; without
+    effects its expression is exactly the nominal model's (the same generated code, the same build).
+    """
+
+    vehicle: Any  # VehicleLike
+    environment: Any = None  # cosim.config.environment.Environment, for the proximity effects' geometry
+    effects: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = field(default=())
+
+    def with_effects(self, effects: EffectValues, environment: Any = None) -> PredictionModel:
+        """This model with ``effects`` (name -> parameter values) included; unknown names or parameters and
+        effects no prediction can include (stochastic ones, inputs) are refused with a ValueError."""
+        allowed = {e.name for e in registry.deterministic()}
+        frozen = []
+        for name, values in effects.items():
+            if name not in allowed:
+                raise ValueError(f"effect {name!r} cannot be in a prediction model; choose from {sorted(allowed)}")
+            keys = {p.key for p in registry.effect(name).params}
+            unknown = set(values) - keys
+            if unknown:
+                raise ValueError(f"effect {name!r} has no parameter(s) {sorted(unknown)}; known: {sorted(keys)}")
+            frozen.append((name, tuple(sorted((k, _freeze(v)) for k, v in values.items()))))
+        env = self.environment if environment is None else environment
+        return replace(self, environment=env, effects=tuple(frozen))
+
+    @property
+    def dims(self) -> ModelDims:
+        return ModelDims(self.vehicle.n_rotors)
+
+    def effect_wrench(self, x: ca.SX, d: ca.SX) -> ca.SX:
+        """Sum of the included effects' body wrenches at NMPC state ``x`` with rotor disturbance ``d``."""
+        v = self.vehicle
+        n = v.n_rotors
+        eta, gamma = x[3:6], [x[12 + i] + d[i] for i in range(n)]
+        R = rigid_body.euler_to_rotation(eta)
+        included = dict(self.effects)
+        loss = dict(included.get(rotor_loss_effect.EFFECT.name, ()))
+        efficiency = _values(rotor_loss_effect.EFFECT.name, loss, n)["efficiency"] if loss else [1.0] * n
+        positions = [ca.DM(r.position) for r in v.rotors]
+        thrust = [efficiency[i] * gamma[i] for i in range(n)]
+        rotors = RotorContext(R, positions, [ca.DM(r.axis) for r in v.rotors], [x[0:3] + R @ r for r in positions],
+                              [1.0] * n, thrust, v.rotor_radius)
+        columns = [allocation(v)[:, i] for i in range(n)]
+        ctx = EffectContext(rotors, surfaces_of(self.environment), x[0:3], x[6:9], columns, gamma)
+        total = ca.SX.zeros(6)
+        for e in registry.deterministic():  # registry order: the total-stage terms come last
+            if e.name not in included:
+                continue
+            if e.stage == "total":
+                ctx.force = allocation(v)[0:3, :] @ ca.vertcat(*gamma) + total[0:3]
+            assert e.term is not None
+            total += e.term(ctx, _values(e.name, dict(included[e.name]), n))
+        return total
+
+    def continuous(self, residual: Residual | None = None) -> ca.Function:
+        """f(x, u, d) -> ẋ for the NMPC state; ``d`` the per-rotor force disturbance."""
+        vehicle = self.vehicle
+        dims = self.dims
+        n = dims.n
+        x, u, d = ca.SX.sym("x", dims.nx), ca.SX.sym("u", n), ca.SX.sym("d", n)
+        eta, v, w, gamma = x[3:6], x[6:9], x[9:12], x[12:]
+        G = allocation(vehicle)
+        wrench = G @ (gamma + d)
+        if self.effects:
+            wrench = wrench + self.effect_wrench(x, d)
+        R = rigid_body.euler_to_rotation(eta)
+        acc, omega_dot = rigid_body.newton_euler(R, w, wrench[0:3], wrench[3:6], vehicle.mass,
+                                                 ca.DM(vehicle.inertia_matrix), STANDARD_GRAVITY)
+        if residual is not None:
+            d_acc, d_omega_dot = residual(x, u)
+            acc, omega_dot = acc + d_acc, omega_dot + d_omega_dot
+        xdot = ca.vertcat(v, rigid_body.euler_rates(eta, w), acc, omega_dot, u)
+        return ca.Function("nmpc_f", [x, u, d], [xdot], ["x", "u", "d"], ["xdot"])
+
+    def discrete(self, dt: float, substeps: int = 1, residual: Residual | None = None) -> ca.Function:
+        """φ(x, u, d) over one shooting interval (explicit RK4)."""
+        return discrete_model(self.continuous(residual), dt, substeps)
+
+
+def _freeze(v: Any) -> Any:
+    return tuple(float(x) for x in v) if isinstance(v, (list, tuple, np.ndarray)) else float(v)
+
+
+def _values(name: str, given: Mapping[str, Any], n_rotors: int) -> dict[str, Any]:
+    """Term values: the given ones, the registry's defaults for the rest; vec3 as DM, per-rotor as lists."""
+    out: dict[str, Any] = {}
+    for p in registry.effect(name).params:
+        value = given.get(p.key, p.default)
+        if p.shape == "vec3":
+            out[p.key] = ca.DM(list(value))
+        elif p.shape == "rotor":
+            seq = list(value) if isinstance(value, tuple) else [value] * n_rotors
+            out[p.key] = [float(seq[i]) if i < len(seq) else p.component_default() for i in range(n_rotors)]
+        else:
+            out[p.key] = float(value)
+    return out
+
+
+def continuous_model(vehicle: VehicleLike, residual: Residual | None = None) -> ca.Function:
+    """f(x, u, d) -> ẋ of the nominal model (no effects)."""
+    return PredictionModel(vehicle).continuous(residual)
+
+
+def discrete_model(f: ca.Function, dt: float, substeps: int = 1) -> ca.Function:
+    """φ(x, u, d): explicit RK4 over one shooting interval (thesis eq. 4.17), inputs held."""
+    x, u, d = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("u", f.size1_in(1)), ca.SX.sym("d", f.size1_in(2))
+    h = dt / substeps
+    xk = x
+    for _ in range(substeps):
+        k1 = f(xk, u, d)
+        k2 = f(xk + 0.5 * h * k1, u, d)
+        k3 = f(xk + 0.5 * h * k2, u, d)
+        k4 = f(xk + h * k3, u, d)
+        xk = xk + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("nmpc_phi", [x, u, d], [xk], ["x", "u", "d"], ["x_next"])
+
+
+def quaternion_to_euler(q: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (roll, pitch, yaw) of a unit quaternion (w, x, y, z), body -> world."""
+    w, x, y, z = q
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
