@@ -148,3 +148,10 @@ def test_environment_vocabulary_is_the_registry_candidates(tmp_path: Path) -> No
     bad.write_text('[[effects]]\nname = "levitation"\n')
     with pytest.raises(ConfigError, match="levitation"):
         load_environment(bad)
+
+
+def test_prediction_digest_follows_the_expression(fiberthex: Vehicle, small_room: Environment) -> None:
+    """The digest a trained residual records: equal for equal models, different when an effect is included."""
+    nominal = PredictionModel(fiberthex)
+    assert nominal.digest() == PredictionModel(fiberthex).with_effects({}).digest()
+    assert nominal.digest() != nominal.with_effects({"ground": {}}, small_room).digest()

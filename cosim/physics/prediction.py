@@ -22,6 +22,7 @@ from typing import Any, Protocol
 import casadi as ca
 import numpy as np
 
+from cosim import codegen
 from cosim.physics import registry, rigid_body
 from cosim.physics.effects import EffectContext, RotorContext, Surfaces
 from cosim.physics.effects import rotor_loss as rotor_loss_effect
@@ -169,6 +170,12 @@ class PredictionModel:
     def discrete(self, dt: float, substeps: int = 1, residual: Residual | None = None) -> ca.Function:
         """φ(x, u, d) over one shooting interval (explicit RK4)."""
         return discrete_model(self.continuous(residual), dt, substeps)
+
+    def digest(self) -> str:
+        """Hash of the model's dynamics as generated C: what a trained residual or a cache depends on. Unchanged by
+        edits that leave the expression as it was (a moved module, a new effect not included here)."""
+        sources = codegen.generate_sources(self.continuous(), "prediction", with_header=False)
+        return codegen.digest(sources)[: codegen.KEY_LENGTH]
 
 
 def _freeze(v: Any) -> Any:
