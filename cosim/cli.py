@@ -128,6 +128,8 @@ def run(
                                                    "where permitted (see docs/timing.md)")] = True,
     insecure: Annotated[bool, typer.Option(help="allow --listen beyond loopback without TLS (trusted network "
                                                 "only; see docs/security.md)")] = False,
+    fleet: Annotated[str | None, typer.Option(help="zenoh | inprocess (lockstep, no processes; default: the "
+                                                  "scenario's timing.fleet)")] = None,
 ) -> None:
     """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -135,11 +137,14 @@ def run(
     from cosim.bus.keys import check_name
     from cosim.bus.session import check_endpoint, exposure_error
     from cosim.master.loop import Master, RunError, RunOptions
+    from cosim.master.outcome import exit_code
     from cosim.master.summary import tracking_error
     from cosim.scenario.schema import load_scenario
 
     if mode is not None and mode not in _MODES:
         raise _fail(f"--mode: expected one of {', '.join(_MODES)}, got {mode!r}")
+    if fleet is not None and fleet not in ("zenoh", "inprocess"):
+        raise _fail(f"--fleet: expected zenoh or inprocess, got {fleet!r}")
     if duration is not None and not (0 < duration <= 86400):
         raise _fail(f"--duration: expected 0 < S <= 86400, got {duration}")
     try:
@@ -171,13 +176,16 @@ def run(
             progress.update(task, completed=done / total,
                             info=f"t={status['t']:.1f} s active={status['active']} overruns={status['overruns']}")
 
-        master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
-                                       tls=tls, progress=on_progress, rt_priority=rt_priority))
+        try:
+            master = Master(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
+                                           tls=tls, progress=on_progress, rt_priority=rt_priority, fleet=fleet))
+        except RunError as exc:
+            raise _fail(str(exc), exit_code(exc.status)) from None
         console.print(f"run [bold]{master.run_id}[/] → {master.run_dir}/", highlight=False, soft_wrap=True)
         try:
             manifest = master.run()
         except RunError as exc:
-            raise _fail(str(exc), 1) from None
+            raise _fail(str(exc), exit_code(exc.status)) from None
     _print_run_summary(master.run_dir, manifest, tracking_error(master.run_dir) if manifest["ticks"] else {})
     if manifest["ticks"]:
         _print_story(master.run_dir)
@@ -190,9 +198,9 @@ def run(
             path = write_report([master.run_dir])
         console.print(f"report: {path / 'index.html'} (open in a browser; {path / 'report.md'} beside it)",
                       highlight=False, soft_wrap=True)
-    if manifest["status"] == "diverged":
-        console.print(f"[bold red]run ended early[/]: {manifest['stop_reason']} (recorded up to there)")
-        raise typer.Exit(3)
+    if manifest["status"] not in ("completed", "stopped"):
+        console.print(f"[bold red]run ended {manifest['status']}[/]: {manifest['stop_reason']} (recorded up to there)")
+        raise typer.Exit(exit_code(manifest["status"]))
 
 
 def _print_story(run_dir: Path) -> None:

@@ -65,7 +65,7 @@ class LockstepClock:
         return base_ns + self.wait_ns
 
     def wanted(self, run: RunState) -> set[str]:
-        return run.roles.live()
+        return run.roles.answering()
 
     def wall_lag_ms(self, t: float, publish_ns: int) -> float:
         return 0.0

@@ -62,6 +62,7 @@ class RunOptions:
     progress: Callable[[int, int, dict[str, Any]], None] | None = None
     rt_priority: bool = True  # realtime mode: SCHED_FIFO for the master and its controllers where permitted
     fleet: str | None = None  # "zenoh" | "inprocess"; overrides the scenario's timing.fleet
+    concurrent_shadows: bool = False  # in-process fleet: step standbys on threads next to the active one
     fmu: Path | None = None  # another plant FMU (with its mapping file beside it); default the multirotor's
     plant: str = "fmu"  # "fmu" | "casadi" (the in-process reference model)
 
@@ -78,13 +79,15 @@ class Master:
         self.scenario = scenario.with_overrides(duration=self.options.duration, mode=self.options.mode)
         timing = self.scenario.timing
         self.mode = timing.mode
-        self.fleet_kind = self.options.fleet or getattr(timing, "fleet", "zenoh")
+        self.fleet_kind = self.options.fleet or timing.fleet
         self._use_rt_priority = self.options.rt_priority and self.mode == "realtime"
         self.scheduling: dict[str, Any] = {"master": "normal", "controllers": (
             {"active": ACTIVE_PRIORITY, "standby": STANDBY_PRIORITY} if self._use_rt_priority else "normal")}
         self.period = timing.period
         assert timing.deadline is not None  # the schema fills it with the period
         self.deadline: float = timing.deadline
+        if self.fleet_kind == "inprocess" and self.mode != "lockstep":
+            raise RunError("the in-process fleet runs lockstep only (timing.mode / --mode)", "invalid_input")
         self.run_id = self.options.run_id or new_run_id(self.scenario.name)
         keys.check_name(self.run_id)
         self.run_dir = Path(self.options.runs_dir) / self.run_id
@@ -139,7 +142,8 @@ class Master:
             from cosim.master.inprocess import InProcessFleet
 
             self.endpoint = "inprocess"
-            self.fleet = InProcessFleet(self.scenario, self.run_id, accounting)
+            self.fleet = InProcessFleet(self.scenario, self.run_id, accounting, self.run_dir,
+                                        concurrent=self.options.concurrent_shadows)
             return self.fleet
         loopback = f"tcp/127.0.0.1:{free_port()}"
         self.endpoint = self.options.listen or loopback

@@ -58,10 +58,16 @@ class Roles:
         self.alive: dict[str, bool] = dict.fromkeys(names, False)
         self.responsive: dict[str, bool] = dict.fromkeys(names, True)
         self.missed: dict[str, int] = dict.fromkeys(names, 0)
+        self.silent: set[str] = set()  # lockstep: sent nothing within the timeout (not waited for again)
         self.logs = logs  # controller -> its log file, named when it fails
 
     def live(self) -> set[str]:
         return {c for c in self.names if self.alive[c] and self.responsive[c]}
+
+    def answering(self) -> set[str]:
+        """Lockstep waits for these: every connected controller that has not gone silent (one that only sent
+        invalid commands still answers, and recovers by its first valid one, at the same tick every run)."""
+        return {c for c in self.names if self.alive[c] and c not in self.silent}
 
     def swap(self, to: str, source: str, reason: str | None = None) -> bool:
         run = self.run
@@ -98,9 +104,11 @@ class Roles:
 
     def joined(self, name: str) -> None:
         self.responsive[name] = True
+        self.silent.discard(name)
         self.run.event("controller_joined", tick=self.run.tick, controller=name)
 
     def recovered(self, name: str) -> None:
+        self.silent.discard(name)
         if not self.responsive[name]:
             self.responsive[name] = True
             self.run.event("controller_recovered", tick=self.run.tick, controller=name)
@@ -108,6 +116,7 @@ class Roles:
     def timed_out(self, name: str, waited_s: float) -> None:
         """A lockstep controller sent nothing within lockstep_timeout: unresponsive at once."""
         self.responsive[name] = False
+        self.silent.add(name)
         self.run.event("controller_unresponsive", tick=self.run.tick, controller=name, waited_s=waited_s)
         if name == self.active:
             self.fail_over(f"{name} sent no command within lockstep_timeout")

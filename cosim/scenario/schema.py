@@ -242,6 +242,8 @@ class Timing(BaseModel):
     overrun_policy: Literal["hold", "fallback"] = "hold"
     fallback: StrictStr | None = None
     lockstep_timeout: Annotated[FiniteFloat, Field(gt=0.0, le=3600.0)] = 2.0
+    #: "zenoh": controller processes over the bus; "inprocess": the same classes stepped in the master (lockstep).
+    fleet: Literal["zenoh", "inprocess"] = "zenoh"
 
     @model_validator(mode="after")
     def _consistent(self) -> Timing:

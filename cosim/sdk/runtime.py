@@ -277,6 +277,8 @@ class _Runtime:
             frame = traceback.extract_tb(err.__traceback__)[-1]
             where = f" ({Path(frame.filename).name}:{frame.lineno})"
         self._log(f"tick {tick}: {text}{where} (further identical errors are not printed)")
+        if err is not None:  # the whole traceback, once, in this controller's log (the run's summary names it)
+            print("".join(traceback.format_exception(err)), file=sys.stderr, end="", flush=True)
 
     def _next(self) -> tuple[str, Any]:
         """The next queued item, or queue.Empty after _POLL_S. The active controller of a realtime run, alone on

@@ -1,0 +1,172 @@
+"""The in-process lockstep fleet: the scenario's controller classes stepped in the master's process, no bus.
+
+For sweeps, CI and closed loops inside other tools (identify). Each controller gets exactly what a controller
+process would: the state message's Measurement, and its answer goes through the wire format (encode, decode),
+so validation (NaN, wrong length, a ``raw_payload``) and hence the tick log are those of a Zenoh lockstep run
+with the same seed (tests/test_master_inprocess.py). A step that raises publishes nothing, as in the process
+runtime; its traceback goes to ``controllers/<name>.log``. Standbys may be stepped on a thread pool next to
+the active controller (``concurrent``); that only pays where their solver releases the GIL.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import importlib.util
+import time
+import traceback
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from cosim.bus.messages import CommandMsg, MessageError, StateMsg, decode, encode
+from cosim.master.accounting import InvalidAnswer, OverrunAccounting
+from cosim.master.fleet import Got, RunError
+from cosim.master.state import RunState
+from cosim.scenario.schema import Scenario
+from cosim.sdk.controller import Controller, Measurement
+
+
+def _run_target(source: str) -> tuple[str, str | None]:
+    """The name passed to ``run_controller(...)`` in a module's source and the module it is imported from."""
+    tree = ast.parse(source)
+    name = next((n.args[0].id for n in ast.walk(tree) if isinstance(n, ast.Call) and n.args
+                 and isinstance(n.func, ast.Name | ast.Attribute) and getattr(n.func, "id", getattr(
+                     n.func, "attr", "")) == "run_controller" and isinstance(n.args[0], ast.Name)), None)
+    if name is None:
+        raise RunError("no run_controller(<class>) call found", "invalid_input")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and any(
+                (a.asname or a.name) == name for a in node.names):
+            return name, node.module
+    return name, None
+
+
+def controller_class(module: str) -> type[Controller]:
+    """The Controller subclass ``python -m module`` (or a ``.py`` file) would serve, found without running it."""
+    mod: ModuleType | None
+    if module.endswith(".py"):
+        spec = importlib.util.spec_from_file_location(Path(module).stem, module)
+        if spec is None or spec.loader is None:
+            raise RunError(f"controller file {module} cannot be loaded", "invalid_input")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)  # a file's `if __name__ == "__main__"` guard stays closed
+        source = Path(module).read_text()
+    else:
+        spec = importlib.util.find_spec(module)
+        main = importlib.util.find_spec(module + ".__main__") if spec and spec.submodule_search_locations else spec
+        if main is None or main.origin is None:
+            raise RunError(f"controller module {module!r} not found", "invalid_input")
+        source = Path(main.origin).read_text()
+        mod = importlib.import_module(module) if main is spec else None  # never import a __main__
+    name, origin = _run_target(source)
+    holder = importlib.import_module(origin) if origin is not None and (mod is None or not hasattr(mod, name)) else mod
+    cls = getattr(holder, name, None)
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise RunError(f"{module}: {name} is not a Controller subclass", "invalid_input")
+    return cls
+
+
+class InProcessFleet:
+    """Every controller of the scenario as an object in this process, stepped when its answer is wanted."""
+
+    def __init__(self, scenario: Scenario, run_id: str, accounting: OverrunAccounting, run_dir: Path,
+                 concurrent: bool = False) -> None:
+        self.scenario, self.run_id, self.accounting, self.run_dir = scenario, run_id, accounting, run_dir
+        self.controllers: dict[str, Controller] = {}
+        self._state: StateMsg | None = None
+        self._seq = 0
+        self._errors: dict[str, set[str]] = {}
+        self.garbage = 0
+        self._pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="shadow") if concurrent else None
+
+    def start(self, run: RunState) -> None:
+        sc = self.scenario
+        if sc.timing.mode != "lockstep":
+            raise RunError("the in-process fleet runs lockstep only (timing.mode = 'lockstep')", "invalid_input")
+        for c in sc.controllers:
+            if c.attach:
+                raise RunError(f"controller {c.name!r}: attach needs the Zenoh fleet", "invalid_input")
+            cls = controller_class(c.module)
+            try:
+                self.controllers[c.name] = cls(sc.vehicle_model, run.period, dict(c.params))
+            except Exception as err:
+                raise RunError(f"controller {c.name!r} ({c.module}) could not be built: {type(err).__name__}: "
+                               f"{err}", "invalid_input") from None
+            run.roles.alive[c.name] = True
+            run.roles.logs[c.name] = f"controllers/{c.name}.log"
+            self._errors[c.name] = set()
+
+    def poll(self, run: RunState) -> list[tuple[str, str]]:
+        return []
+
+    def publish(self, k: int, t: float, pose: np.ndarray, ref: np.ndarray, active: str,
+                applied: np.ndarray) -> None:
+        self._seq += 1
+        self._state = StateMsg(self.run_id, k, t, self._seq, pose, ref, self.accounting.run.deadline, active,
+                               applied)
+
+    def _answer(self, name: str) -> tuple[int, Any] | None:
+        """Step one controller on the current state: (arrival ns, its decoded answer), None if it raised."""
+        state, c = self._state, self.controllers[name]
+        assert state is not None
+        c.status, c.raw_payload = 0, None
+        t0 = time.perf_counter_ns()
+        try:
+            forces = c.step(Measurement.from_state(state, name))
+        except Exception as err:
+            self._log(name, state.tick, err)
+            return None
+        solve_ms = (time.perf_counter_ns() - t0) / 1e6
+        try:
+            data = bytes(c.raw_payload) if c.raw_payload is not None else encode(CommandMsg(
+                self.run_id, state.tick, state.t, self._seq, name, np.asarray(forces, dtype=float), solve_ms,
+                c.status if c.status in (0, 1, 2) else 2, time.perf_counter_ns()))
+        except (ValueError, TypeError) as err:
+            self._log(name, state.tick, err)
+            return None
+        arrival = time.perf_counter_ns()
+        try:
+            return arrival, decode(data)
+        except MessageError as err:
+            self.garbage += 1
+            return arrival, InvalidAnswer(name, str(err))
+
+    def collect(self, k: int, got: Got, wanted: set[str], until_ns: int) -> None:
+        names = sorted(wanted - got.keys(), key=lambda n: n != self.accounting.run.roles.active)
+        if self._pool is not None and len(names) > 1:
+            shadows = {n: self._pool.submit(self._answer, n) for n in names[1:]}
+            answers = {names[0]: self._answer(names[0])} | {n: f.result() for n, f in shadows.items()}
+        else:
+            answers = {n: self._answer(n) for n in names}
+        roles = self.accounting.run.roles
+        for name in sorted(answers):
+            answer = answers[name]
+            if answer is not None:
+                if isinstance(answer[1], CommandMsg):
+                    roles.recovered(name)
+                got[name] = answer
+
+    def _log(self, name: str, tick: int, err: BaseException) -> None:
+        text = f"step() raised {type(err).__name__}: {err}"
+        if text in self._errors[name]:
+            return
+        self._errors[name].add(text)
+        path = self.run_dir / "controllers" / f"{name}.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as log:
+            log.write(f"{name}: tick {tick}: {text} (further identical errors are not printed)\n")
+            log.write("".join(traceback.format_exception(err)))
+
+    def set_status(self, status: bytes) -> None:
+        pass
+
+    def counters(self) -> dict[str, int]:
+        return {"garbage": self.garbage, "foreign": 0}
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()

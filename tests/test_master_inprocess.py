@@ -1,0 +1,53 @@
+"""The in-process lockstep fleet steps the same controller classes as the processes: same seed, same tick log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cosim.master.fleet import RunError
+from cosim.master.inprocess import controller_class
+from tests.master_helpers import deterministic_columns, events, run, scenario, ticks
+
+TWO = [{"name": "pid", "module": "controllers.geometric", "active": True},
+       {"name": "soft", "module": "controllers.geometric", "params": {"position_frequency": 2.5}}]
+EVENTS = [{"at": 0.5, "action": "swap", "controller": "soft"},
+          {"at": 0.8, "action": "set_reference", "reference": {"kind": "hover", "position": [0.2, 0.0, 1.0]}},
+          {"at": 1.0, "action": "set_effect", "effect": "ground", "params": {"enabled": False}}]
+
+
+def test_inprocess_ticks_equal_the_zenoh_lockstep_run(tmp_path: Path) -> None:
+    sc = scenario(TWO, duration=1.5, events=EVENTS)
+    zenoh, zenoh_dir = run(sc, tmp_path / "zenoh")
+    inproc, inproc_dir = run(sc, tmp_path / "inprocess", fleet="inprocess")
+    a, b = deterministic_columns(ticks(zenoh_dir)), deterministic_columns(ticks(inproc_dir))
+    assert len(a) == 375 and list(a.columns) == list(b.columns)
+    assert a.equals(b)  # bit for bit: positions, forces, every controller's proposals, who was active
+    assert inproc["fleet"] == "inprocess" and zenoh["fleet"] == "zenoh"
+    assert [e["event"] for e in events(inproc_dir) if e["event"] in ("swap", "set_reference", "set_effect")] == [
+        "swap", "set_reference", "set_effect"]
+    assert inproc["timing"]["soft"]["proposals"] == 375  # shadow proposals recorded as over the bus
+
+
+def test_inprocess_concurrent_shadows_give_the_same_log(tmp_path: Path) -> None:
+    sc = scenario(TWO, duration=0.5)
+    _, seq_dir = run(sc, tmp_path / "seq", fleet="inprocess")
+    _, con_dir = run(sc, tmp_path / "con", fleet="inprocess", concurrent_shadows=True)
+    assert deterministic_columns(ticks(seq_dir)).equals(deterministic_columns(ticks(con_dir)))
+
+
+def test_the_scenario_selects_the_fleet_and_realtime_is_refused(tmp_path: Path) -> None:
+    manifest, _ = run(scenario(TWO, duration=0.2, timing={"fleet": "inprocess"}), tmp_path)
+    assert manifest["fleet"] == "inprocess" and manifest["status"] == "completed"
+    with pytest.raises(RunError, match="lockstep only"):
+        run(scenario(TWO, duration=0.2, timing={"fleet": "inprocess", "mode": "realtime"}), tmp_path / "rt")
+    assert not (tmp_path / "rt").exists()  # refused before anything was created
+
+
+def test_controller_classes_are_found_by_module_without_running_it() -> None:
+    assert controller_class("controllers.geometric").__name__ == "GeometricProcess"
+    assert controller_class("controllers.nmpc").__name__ == "NMPCController"  # a package's __main__, not run
+    assert controller_class("controllers.faulty").__name__ == "FaultyController"
+    with pytest.raises(RunError, match="not found"):
+        controller_class("controllers.nope")
