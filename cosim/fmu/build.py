@@ -27,6 +27,7 @@ from cosim.fmu.description import (
     fmi3_description,
     fmi3_tables,
 )
+from cosim.fmu.specialize import ROTOR_VARIANTS, step_variant
 from cosim.fmu.variables import VARIABLES, Variable
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, N_PARAMS, PARAM_INDEX
 from cosim.physics.plant import N_PROXIMITY, N_SENSOR_NOISE, NU, NW, NX, build_functions
@@ -60,7 +61,8 @@ def inputs_hash() -> str:
     """sha256 over every input of the build, so a cached FMU is reused exactly when it would be identical."""
     sources = sorted((REPO_ROOT / "cosim" / "physics").rglob("*.py"))
     sources += sorted((REPO_ROOT / "cosim" / "config").rglob("*.py"))
-    generators = ("build.py", "variables.py", "parameters.py", "units.py", "description.py", "documentation.py")
+    generators = ("build.py", "variables.py", "parameters.py", "units.py", "description.py", "documentation.py",
+                  "specialize.py")
     sources += [Path(__file__).with_name(f) for f in generators]
     sources += [default_vehicle_path()]
     sources += sorted(C_SOURCE_DIR.glob("*.[ch]"))
@@ -116,6 +118,7 @@ def layout_sources(guid: str, n_derived: int) -> tuple[str, str]:
         "MR_VR_FORCE_MIN": real_vr["force_min"], "MR_VR_FORCE_MAX": real_vr["force_max"],
         "MR_VRI_N_ROTORS": int_vr["n_rotors"], "MR_VRI_N_WALLS": int_vr["n_walls"], "MR_VRI_SEED": int_vr["seed"],
         "MR3_NVR": len(fmi3_tables()["mr3_kind"]),
+        "MR_STEP_VARIANTS(X)": " ".join(f"X({n})" for n in ROTOR_VARIANTS),
         "MR_SET_NEVER": SET_NEVER, "MR_SET_BEFORE_INIT": SET_BEFORE_INIT, "MR_SET_ALWAYS": SET_ALWAYS,
     }
     for c in ("xx", "yy", "zz", "xy", "xz", "yz"):
@@ -180,7 +183,8 @@ LAYERS = {2: ["fmi2_layer.c"], 3: ["fmi3_layer.c", "fmi3_unsupported.c"]}
 def _generate(src: Path, guid: str) -> None:
     """Write every C source into ``src``."""
     functions = build_functions()
-    codegen.generate_c(list(functions.values()), src, "mr_model", with_header=True)
+    variants = [step_variant(functions, n) for n in ROTOR_VARIANTS]
+    codegen.generate_c([*functions.values(), *variants], src, "mr_model", with_header=True)
     header, table = layout_sources(guid, functions["mr_derive"].size1_out(0))
     (src / "mr_layout.h").write_text(header)
     (src / "mr_layout.c").write_text(table)

@@ -41,6 +41,7 @@ typedef struct {
     uint64_t rng_turbulence;
     uint64_t rng_sensor;
     int params_dirty;
+    void (*step_fn)(void); /* mr_step or its variant for n_rotors (model.c casts it back) */
     /* CasADi work memory, sized once at instantiation for the largest generated function. */
     const double **arg;
     double **res;

@@ -12,8 +12,24 @@
 typedef int (*casadi_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);
 typedef int (*casadi_work_fn)(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 
-static const casadi_work_fn WORK_FNS[] = {mr_derive_work, mr_proximity_work, mr_step_work,
-                                          mr_outputs_work, mr_measure_work, mr_init_work};
+/* mr_step specialised per rotor count (cosim/fmu/specialize.py): same results, inactive rotors' work dropped. */
+typedef struct {
+    int n_rotors;
+    casadi_fn fn;
+} StepVariant;
+#define MR_VARIANT_ENTRY(n) {n, mr_step_r##n},
+static const StepVariant STEP_VARIANTS[] = {MR_STEP_VARIANTS(MR_VARIANT_ENTRY)};
+#define MR_VARIANT_WORK(n) mr_step_r##n##_work,
+
+static const casadi_work_fn WORK_FNS[] = {mr_derive_work, mr_proximity_work, mr_step_work, mr_outputs_work,
+                                          mr_measure_work, mr_init_work, MR_STEP_VARIANTS(MR_VARIANT_WORK)};
+
+static casadi_fn step_function(int n_rotors) {
+    size_t k;
+    for (k = 0; k < sizeof STEP_VARIANTS / sizeof STEP_VARIANTS[0]; k++)
+        if (STEP_VARIANTS[k].n_rotors == n_rotors) return STEP_VARIANTS[k].fn;
+    return mr_step;
+}
 
 int model_allocate(Instance *inst) {
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
@@ -157,6 +173,7 @@ static int refresh_params(Instance *inst) {
     if (!inst->params_dirty) return 1;
     if (!validate(inst)) return 0;
     assemble_params(inst);
+    inst->step_fn = (void (*)(void))step_function(inst->integer[MR_VRI_N_ROTORS]);
     inst->arg[0] = inst->P;
     inst->res[0] = inst->D;
     if (!call(inst, mr_derive, "mr_derive")) return 0;
@@ -217,7 +234,7 @@ int model_do_step(Instance *inst, double step) {
         inst->arg[6] = &h;
         inst->res[0] = inst->x_next;
         inst->res[1] = inst->prox_next;
-        if (!call(inst, mr_step, "mr_step")) return MR_ERROR;
+        if (!call(inst, (casadi_fn)inst->step_fn, "mr_step")) return MR_ERROR;
         memcpy(inst->x, inst->x_next, sizeof inst->x);
         memcpy(inst->prox, inst->prox_next, sizeof inst->prox);
     }
