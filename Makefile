@@ -32,6 +32,7 @@ demo: fmu
 lint: $(STAMP)
 	$(VENV)/bin/ruff check cosim controllers tests benchmarks
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports --no-cache   # import-linter contracts in pyproject.toml: imports point one way
 
 # The report's browser test (tests/test_report_browser.py) drives Debian's chromium over the DevTools protocol.
 browser:
@@ -49,9 +50,9 @@ THESIS_RUNS := runs/thesis
 thesis: fmu
 	rm -rf $(THESIS_RUNS)
 	$(VENV)/bin/cosim run scenarios/thesis_collect.toml --out $(THESIS_RUNS) --run-id collect
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_minimized.pt --feature-set minimized --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_extended.pt --feature-set extended --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
-	$(PY) -m controllers.gp_nmpc --prebuild build/gp/thesis_minimized.pt build/gp/thesis_extended.pt
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_minimized.safetensors --feature-set minimized --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
+	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_extended.safetensors --feature-set extended --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
+	$(PY) -m controllers.gp_nmpc --prebuild build/gp/thesis_minimized.safetensors build/gp/thesis_extended.safetensors
 	$(VENV)/bin/cosim run scenarios/thesis_nmpc.toml --out $(THESIS_RUNS) --run-id nmpc
 	$(VENV)/bin/cosim run scenarios/thesis_gp_minimized.toml --out $(THESIS_RUNS) --run-id gp_minimized
 	$(VENV)/bin/cosim run scenarios/thesis_gp_extended.toml --out $(THESIS_RUNS) --run-id gp_extended

@@ -23,6 +23,7 @@ from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
 from cosim.sdk import Controller
 
 PERIOD = 0.004
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 OFFSET = {"force_offset": {"enabled": True, "offsets": [0, 0, 2.6, 0, 0, 2.6]}, "noise": {"enabled": True}}
 EXCURSION = {"kind": "waypoints", "points": [[0, 0, 1.0], [0.1, 0.0, 1.05], [0.0, 0.1, 0.95], [-0.1, 0.0, 1.0],
                                              [0, 0, 1.0]], "segment_time": 1.5}
@@ -59,20 +60,29 @@ def nmpc_horizon(vehicle: Vehicle, horizons: list[int]) -> dict[str, Any]:
     return _curve("horizon N", horizons, points, controller="controllers.nmpc")
 
 
-def _training_run(tmp: Path, duration: float) -> Path:
-    from tests.master_helpers import run, scenario
+def _run(controllers: list[dict[str, Any]], out: Path, mode: str | None = None, **fields: Any
+         ) -> tuple[dict[str, Any], Path]:
+    """One master run of the fiberthex (seed 3) with these controllers and scenario fields; (manifest, run dir)."""
+    from cosim.master.loop import Master, RunOptions
+    from cosim.scenario.schema import scenario_from_dict
 
+    data = {"name": "curve", "seed": 3, "vehicle": "vehicles/fiberthex.toml", "controllers": controllers, **fields}
+    master = Master(scenario_from_dict(data, base_dir=SCENARIOS), RunOptions(runs_dir=out, mode=mode))
+    return master.run(), master.run_dir
+
+
+def _training_run(tmp: Path, duration: float) -> Path:
     ctrl = [{"name": "nmpc", "module": "controllers.nmpc", "active": True}]
-    sc = scenario(ctrl, duration=duration, environment="environments/big_room.toml", effects=OFFSET,
-                  reference=EXCURSION)
-    _, run_dir = run(sc, tmp / "collect")
+    _, run_dir = _run(ctrl, tmp / "collect", duration=duration, environment="environments/big_room.toml",
+                      effects=OFFSET, reference=EXCURSION)
     return run_dir
 
 
 def _gp_point(data: Any, size: int, inducing: int, vehicle: Vehicle, run_dir: Path, path: Path) -> dict[str, Any]:
     from controllers.gp_nmpc import GPNMPCController
     from cosim.gp.dataset import Dataset
-    from cosim.gp.model import save_gp, train_gp
+    from cosim.gp.model_file import save_gp
+    from cosim.gp.train import train_gp
 
     rows = np.unique(np.linspace(0, len(data.t) - 1, min(size, len(data.t))).round().astype(int))
     sub = Dataset(data.features[rows], data.targets[rows], data.feature_names, data.target_names, data.t[rows],
@@ -94,8 +104,8 @@ def gp_curves(vehicle: Vehicle, supports: list[int], sizes: list[int], duration:
 
     run_dir = _training_run(tmp, duration)
     data = build_dataset([run_dir], vehicle, "position", stride=1)
-    by_m = [_gp_point(data, len(data.t), m, vehicle, run_dir, tmp / f"gp_m{m}.pt") for m in supports]
-    by_s = [_gp_point(data, s, 50, vehicle, run_dir, tmp / f"gp_s{s}.pt") for s in sizes]
+    by_m = [_gp_point(data, len(data.t), m, vehicle, run_dir, tmp / f"gp_m{m}.safetensors") for m in supports]
+    by_s = [_gp_point(data, s, 50, vehicle, run_dir, tmp / f"gp_s{s}.safetensors") for s in sizes]
     common = {"controller": "controllers.gp_nmpc", "training_flight_s": duration, "dataset_rows": len(data.t),
               "stride": 1, "iters": 40}
     return (_curve("support points M", supports, by_m, training_size="all", **common),
@@ -104,9 +114,9 @@ def gp_curves(vehicle: Vehicle, supports: list[int], sizes: list[int], duration:
 
 def identify_length(lengths: list[float], repeats: int, tmp: Path) -> dict[str, Any]:
     from benchmarks.identify import SPEC
+    from benchmarks.identify_data import ENVIRONMENTS, VEHICLES, fly
     from cosim.fmu.build import ensure_fmu
     from cosim.identify.commands import run_identification
-    from tests.identify_data import ENVIRONMENTS, VEHICLES, fly
 
     fmu_path, _ = ensure_fmu()
     vehicle_file, env_file = VEHICLES / SPEC.vehicle, ENVIRONMENTS / SPEC.environment
@@ -131,17 +141,16 @@ def identify_length(lengths: list[float], repeats: int, tmp: Path) -> dict[str, 
 
 def master_standby(standbys: list[int], duration: float, tmp: Path) -> dict[str, Any]:
     from cosim.master.recorder import load_ticks
-    from tests.master_helpers import run, scenario
 
     points = []
     for k in standbys:
         ctrls = [{"name": "pid", "module": "controllers.geometric", "active": True}]
         ctrls += [{"name": f"standby{i}", "module": "controllers.geometric"} for i in range(k)]
-        sc = scenario(ctrls, duration=duration, environment="environments/wall.toml",
-                      effects={"wall": {"enabled": True}, "ground": {"enabled": True},
-                               "turbulence": {"enabled": True}, "noise": {"enabled": True}},
-                      reference={"kind": "hover", "position": [1.0, 0.0, 0.6]})
-        manifest, run_dir = run(sc, tmp / f"master_k{k}", mode="lockstep")
+        manifest, run_dir = _run(ctrls, tmp / f"master_k{k}", "lockstep", duration=duration,
+                                 environment="environments/wall.toml",
+                                 effects={"wall": {"enabled": True}, "ground": {"enabled": True},
+                                          "turbulence": {"enabled": True}, "noise": {"enabled": True}},
+                                 reference={"kind": "hover", "position": [1.0, 0.0, 0.6]})
         work_ms = load_ticks(run_dir)["master_us"].to_numpy() / 1e3
         points.append({"p50_ms": float(np.median(work_ms)), "p99_ms": float(np.percentile(work_ms, 99)),
                        "real_time_factor": float(manifest["real_time_factor"])})

@@ -15,7 +15,7 @@ lockstep), RMS position error per axis and 3-D after ``SKIP_S``; each case gets 
 In (a) and (b) two more runs bound what any model can reach: the nominal NMPC (``bound_perfect_model``) and the
 DO-NMPC (``bound_observer``) with the ground, ceiling and wall effects switched off.
 
-Writes runs/beyond/<case>/… (run logs, report/), runs/beyond/summary.md, build/gp/beyond_*.pt and
+Writes runs/beyond/<case>/… (run logs, report/), runs/beyond/summary.md, build/gp/beyond_*.safetensors and
 benchmarks/results/gp_beyond.json. Issue target for (a), (b): GP-NMPC 3-D RMS at least 30 % below the nominal's
 and below the DO-NMPC's. Lockstep runs are deterministic (seeded plant), so the accuracy figures do not depend on
 the machine's load; the realtime run's overruns do.
@@ -59,7 +59,7 @@ class Model:
     iters: int = 300
     stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
     min_lengthscale: float = 0.1  # m: position lengthscales no shorter than about a rotor radius
-    min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/model.py MIN_GAIN: 5 % pruned learned ones)
+    min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/train.py MIN_GAIN: 5 % pruned learned ones)
     # s between the samples the hyperparameters are fitted on: non-overlapping windows, turbulence (OU, 1 Hz
     # corner: correlated over 0.16 s) nearly independent between them. On every window the marginal likelihood
     # took the turbulence met along each path for structure (edge pass: 5 cm lengthscales across the path).
@@ -82,26 +82,26 @@ class Case:
 
 CASES: tuple[Case, ...] = (
     Case("small_room", "a", ("beyond_small_room_collect",), "beyond_small_room",
-         (Model("beyond_small_room.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         (Model("beyond_small_room.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="hover near wall1 and the ceiling of the small room"),
     Case("wall_hover", "a", ("beyond_wall_hover_collect",), "beyond_wall_hover",
-         (Model("beyond_wall_hover.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         (Model("beyond_wall_hover.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="hover 0.6 m from a wall, then 0.45 m"),
     Case("circle", "b", ("beyond_circle_collect",), "beyond_circle",
-         (Model("beyond_circle.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         (Model("beyond_circle.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="slow circle past the four walls of the small room"),
     Case("wall_pass", "b", ("beyond_wall_pass_collect",), "beyond_wall_pass",
-         (Model("beyond_wall_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         (Model("beyond_wall_pass.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="pass along a wall and back"),
     Case("edge_pass", "b", ("beyond_edge_pass_collect",), "beyond_edge_pass",
-         (Model("beyond_edge_pass.pt"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
+         (Model("beyond_edge_pass.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
          title="low passes across a platform edge: ground effect switching on and off"),
     # (c) is about a GP flown outside its data: the same recipe as (a), (b). Measured with 0.1 s windows, no
     # lengthscale floor and the same 0.4 s spacing: raw 2.78, blended 2.84 mm (the raw mean hardly extrapolates,
     # so blending buys little); with the 0.3 m floor and hyperparameters on every window the raw GP
     # extrapolated the wall's pull 0.7 m out (raw 7.87 mm, blended 5.43, nominal 3.74 mm 3-D RMS).
     Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
-         (Model("beyond_blend.pt"),), ("nmpc", "gp_nmpc", "gp_blend"),
+         (Model("beyond_blend.safetensors"),), ("nmpc", "gp_nmpc", "gp_blend"),
          title="GP with data near the wall only, flown 1.2 m out and back"),
     Case("full_rate", "d", ("beyond_small_room_collect",), "beyond_small_room",
          # 40 inducing points: with the one-step residual all six outputs pass (held-out gains 15-79 %), and six
@@ -110,8 +110,8 @@ CASES: tuple[Case, ...] = (
          # "rotor" = extended without u: in this closed-loop data u is the controller's reaction to the
          # turbulence, and a GP on it flew worse than the nominal (lockstep 7.16 mm against 6.22; rotor 4.56).
          # Models and controllers pair up in order; the nominal NMPC is flown the same 60 s in realtime.
-         (Model("beyond_small_room_extended.pt", feature_set="extended", inducing=40),
-          Model("beyond_small_room_rotor.pt", feature_set="rotor", inducing=40)),
+         (Model("beyond_small_room_extended.safetensors", feature_set="extended", inducing=40),
+          Model("beyond_small_room_rotor.safetensors", feature_set="rotor", inducing=40)),
          ("nmpc", "gp_extended", "gp_rotor"),
          mode="realtime", duration=60.0, title="extended GP-NMPC, 60 s realtime at 250 Hz, small room"),
 )
@@ -176,7 +176,8 @@ def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str
     """`cosim train-gp RUNS -o OUT --feature-set … --inducing … --iters … --stride …`, in-process."""
     from cosim.gp.commands import _vehicle_of
     from cosim.gp.dataset import build_dataset
-    from cosim.gp.model import save_gp, train_gp
+    from cosim.gp.model_file import save_gp
+    from cosim.gp.train import train_gp
 
     vehicle = _vehicle_of(runs[0])
     data = build_dataset(list(runs), vehicle, model.feature_set, model.stride, sets_file=FEATURE_SETS_FILE)
@@ -218,7 +219,7 @@ def blend_weights(run_dir: Path, model_file: Path, blend_ratio: float, near_x: f
     import casadi as ca
 
     from controllers.gp_nmpc import _features
-    from cosim.gp.model import load_gp
+    from cosim.gp.model_file import load_gp
     from cosim.master.recorder import load_ticks
 
     gp = load_gp(model_file)

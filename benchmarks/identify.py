@@ -1,6 +1,6 @@
 """``cosim identify`` end to end on a 120 s, 100 Hz log (target: ≤ 10 s on the 2-core dev machine).
 
-The log is made once by the real plant FMU under the geometric controller (tests/identify_data.py: ground effect
+The log is made once by the real plant FMU under the geometric controller (benchmarks/identify_data.py: ground effect
 and a centre-of-mass offset the declared files do not mention, sensor noise on); its generation is not timed.
 Timed: read + residual, selection, model file, open-loop prediction, residual GP and report (markdown + PNGs),
 in-process (best of 3, after one warm-up the first run pays) and once as a fresh command (interpreter start and
@@ -16,9 +16,9 @@ import time
 from pathlib import Path
 
 from benchmarks.common import write_result
+from benchmarks.identify_data import ENVIRONMENTS, VEHICLES, Spec, fly
 from cosim.fmu.build import ensure_fmu
 from cosim.identify.commands import run_identification
-from tests.identify_data import ENVIRONMENTS, VEHICLES, Spec, fly
 
 TARGET_S = 10.0
 SPEC = Spec("bench_ground_com", "ceiling.toml", "low",

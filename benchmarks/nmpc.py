@@ -28,8 +28,7 @@ from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.master.timing import format_causes
 from cosim.scenario.schema import load_scenario
-from cosim.sdk import Controller, Measurement
-from cosim.timing import trace
+from cosim.sdk import Controller, Measurement, trace
 from cosim.timing.jitter import PlatformProbes
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -80,7 +79,7 @@ def _errors(run_dir: Path, skip: float) -> dict:
 
 def realtime_run(name: str, duration: float, runs: Path) -> dict:
     """A realtime run with a platform probe on every CPU beside it (cosim/timing/jitter.py) and the per-tick
-    trace (cosim/timing/trace.py), so each overrun can be set against what the platform did at that moment."""
+    trace (cosim/sdk/trace.py), so each overrun can be set against what the platform did at that moment."""
     trace_dir = runs / f"{name}-trace"
     master = Master(load_scenario(SCENARIOS / f"{name}.toml"), RunOptions(mode="realtime", duration=duration,
                                                                            runs_dir=runs))
@@ -122,7 +121,7 @@ def _causes(rt: dict) -> str:
     return f"({'; '.join(parts)})"
 
 
-GP_MODEL = Path("build/gp/thesis_minimized.pt")  # written by `make thesis`
+GP_MODEL = Path("build/gp/thesis_minimized.safetensors")  # written by `make thesis`
 
 
 def gp_figures(duration: float, runs: Path) -> dict:
@@ -131,7 +130,7 @@ def gp_figures(duration: float, runs: Path) -> dict:
     stale."""
     from controllers.gp_nmpc import GPNMPCController
     from cosim.config.errors import ConfigError
-    from cosim.gp.model import load_gp
+    from cosim.gp.model_file import load_gp
 
     try:
         gp = load_gp(GP_MODEL)

@@ -27,7 +27,8 @@ from pydantic import Field, model_validator
 
 from controllers.nmpc.config import NmpcParams
 from controllers.nmpc.controller import NMPCController
-from cosim.gp.model import GPModel, file_sha256, load_gp
+from cosim.gp.model import GPModel
+from cosim.gp.model_file import file_sha256, load_gp
 from cosim.physics.rigid_body import euler_to_rotation
 from cosim.sdk import Measurement, run_controller
 

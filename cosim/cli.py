@@ -220,7 +220,7 @@ def _print_story(run_dir: Path) -> None:
 
 
 def _tls(path: Path | None) -> dict | None:
-    from cosim.sweep.remote import load_tls_entries
+    from cosim.bus.remote import load_tls_entries
 
     return load_tls_entries(path) if path is not None else None
 

@@ -12,13 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.geometric import GeometricController
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.physics.plant import EFFECTS, POSE_NAMES
+from cosim.sdk import Measurement
+from cosim.sdk.loading import controller_class
+
+#: The baseline controller, named by module (nothing in cosim/ imports controllers/).
+CONTROLLER = "controllers.geometric"
 
 
 @dataclass
@@ -39,11 +43,12 @@ class HoverResult:
 
 def fly_hover(
     fmu_path: Path, vehicle: Vehicle, environment: Environment, effects: Effects, position: tuple[float, float, float],
-    duration: float, period: float = 0.004, seed: int = 0,
+    duration: float, period: float = 0.004, seed: int = 0, controller: str = CONTROLLER,
 ) -> HoverResult:
     ticks = round(duration / period)
     reference = np.array(position, dtype=float)
-    controller = GeometricController(vehicle, period)
+    law = controller_class(controller)(vehicle, period, {})
+    zero = np.zeros(3)
     idx_true = slice(0, 13)
     with PlantFMU(fmu_path) as plant:
         plant.configure(plant_parameters(vehicle, environment, effects, initial_position=position, seed=seed))
@@ -58,7 +63,8 @@ def fly_hover(
         y = plant.outputs
         for k in range(ticks):
             m = y[meas0 : meas0 + 13]
-            cmd = controller.step(m[0:3], m[3:7], m[7:10], m[10:13], reference)
+            cmd = law.step(Measurement(k, k * period, m[0:3], m[3:7], m[7:10], m[10:13], reference, zero, zero,
+                                       0.0, period, True))
             t0 = time.perf_counter_ns()
             y = plant.step(cmd, period)
             tick_us[k] = (time.perf_counter_ns() - t0) / 1000.0

@@ -16,7 +16,7 @@ def test_short_small_room_pipeline_gp_beats_nominal(tmp_path: Path) -> None:
     result = run_case(case, tmp_path / "runs", tmp_path / "gp", lambda _what, _frac: None, collect_duration=20.0,
                       eval_duration=5.0, inducing=20, iters=40, report=False)
     model = result["models"][0]
-    assert (tmp_path / "gp" / "beyond_small_room.pt").is_file() and model["samples"] > 1500
+    assert (tmp_path / "gp" / "beyond_small_room.safetensors").is_file() and model["samples"] > 1500
     assert "ax" in model["used"], model  # the wall's pull toward +x is learned from the collection run
     nominal, gp = result["runs"]["nmpc"], result["runs"]["gp_nmpc"]
     # The nominal NMPC sits ~4-5 mm off toward the wall; the GP-NMPC must remove most of that offset.

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from safetensors import safe_open
+from safetensors.numpy import load_file, save_file
 
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.gp.dataset import build_dataset
-from cosim.gp.model import load_gp, save_gp, train_gp
+from cosim.gp.model_file import load_gp, save_gp
+from cosim.gp.train import train_gp
 from tests.master_helpers import run, scenario, ticks
 
 OFFSET = {"force_offset": {"enabled": True, "offsets": [0, 0, 2.6, 0, 0, 2.6]}, "noise": {"enabled": True}}
@@ -32,7 +36,7 @@ def gp_file(collected: Path, fiberthex: Vehicle, tmp_path_factory: pytest.TempPa
     data = build_dataset([collected], fiberthex, "position", stride=5)
     model, report = train_gp(data, inducing=20, iters=40)
     assert report["rmse_after"]["az"] < 0.5 * report["rmse_before"]["az"]  # the 2.6 N lift is learned
-    path = tmp_path_factory.mktemp("gp") / "thesis.pt"
+    path = tmp_path_factory.mktemp("gp") / "thesis.safetensors"
     save_gp(model, path, fiberthex, [collected], "position")
     return path
 
@@ -49,17 +53,18 @@ def test_model_file_refuses_missing_foreign_stale_and_mismatched(gp_file: Path, 
     model = load_gp(gp_file, fiberthex)
     assert model.header["training_runs"] and model.header["samples"] > 500
     with pytest.raises(ConfigError, match="not found"):
-        load_gp(tmp_path / "missing.pt", fiberthex)
+        load_gp(tmp_path / "missing.safetensors", fiberthex)
     with pytest.raises(ConfigError, match="vehicle"):
         load_gp(gp_file, crazyflie)
-    junk = tmp_path / "junk.pt"
+    junk = tmp_path / "junk.safetensors"
     junk.write_bytes(b"not a model")
     with pytest.raises(ConfigError, match="not a GP model file"):
         load_gp(junk, fiberthex)
-    payload = torch.load(gp_file, weights_only=False)
-    payload["header"]["nominal_model_hash"] = "0" * 16
-    stale = tmp_path / "stale.pt"
-    torch.save(payload, stale)
+    with safe_open(str(gp_file), framework="numpy") as f:  # the header rewritten with the safetensors library
+        header = json.loads(f.metadata()["cosim_gp"])
+    header["nominal_model_hash"] = "0" * 16
+    stale = tmp_path / "stale.safetensors"
+    save_file(load_file(str(gp_file)), str(stale), metadata={"cosim_gp": json.dumps(header)})
     with pytest.raises(ConfigError, match="stale"):
         load_gp(stale, fiberthex)
 
@@ -89,26 +94,20 @@ def test_gp_nmpc_with_a_missing_model_exits_2_naming_it(tmp_path: Path) -> None:
 
 
 def test_identify_hands_its_residual_gp_to_the_gp_nmpc(collected: Path, fiberthex: Vehicle, tmp_path: Path) -> None:
-    """`cosim identify`'s "what is left" GP, converted to the GP-NMPC's format: same posterior, loads, flies."""
+    """`cosim identify`'s "what is left" GP is the one GP model file: it loads for this vehicle and the GP-NMPC
+    builds with it; every output it uses lowers the held-out residual RMS."""
     from controllers.gp_nmpc import GPNMPCController
     from cosim.identify import run_identification
-    from cosim.identify.gp import load_residual_gp
     from tests.master_helpers import SCENARIOS
 
     outcome = run_identification(collected / "ticks.parquet", SCENARIOS / "vehicles" / "fiberthex.toml",
                                  SCENARIOS / "environments" / "big_room.toml", out_dir=tmp_path / "id")
-    residual_gp = load_residual_gp(outcome.files["gp"])
-    converted = load_gp(outcome.files["gp_nmpc"], fiberthex)
-    x = np.array([[0.05, 0.0, 1.0, 0.0, 0.01, 0.0], [0.0, 0.08, 1.02, 0.02, 0.0, -0.01]])
-    force, _ = residual_gp.predict(x)
-    for out in converted.outputs:  # compare the whole posterior, including outputs pruned for lack of gain
-        out.used = True
-    f = converted.numeric()
-    accel = np.array([np.asarray(f(row)[0]).ravel() for row in x])
-    J = np.diag(fiberthex.inertia_matrix)
-    scale = np.r_[[fiberthex.mass] * 3, J][: force.shape[1]]
-    np.testing.assert_allclose(accel[:, : force.shape[1]] * scale, force, rtol=1e-6, atol=1e-9)
-    GPNMPCController(fiberthex, 0.004, {"model": str(outcome.files["gp_nmpc"])})  # builds with it
+    model = load_gp(outcome.files["gp"], fiberthex)
+    assert model.feature_names == ["px", "py", "pz", "vx", "vy", "vz"]
+    assert model.target_names == ["ax", "ay", "az", "alx", "aly", "alz"]
+    before, after = model.header["rmse_before"], model.header["rmse_after"]
+    assert all(after[n] < before[n] for n in model.header["used"]), (before, after)
+    GPNMPCController(fiberthex, 0.004, {"model": str(outcome.files["gp"])})  # builds with it
 
 
 def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: Path, fmu_path: Path,
@@ -151,7 +150,7 @@ def test_train_gp_command_writes_the_model_and_prints_the_heldout_error(collecte
     app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
     app.command("train-gp")(train_gp_cmd)
     app.command("noop")(lambda: None)  # two commands: typer keeps the sub-command name
-    out = tmp_path / "m.pt"
+    out = tmp_path / "m.safetensors"
     args = ["train-gp", str(collected), "-o", str(out), "--inducing", "10", "--iters", "5", "--stride", "5"]
     result = CliRunner().invoke(app, [*args, "--hyper-spacing", "0.1"])
     assert result.exit_code == 0, result.output
@@ -159,9 +158,9 @@ def test_train_gp_command_writes_the_model_and_prints_the_heldout_error(collecte
     assert "hyperparameters fitted on" in result.output
     model = load_gp(out, fiberthex)
     assert model.header["hyper_spacing_s"] == 0.1 and model.header["training_runs"] == [str(collected)]
-    bad = CliRunner().invoke(app, ["train-gp", str(tmp_path / "nope"), "-o", str(tmp_path / "x.pt")])
+    bad = CliRunner().invoke(app, ["train-gp", str(tmp_path / "nope"), "-o", str(tmp_path / "x.safetensors")])
     assert bad.exit_code != 0 and "no manifest.json" in bad.output and "Traceback" not in bad.output
-    assert not (tmp_path / "x.pt").exists()
+    assert not (tmp_path / "x.safetensors").exists()
     sparse = CliRunner().invoke(app, [*args, "--hyper-spacing", "9"])
     assert sparse.exit_code != 0 and "apart for the hyperparameters" in sparse.output
 
@@ -177,7 +176,7 @@ def test_a_feature_set_from_a_file_trains_and_builds_into_the_gp_nmpc(collected:
     mid = np.searchsorted(df["t"].to_numpy(), data.t)  # the features are the measured state at the window middle
     np.testing.assert_allclose(data.features[:, 5], df["vz"].to_numpy()[mid], atol=1e-12)
     model, _ = train_gp(data, inducing=10, iters=5)
-    path = tmp_path / "velocity.pt"
+    path = tmp_path / "velocity.safetensors"
     save_gp(model, path, fiberthex, [collected], "velocity")
     ctrl = GPNMPCController(fiberthex, 0.004, {"model": str(path)})
     assert ctrl.gp.feature_names == data.feature_names
@@ -221,7 +220,7 @@ def test_the_casadi_gp_mean_equals_gpytorchs_prediction(collected: Path, gp_file
     output the NMPC uses."""
     import gpytorch
 
-    from cosim.gp.model import _Sgpr
+    from cosim.gp.train import _Sgpr
 
     model = load_gp(gp_file, fiberthex)
     data = build_dataset([collected], fiberthex, "position", stride=5)

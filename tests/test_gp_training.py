@@ -1,4 +1,4 @@
-"""What the GP's hyperparameters are fitted on (cosim/gp/model.py ``hyper_spacing_s``): real gpytorch training on
+"""What the GP's hyperparameters are fitted on (cosim/gp/train.py ``hyper_spacing_s``): real gpytorch training on
 a small synthetic residual whose noise is correlated in time, as turbulence met along a flight path is."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cosim.gp.dataset import Dataset
-from cosim.gp.model import train_gp
+from cosim.gp.train import train_gp
 
 REPO = Path(__file__).resolve().parents[1]
 PERIOD = 0.004  # s

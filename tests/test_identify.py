@@ -1,6 +1,6 @@
 """cosim identify on logs made by the real plant FMU: one undeclared effect per log, traced, fitted and removed.
 
-Each dataset (tests/identify_data.py) is flown once per session by the FMU under the geometric controller with
+Each dataset (benchmarks/identify_data.py) is flown once per session by the FMU under the geometric controller with
 sensor noise; the tool must name the effect's family, recover its parameters within 15 % and cut the held-out
 residual RMS by at least 70 % on every axis the effect acts on. Two datasets carry effects with another
 functional form than the library's (exponential decay through the external-wrench input): still named right.
@@ -18,12 +18,14 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from benchmarks.identify_data import SPECS, Dataset, dataset_dir, make
 from cosim.config.environment import load_environment
 from cosim.config.vehicle import load_vehicle
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
+from cosim.gp.model_file import load_gp
 from cosim.identify.commands import identify_cmd, run_identification
-from cosim.identify.gp import MAX_INDUCING, load_residual_gp
+from cosim.identify.gp import MAX_INDUCING, TARGETS
 from cosim.identify.logs import read_log
 from cosim.identify.model_file import (
     augmented_plant_parameters,
@@ -35,7 +37,6 @@ from cosim.identify.model_file import (
 )
 from cosim.identify.residual import AXES, compute_residual
 from cosim.identify.select import Identification, identify
-from tests.identify_data import SPECS, Dataset, dataset_dir, make
 
 PLANT_FORM = ["ground", "ceiling", "wall", "rotor_loss", "com_offset", "drag_wind", "mass_error", "ground_com"]
 OTHER_FORM = ["exp_ground", "exp_wall"]
@@ -140,7 +141,7 @@ def test_full_pipeline_writes_model_report_and_gp(fmu_path: Path, data_dir: Path
                                  gp_points=250, gp_inducing=40)
     names = sorted(e.name for e in outcome.identification.effects)
     assert names == ["com_offset", "ground"]
-    for key in ("model", "result", "report", "gp", "gp_weights"):
+    for key in ("model", "result", "report", "gp"):
         assert outcome.files[key].exists(), key
     report = outcome.files["report"].read_text()
     assert "ground" in report and "com_offset" in report and "Open-loop prediction" in report
@@ -151,16 +152,17 @@ def test_full_pipeline_writes_model_report_and_gp(fmu_path: Path, data_dir: Path
         declared, augmented = (outcome.prediction[m][attitude] for m in ("declared", "augmented"))
         assert declared.starts > 10
         assert np.linalg.norm(augmented.final) < 0.3 * np.linalg.norm(declared.final)
-    # the residual GP: header as documented, weights reload to the same predictions
-    gp = load_residual_gp(outcome.files["gp"])
+    # the residual GP: the one GP model file, header as documented, reloads to the same posterior
+    gp = load_gp(outcome.files["gp"], load_vehicle(ds.vehicle))
     header = gp.header
-    assert header["features"] == ["px", "py", "pz", "vx", "vy", "vz"] and header["targets"] == list(AXES)
-    assert header["inducing_points"] <= MAX_INDUCING and header["source_log"] == str(ds.log)
-    assert set(header["hyperparameters"]["fz"]) == {"lengthscale", "outputscale", "noise", "mean"}
-    assert len(header["hyperparameters"]["fz"]["lengthscale"]) == 6
+    assert header["features"] == ["px", "py", "pz", "vx", "vy", "vz"] and header["targets"] == list(TARGETS)
+    assert header["inducing"] <= MAX_INDUCING and header["source_log"] == str(ds.log)
+    assert header["heldout"] > 0 and set(header["rmse_before"]) == set(TARGETS)
+    assert len(gp.outputs[2].lengthscale) == 6
     x = np.array([[0.0, 0.0, 0.5, 0.1, 0.0, -0.2], [0.2, -0.1, 1.2, 0.0, 0.3, 0.0]])
-    mean, var = gp.predict(x)
-    assert mean.shape == var.shape == (2, 6) and np.all(var > 0)
+    f = gp.numeric()
+    mean, var = (np.array([np.asarray(f(row)[i]).ravel() for row in x]) for i in (0, 1))
+    assert mean.shape == var.shape == (2, 6) and np.all(var[:, [TARGETS.index(n) for n in header["used"]]] > 0)
     assert json.loads(outcome.files["result"].read_text()) == outcome.result
 
 

@@ -11,10 +11,10 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from benchmarks.identify_data import ENVIRONMENTS, VEHICLES, dataset_dir, make
 from cosim.config.errors import ConfigError
 from cosim.identify.commands import identify_cmd
 from cosim.identify.logs import read_log
-from tests.identify_data import ENVIRONMENTS, VEHICLES, dataset_dir, make
 
 FIBERTHEX = VEHICLES / "fiberthex.toml"
 CRAZYFLIE = VEHICLES / "crazyflie21.toml"

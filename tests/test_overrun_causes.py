@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cosim.master.timing import ControllerTiming, overrun_cause
-from cosim.timing import trace
+from cosim.sdk import trace
 from tests.master_helpers import run, scenario
 
 MS = 1_000_000

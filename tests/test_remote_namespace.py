@@ -1,6 +1,6 @@
 """Controllers on another host, emulated by a network namespace on this machine (a veth pair, 10.200.x.y):
 `cosim run --listen tcp/<veth address>:PORT` on the host, `ip netns exec NS python -m controllers.geometric
---connect …` inside; and Zenoh TLS / mutual TLS built by cosim.sweep.remote, on loopback and across the veth.
+--connect …` inside; and Zenoh TLS / mutual TLS built by cosim.bus.remote, on loopback and across the veth.
 
 Namespaces need root (CAP_SYS_ADMIN and CAP_NET_ADMIN); where they are not permitted those tests skip, saying
 why. Every namespace and link made here is deleted in the fixture's teardown.
@@ -23,10 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.bus.session import free_port, wait_for
-from cosim.config.errors import ConfigError
-from cosim.master.recorder import load_ticks
-from cosim.sweep.remote import (
+from cosim.bus.remote import (
     check_remote_endpoint,
     controller_tls,
     is_loopback_endpoint,
@@ -37,7 +34,10 @@ from cosim.sweep.remote import (
     tls_entries,
     write_tls_entries,
 )
-from cosim.sweep.remote import main as remote_main
+from cosim.bus.remote import main as remote_main
+from cosim.bus.session import free_port, wait_for
+from cosim.config.errors import ConfigError
+from cosim.master.recorder import load_ticks
 from tests.master_helpers import REPO, SCENARIOS
 
 OPENSSL = shutil.which("openssl")
@@ -125,7 +125,7 @@ def _make_certificates(folder: Path, ip: str) -> dict[str, Path]:
 #: (exit 0) or argv[3] seconds pass (exit 3).
 _CLIENT = textwrap.dedent("""
     import json, sys, time
-    from cosim.sweep.remote import open_remote_session
+    from cosim.bus.remote import open_remote_session
     session = open_remote_session(connect=[sys.argv[1]], tls=json.loads(sys.argv[2]))
     acked = []
     session.declare_subscriber("cosim/tls-test/ack", lambda s: acked.append(1))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gc
 
-from cosim.timing.collector import SlackCollector
+from cosim.sdk.collector import SlackCollector
 
 
 class _Cycle:

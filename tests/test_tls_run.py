@@ -8,8 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from cosim.bus.remote import controller_tls, master_tls, write_tls_entries
 from cosim.bus.session import free_port, wait_for
-from cosim.sweep.remote import controller_tls, master_tls, write_tls_entries
 from tests.master_helpers import REPO
 from tests.test_remote_namespace import _make_certificates, needs_openssl
 

@@ -37,7 +37,7 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
     """Peer-mode config: no multicast scouting, listening/connecting only on the given endpoints.
 
     ``tls``: Zenoh config entries for ``tls/`` endpoints (``transport/link/tls/...``, built by
-    :func:`cosim.sweep.remote.tls_entries` or read by ``load_tls_entries`` from a ``--tls-config`` file).
+    :func:`cosim.bus.remote.tls_entries` or read by ``load_tls_entries`` from a ``--tls-config`` file).
     ``auth``: Zenoh entries for authentication and access control (:mod:`cosim.bus.credentials`).
     """
     if isinstance(listen, str) or isinstance(connect, str):

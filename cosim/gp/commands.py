@@ -48,7 +48,8 @@ def train_gp_cmd(
     The defaults are the recipe measured on every proximity case of docs/gp_nmpc.md (0.4 s windows, a 0.1 m
     lengthscale floor, hyperparameters on samples 0.4 s apart): a run needs ~12 s of data after settling."""
     from cosim.gp.dataset import build_dataset
-    from cosim.gp.model import save_gp, train_gp
+    from cosim.gp.model_file import save_gp
+    from cosim.gp.train import train_gp
 
     try:
         vehicles = [_vehicle_of(r) for r in runs]

@@ -25,7 +25,7 @@ from typing import Any
 # Public API, imported lazily: ``import cosim.identify`` (and the CLI) must not pay for torch and matplotlib.
 _EXPORTS = {
     "commands": ["Outcome", "identify_cmd", "run_identification"],
-    "gp": ["ResidualGP", "fit_residual_gp", "load_residual_gp"],
+    "gp": ["fit_residual_gp", "residual_dataset"],
     "logs": ["FlightLog", "LogMap", "load_log_map", "read_log"],
     "model_file": ["AugmentedModel", "augmented_plant_parameters", "augmented_vehicle", "load_model_file",
                    "model_effects", "model_from_identification", "unrepresented_wrench", "write_model_file"],

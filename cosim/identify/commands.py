@@ -105,18 +105,16 @@ def run_identification(
     outcome.prediction = open_loop_errors(residual, vehicle, env, model, horizon_s)
     lap("prediction")
     if gp:
+        from cosim.gp.model_file import save_gp
         from cosim.identify.gp import fit_residual_gp
 
         remaining = residual.residual - ident.prediction(np.arange(len(residual.samples)))
         provenance = {"vehicle_file": str(vehicle_file), "source_log": str(log_path),
                       "model_file": str(files["model"])}
-        residual_gp = fit_residual_gp(residual, remaining, iterations=gp_iterations, max_points=gp_points,
-                                      inducing=gp_inducing, provenance=provenance)
-        files["gp"] = residual_gp.save(out / "residual_gp.json")
-        files["gp_weights"] = out / "residual_gp.pt"
-        from cosim.gp.convert import export_for_gp_nmpc  # the same GP in the GP-NMPC's model-file format
-
-        files["gp_nmpc"] = export_for_gp_nmpc(residual_gp, vehicle, out / "residual_gp_nmpc.pt", Path(log_path))
+        residual_gp, _ = fit_residual_gp(residual, remaining, iterations=gp_iterations, max_points=gp_points,
+                                         inducing=gp_inducing, provenance=provenance)
+        files["gp"] = out / "residual_gp.safetensors"  # the one GP model file: the GP-NMPC flies it as it is
+        save_gp(residual_gp, files["gp"], vehicle, [Path(log_path)], "identify")
         outcome.gp_header = residual_gp.header
         lap("gp")
     if closed_loop is not None:

@@ -181,15 +181,15 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
         lines.append(f"{k}. {verdict}{dropped} — best candidates: {top}")
     lines.append("")
     if inputs.gp is not None:
-        tr = inputs.gp["training"]
+        gp, units = inputs.gp, inputs.gp.get("units", {})
         lines += ["## What is left: residual GP", "",
-                  f"SGPR, {inputs.gp['inducing_points']} inducing points, ARD RBF, features "
-                  f"{', '.join(inputs.gp['features'])}, trained on {tr['points']} fit-part samples.", "",
-                  "| axis | held-out RMS after the effects | after effects + GP mean |", "|---|---|---|"]
-        for a in AXES:
-            if a in tr["heldout_rmse_before"]:
-                lines.append(f"| {a} [{UNITS[a]}] | {_fmt(tr['heldout_rmse_before'][a])} | "
-                             f"{_fmt(tr['heldout_rmse_after'][a])} |")
+                  f"SGPR, {gp['inducing']} inducing points, ARD RBF, features {', '.join(gp['features'])}, "
+                  f"trained on {gp['train']} samples; the residual as the accelerations the model lacks.", "",
+                  "| output | held-out RMS after the effects | after effects + GP mean | used by the GP-NMPC |",
+                  "|---|---|---|---|"]
+        for name, before in gp["rmse_before"].items():
+            lines.append(f"| {name} [{units.get(name, '')}] | {_fmt(before)} | {_fmt(gp['rmse_after'][name])} | "
+                         f"{'yes' if name in gp['used'] else 'no (no gain)'} |")
         lines.append("")
     if inputs.closed_loop is not None:
         loop = inputs.closed_loop

@@ -43,8 +43,8 @@ from cosim.scheduling import (
     role_cpus,
     set_process_priority,
 )
-from cosim.timing.collector import SlackCollector
-from cosim.timing.trace import MASTER_COLUMNS, TickTrace
+from cosim.sdk.collector import SlackCollector
+from cosim.sdk.trace import MASTER_COLUMNS, TickTrace
 
 __all__ = ["Master", "RunError", "RunOptions", "new_run_id"]
 

@@ -18,8 +18,8 @@ from cosim.master.kernel import TickRecord
 from cosim.master.recorder import TickRecorder
 from cosim.master.state import RunState
 from cosim.plant.mapping import POSE_NAMES
-from cosim.timing.collector import SlackCollector
-from cosim.timing.trace import TickTrace
+from cosim.sdk.collector import SlackCollector
+from cosim.sdk.trace import TickTrace
 
 _REFERENCE = ["ref_px", "ref_py", "ref_pz", "ref_yaw", "ref_vx", "ref_vy", "ref_vz"]
 
@@ -103,7 +103,7 @@ class LiveStatus:
 
 
 class Trace:
-    """Per-tick hop stamps of the master (cosim/timing/trace.py), when COSIM_TRACE_DIR is set."""
+    """Per-tick hop stamps of the master (cosim/sdk/trace.py), when COSIM_TRACE_DIR is set."""
 
     def __init__(self, trace: TickTrace) -> None:
         self.trace = trace
@@ -135,7 +135,7 @@ class DivergenceCheck:
 
 
 class Collector:
-    """Garbage collection in the slack after the tick, not in a callback thread (cosim/timing/collector.py)."""
+    """Garbage collection in the slack after the tick, not in a callback thread (cosim/sdk/collector.py)."""
 
     def __init__(self, collector: SlackCollector) -> None:
         self.collector = collector

@@ -41,7 +41,8 @@ def start_controller(name: str, module: str, endpoint: str, run_id: str, vehicle
                      role: str | None = None, credentials: dict[str, Any] | None = None) -> ControllerProcess:
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
-    cmd = [sys.executable, "-m", module, "--connect", endpoint, "--run", run_id, "--name", name,
+    target = [module] if module.endswith(".py") else ["-m", module]  # a controller file or a module
+    cmd = [sys.executable, *target, "--connect", endpoint, "--run", run_id, "--name", name,
            "--vehicle", str(vehicle), "--period", repr(period), "--params", json.dumps(params)]
     if rt_priority is not None:
         cmd += ["--rt-priority", str(rt_priority)]

@@ -41,7 +41,7 @@ Format (SI units; times in s, positions in m, world frame z up, yaw in rad)::
 
     [[controllers]]                   # 1..16 of them
     name = "pid"                      # [A-Za-z0-9_.-]{1,64}, not "master", unique (a Zenoh key chunk)
-    module = "controllers.geometric"  # run as `python -m <module>`; must be importable here
+    module = "controllers.geometric"  # `python -m <module>`, or a file "path/ctrl.py" (relative to this file)
     active = true                     # exactly one controller is active at the start
     params = { position_frequency = 3.0 }   # free-form, JSON-serialisable (finite numbers, no dates)
     attach = false                    # true: do not start it, wait for a running controller of that name
@@ -394,8 +394,11 @@ class ControllerSpec(BaseModel):
     @field_validator("module")
     @classmethod
     def _module_findable(cls, v: str) -> str:
+        if v.endswith(".py"):  # a controller file, relative to the scenario file (checked when it is loaded)
+            return v
         if MODULE_PATTERN.fullmatch(v) is None:
-            raise ValueError(f"module must be a dotted module path such as 'controllers.geometric' (got {v!r})")
+            raise ValueError("module must be a dotted module path such as 'controllers.geometric' or a controller "
+                             f"file 'path/to/controller.py' (got {v!r})")
         try:  # find_spec imports the parent packages: any exception there means "cannot run it"
             spec = importlib.util.find_spec(v)
             package = spec is not None and spec.submodule_search_locations is not None
@@ -832,6 +835,17 @@ def _check_against_files(scenario: Scenario, vehicle: Vehicle, environment: Envi
             _check_reference(ev.reference, environment, (*where, "reference"), path)
 
 
+def _with_controller_files(data: Mapping[str, Any], base: Path) -> dict[str, Any]:
+    """``data`` with each controller file (a ``module`` ending in .py) made absolute, relative to ``base``."""
+    out = dict(data)
+    if isinstance(out.get("controllers"), list):
+        out["controllers"] = [
+            {**c, "module": os.path.abspath(base / c["module"])}
+            if isinstance(c, dict) and isinstance(c.get("module"), str) and c["module"].endswith(".py") else c
+            for c in out["controllers"]]
+    return out
+
+
 def scenario_from_dict(data: Mapping[str, Any], *, base_dir: str | Path, path: str | Path | None = None) -> Scenario:
     """Validate scenario data (e.g. a sweep's variant), loading its files relative to ``base_dir``.
 
@@ -839,7 +853,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, base_dir: str | Path, path: s
     """
     where = Path(path) if path is not None else None
     try:
-        scenario = Scenario.model_validate(dict(data))
+        scenario = Scenario.model_validate(_with_controller_files(data, Path(base_dir)))
     except ValidationError as err:
         raise _condense(where, err, Scenario) from None
     base = Path(base_dir)
@@ -852,6 +866,9 @@ def scenario_from_dict(data: Mapping[str, Any], *, base_dir: str | Path, path: s
             raise ConfigError(str(err), path=where, field=field) from None
         loaded[f"{field}_path"] = Path(os.path.abspath(file))
     _check_against_files(scenario, loaded["vehicle"], loaded["environment"], where)
+    for i, c in enumerate(scenario.controllers):
+        if c.module.endswith(".py") and not Path(c.module).is_file():
+            raise ConfigError(f"controller file {c.module!r} not found", path=where, field=f"controllers[{i}].module")
     scenario._path = where
     scenario._vehicle_path, scenario._environment_path = loaded["vehicle_path"], loaded["environment_path"]
     scenario._vehicle, scenario._environment = loaded["vehicle"], loaded["environment"]

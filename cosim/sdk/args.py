@@ -77,7 +77,7 @@ def parser(cls: type[Controller]) -> Parser:
                    help="with --rt-priority: take this role's priority and CPU before the first state (the master "
                         "passes the scenario's initial roles); without, the first state decides")
     p.add_argument("--tls-config", type=Path, default=None, metavar="FILE",
-                   help="Zenoh TLS settings (JSON, `python -m cosim.sweep.remote controller ...`) for tls/ endpoints")
+                   help="Zenoh TLS settings (JSON, `python -m cosim.bus.remote controller ...`) for tls/ endpoints")
     credentials.add_arguments(p)
     return p
 

@@ -41,15 +41,15 @@ import zenoh
 
 from cosim.bus import credentials, keys
 from cosim.bus.messages import STATUS_FAILED, CommandMsg, ControlMsg, MessageError, StateMsg, decode, encode
+from cosim.bus.remote import load_tls_entries
 from cosim.bus.session import declare_fast_publisher, open_session
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import default_vehicle_path, load_vehicle
 from cosim.scheduling import STANDBY_OFFSET, realtime_gil, role_cpus, set_process_priority
 from cosim.sdk.args import UsageError, parse_params, parser
+from cosim.sdk.collector import SlackCollector
 from cosim.sdk.controller import Controller, Measurement
-from cosim.sweep.remote import load_tls_entries
-from cosim.timing.collector import SlackCollector
-from cosim.timing.trace import CONTROLLER_COLUMNS, TickTrace
+from cosim.sdk.trace import CONTROLLER_COLUMNS, TickTrace
 
 #: How often the main loop wakes up without traffic to check signals and the idle timeout, s.
 _POLL_S = 0.1

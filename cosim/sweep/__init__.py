@@ -1,6 +1,6 @@
 """Scenario sweeps (grid and Monte-Carlo over any scenario parameter × controllers × seeds) on a local process
 pool or on Ray, resumable, aggregated into one parquet table with summary plots; and the helpers for
-controllers on other hosts (explicit Zenoh endpoints, optional TLS / mutual TLS) in :mod:`cosim.sweep.remote`.
+controllers on other hosts (explicit Zenoh endpoints, optional TLS / mutual TLS) in :mod:`cosim.bus.remote`.
 
     from cosim.sweep import load_sweep, run_sweep
     result = run_sweep(load_sweep("scenarios/sweeps/wall_offset.toml"), out=Path("sweeps/wall_offset"))

@@ -243,30 +243,32 @@ def _child(spec: CountSpec) -> dict[str, int]:
 def _plant_child(spec: CountSpec, marks: _Marks) -> None:
     import numpy as np
 
-    from controllers.geometric import GeometricController
     from cosim.config.effects import Effects
     from cosim.config.environment import load_environment
     from cosim.config.vehicle import default_vehicle_path, load_vehicle
     from cosim.fmu.build import ensure_fmu
     from cosim.fmu.parameters import plant_parameters
     from cosim.fmu.plant_fmu import PlantFMU
+    from cosim.sdk import Measurement
+    from cosim.sdk.loading import controller_class
 
     vehicle = load_vehicle(default_vehicle_path())
     env = load_environment(repo_root() / "scenarios" / "environments" / "small_room.toml")
     position = (0.6, 0.0, 0.5)
     period = 0.004
-    controller = GeometricController(vehicle, period)
+    controller = controller_class("controllers.geometric")(vehicle, period, {})  # by name (layering)
     with PlantFMU(ensure_fmu()[0]) as plant:
         plant.configure(plant_parameters(vehicle, env, Effects.all_on(), initial_position=position, seed=1))
         plant.initialize()
         i = plant.output_index["meas_px"]
-        ref = np.array(position)
+        ref, zero = np.array(position), np.zeros(3)
 
         toggle = marks.toggle
 
         def command() -> np.ndarray:
             y = plant.outputs[i : i + 13]
-            return controller.step(y[0:3], y[3:7], y[7:10], y[10:13], ref)
+            return controller.step(Measurement(0, 0.0, y[0:3], y[3:7], y[7:10], y[10:13], ref, zero, zero, 0.0,
+                                               period, True))
 
         for _ in range(spec.warmup):
             plant.step(command(), period)

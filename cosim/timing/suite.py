@@ -37,12 +37,13 @@ def prepare(workloads: list[Workload]) -> None:
     generated C) is built here at full speed rather than inside the callgrind child."""
     from cosim.fmu.build import ensure_fmu
     from cosim.scenario.schema import load_scenario
-    from cosim.timing.workload import load_factory, resolve
+    from cosim.sdk.loading import controller_class
+    from cosim.timing.workload import resolve
 
     ensure_fmu()
     for w in workloads:
         sc = load_scenario(resolve(w.scenario))
-        load_factory(w.factory)(sc.vehicle_model, sc.timing.period, dict(w.params))
+        controller_class(w.factory)(sc.vehicle_model, sc.timing.period, dict(w.params))
 
 
 def instruction_checks(c: ControllerBudget, counts: dict[str, float], label: str | None = None,

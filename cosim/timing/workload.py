@@ -8,7 +8,6 @@ times compare like with like.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Any
 
@@ -20,17 +19,7 @@ from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.scenario.schema import Scenario, load_scenario
 from cosim.sdk import Controller, Measurement
-
-
-def load_factory(spec: str) -> type[Controller]:
-    """``"package.module:ClassName"`` → the controller class."""
-    module, sep, attr = spec.partition(":")
-    if not sep or not module or not attr:
-        raise ValueError(f"controller factory must look like 'package.module:ClassName', got {spec!r}")
-    cls = getattr(importlib.import_module(module), attr)
-    if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise TypeError(f"{spec} is not a cosim.sdk.Controller subclass")
-    return cls
+from cosim.sdk.loading import controller_class
 
 
 def resolve(path: str | Path) -> Path:
@@ -86,6 +75,6 @@ def make_loop(factory: str, scenario: str | Path, params: dict[str, Any] | None 
               fmu_path: Path | None = None) -> ClosedLoop:
     """Build the controller ``factory`` on the scenario's vehicle and period and close the loop around it."""
     sc = load_scenario(resolve(scenario))
-    cls = load_factory(factory)
+    cls = controller_class(factory)
     controller = cls(sc.vehicle_model, sc.timing.period, dict(params or {}))
     return ClosedLoop(controller, sc, fmu_path)

@@ -1,4 +1,5 @@
-"""Flight logs for the identification tests, made by the real plant FMU under the baseline geometric controller.
+"""Flight logs for the identification tests and benchmarks, made by the real plant FMU under the baseline geometric
+controller (in benchmarks/, which tests may import, never the reverse).
 
 Each dataset is a slow excursion (sums of sinusoids with incommensurate periods, so every height or wall distance
 is visited in both the fit and the held-out part) flown with *one* effect the declared vehicle and environment

@@ -3,7 +3,7 @@
 An overrun with a normal ``solve_ms`` says only that time was lost *somewhere* outside the solver. With
 ``COSIM_TRACE_DIR=DIR`` set, the master and every controller process write one ``<who>.npy`` table of
 ``perf_counter_ns`` stamps (CLOCK_MONOTONIC: one clock for all processes on the machine) per tick, so each late
-tick can be split into its hops (`python -m cosim.timing.trace DIR`). Off by default: one ``is None`` check per
+tick can be split into its hops (`python -m cosim.sdk.trace DIR`). Off by default: one ``is None`` check per
 tick; on, one row write into a preallocated array.
 """
 
@@ -81,7 +81,7 @@ def hops(folder: Path, controller: str) -> dict[str, np.ndarray]:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) not in (2, 3):
-        print("usage: python -m cosim.timing.trace TRACE_DIR CONTROLLER [THRESHOLD_MS]", file=sys.stderr)
+        print("usage: python -m cosim.sdk.trace TRACE_DIR CONTROLLER [THRESHOLD_MS]", file=sys.stderr)
         return 2
     folder, name = Path(args[0]), args[1]
     threshold = float(args[2]) if len(args) == 3 else 2.0

@@ -144,7 +144,7 @@ def remote_session_config(listen: Sequence[str] = (), connect: Sequence[str] = (
     listen = [check_remote_endpoint(e, allow_port_zero=True) for e in listen]
     connect = [check_remote_endpoint(e) for e in connect]
     if any(e.startswith("tls/") for e in [*listen, *connect]) and not tls:
-        raise ValueError("tls/ endpoints need TLS settings (see cosim.sweep.remote.tls_entries)")
+        raise ValueError("tls/ endpoints need TLS settings (see cosim.bus.remote.tls_entries)")
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -185,13 +185,13 @@ def load_tls_entries(path: str | Path) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m cosim.sweep.remote master|controller --ca … [--cert … --key …] [--mtls] -o FILE``: write the
+    """``python -m cosim.bus.remote master|controller --ca … [--cert … --key …] [--mtls] -o FILE``: write the
     TLS entries of one side as JSON (for a ``--tls-config FILE`` option); bad input is one ``error:`` line, exit 2.
     """
     import argparse
     import sys
 
-    parser = argparse.ArgumentParser(prog="python -m cosim.sweep.remote", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m cosim.bus.remote", description=main.__doc__)
     parser.add_argument("role", choices=("master", "controller"))
     parser.add_argument("--ca", type=Path, help="root CA certificate (PEM)")
     parser.add_argument("--cert", type=Path, help="this side's certificate (PEM)")
