@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from cosim.config.errors import ConfigError
 from cosim.master.fleet import RunError
-from cosim.master.inprocess import controller_class
+from cosim.sdk.loading import controller_class
 from tests.master_helpers import deterministic_columns, events, run, scenario, ticks
 
 TWO = [{"name": "pid", "module": "controllers.geometric", "active": True},
@@ -49,5 +50,5 @@ def test_controller_classes_are_found_by_module_without_running_it() -> None:
     assert controller_class("controllers.geometric").__name__ == "GeometricProcess"
     assert controller_class("controllers.nmpc").__name__ == "NMPCController"  # a package's __main__, not run
     assert controller_class("controllers.faulty").__name__ == "FaultyController"
-    with pytest.raises(RunError, match="not found"):
+    with pytest.raises(ConfigError, match="not found"):
         controller_class("controllers.nope")

@@ -42,10 +42,10 @@ def hover_file(tmp_path: Path) -> Path:
     return path
 
 
-def test_a_module_names_its_one_controller_class() -> None:
+def test_a_module_names_the_class_it_serves() -> None:
     cls = controller_class("controllers.geometric")
     assert issubclass(cls, Controller) and cls.__name__ == "GeometricProcess"
-    assert controller_class("controllers.nmpc.controller:NMPCController").name == "nmpc"
+    assert controller_class("controllers.nmpc.controller:NMPCController") is controller_class("controllers.nmpc")
 
 
 def test_a_file_names_its_controller_and_it_steps(hover_file: Path) -> None:
@@ -57,8 +57,8 @@ def test_a_file_names_its_controller_and_it_steps(hover_file: Path) -> None:
 
 
 @pytest.mark.parametrize(("target", "word"), [
-    ("controllers.nope", "cannot import"), ("controllers.geometric:GeometricController", "not a cosim.sdk"),
-    ("cosim.config", "exactly one"), ("missing/ctrl.py", "not found")])
+    ("controllers.nope", "not found"), ("controllers.geometric:GeometricController", "not a cosim.sdk"),
+    ("cosim.config.errors", "no run_controller"), ("missing/ctrl.py", "not found")])
 def test_bad_targets_are_one_line_errors(target: str, word: str) -> None:
     with pytest.raises(ConfigError, match=word) as err:
         controller_class(target)

@@ -10,64 +10,22 @@ the active controller (``concurrent``); that only pays where their solver releas
 
 from __future__ import annotations
 
-import ast
-import importlib
-import importlib.util
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 
 from cosim.bus.messages import CommandMsg, MessageError, StateMsg, decode, encode
+from cosim.config.errors import ConfigError
 from cosim.master.accounting import InvalidAnswer, OverrunAccounting
 from cosim.master.fleet import Got, RunError
 from cosim.master.state import RunState
 from cosim.scenario.schema import Scenario
 from cosim.sdk.controller import Controller, Measurement
-
-
-def _run_target(source: str) -> tuple[str, str | None]:
-    """The name passed to ``run_controller(...)`` in a module's source and the module it is imported from."""
-    tree = ast.parse(source)
-    name = next((n.args[0].id for n in ast.walk(tree) if isinstance(n, ast.Call) and n.args
-                 and isinstance(n.func, ast.Name | ast.Attribute) and getattr(n.func, "id", getattr(
-                     n.func, "attr", "")) == "run_controller" and isinstance(n.args[0], ast.Name)), None)
-    if name is None:
-        raise RunError("no run_controller(<class>) call found", "invalid_input")
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and any(
-                (a.asname or a.name) == name for a in node.names):
-            return name, node.module
-    return name, None
-
-
-def controller_class(module: str) -> type[Controller]:
-    """The Controller subclass ``python -m module`` (or a ``.py`` file) would serve, found without running it."""
-    mod: ModuleType | None
-    if module.endswith(".py"):
-        spec = importlib.util.spec_from_file_location(Path(module).stem, module)
-        if spec is None or spec.loader is None:
-            raise RunError(f"controller file {module} cannot be loaded", "invalid_input")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)  # a file's `if __name__ == "__main__"` guard stays closed
-        source = Path(module).read_text()
-    else:
-        spec = importlib.util.find_spec(module)
-        main = importlib.util.find_spec(module + ".__main__") if spec and spec.submodule_search_locations else spec
-        if main is None or main.origin is None:
-            raise RunError(f"controller module {module!r} not found", "invalid_input")
-        source = Path(main.origin).read_text()
-        mod = importlib.import_module(module) if main is spec else None  # never import a __main__
-    name, origin = _run_target(source)
-    holder = importlib.import_module(origin) if origin is not None and (mod is None or not hasattr(mod, name)) else mod
-    cls = getattr(holder, name, None)
-    if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise RunError(f"{module}: {name} is not a Controller subclass", "invalid_input")
-    return cls
+from cosim.sdk.loading import controller_class
 
 
 class InProcessFleet:
@@ -90,7 +48,10 @@ class InProcessFleet:
         for c in sc.controllers:
             if c.attach:
                 raise RunError(f"controller {c.name!r}: attach needs the Zenoh fleet", "invalid_input")
-            cls = controller_class(c.module)
+            try:
+                cls = controller_class(c.module)
+            except ConfigError as err:
+                raise RunError(f"controller {c.name!r}: {err}", "invalid_input") from None
             try:
                 self.controllers[c.name] = cls(sc.vehicle_model, run.period, dict(c.params))
             except Exception as err:
