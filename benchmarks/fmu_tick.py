@@ -1,13 +1,14 @@
 """µs per control tick of the plant FMU from Python, side by side with a trivial FMU through the same calls.
 
-One tick is ``PlantFMU.step``: setReal (8 rotor commands + external wrench) + doStep (4 ms) + getReal (every
+One tick is ``PlantFMU.step``: setReal (rotor commands + external wrench) + doStep (4 ms) + getReal (every
 output), the master's own path. The trivial FMU (``benchmarks/trivial_fmu/trivial.c``, built here, cached by a
 hash of its inputs) declares the plant's Real variables with the same value references, so ``PlantFMU`` drives
-it through byte-for-byte the same Python and ctypes calls; its doStep only advances time. The ratio of the two
-medians is what the plant's physics costs over the bare calls. Both are timed in alternating blocks so machine
-load hits them alike. The plant runs a closed-loop hover (baseline controller, 0.3 m from a wall, 0.5 m over
-the floor, under a ceiling, every effect on); the controller's time is outside the timed region.
-Target (issue 18): p50 ratio ≤ 2.5.
+it through the same Python and ctypes calls; its doStep only advances time. Both run the same closed loop: the
+baseline controller computes 6 rotor commands between ticks (outside the timed region; the trivial FMU's
+controller sees a fixed hover pose), so both ticks meet the same cache state, in alternating blocks so machine
+load hits them alike. The plant hovers 0.3 m from a wall, 0.5 m over the floor, under a ceiling, every effect
+on. The ratio of the two medians is what the plant's physics costs over the bare calls. Target (issue 18):
+p50 ratio <= 2.5.
 """
 
 from __future__ import annotations
@@ -77,17 +78,15 @@ def ensure_trivial_fmu(directory: Path) -> Path:
     return path
 
 
-def _block(plant: PlantFMU, controller: GeometricController | None, ref: np.ndarray, ticks: int,
-           out: list[int]) -> None:
+def _block(plant: PlantFMU, controller: GeometricController, ref: np.ndarray, ticks: int, out: list[int],
+           pose: np.ndarray | None = None) -> None:
+    """``ticks`` closed-loop ticks; the controller runs between ticks in both loops (same cache pressure).
+    With ``pose`` (the trivial FMU, whose outputs are zeros) the controller sees that fixed pose."""
     i = plant.output_index["meas_px"]
     y = plant.outputs
-    hover = plant.inputs[:8].copy()
     for _ in range(ticks):
-        if controller is None:
-            cmd = hover
-        else:
-            m = y[i : i + 13]
-            cmd = controller.step(m[0:3], m[3:7], m[7:10], m[10:13], ref)
+        m = y[i : i + 13] if pose is None else pose
+        cmd = controller.step(m[0:3], m[3:7], m[7:10], m[10:13], ref)
         t0 = time.perf_counter_ns()
         y = plant.step(cmd, PERIOD)
         out.append(time.perf_counter_ns() - t0)
@@ -107,9 +106,11 @@ def measure(effects: Effects, ticks: int, block: int = 500) -> tuple[np.ndarray,
         plant.initialize()
         trivial.initialize()
         ref = np.array(position)
+        hover_pose = np.array([*position, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        trivial_controller = GeometricController(vehicle, PERIOD)
         while len(plant_ns) < ticks:
             _block(plant, controller, ref, block, plant_ns)
-            _block(trivial, None, ref, block, trivial_ns)
+            _block(trivial, trivial_controller, ref, block, trivial_ns, hover_pose)
     return np.array(plant_ns[:ticks]), np.array(trivial_ns[:ticks])
 
 
