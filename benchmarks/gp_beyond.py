@@ -195,12 +195,13 @@ def train(runs: Sequence[Path], model: Model, out: Path, step: Step) -> dict[str
 def errors(run_dir: Path, skip_s: float = SKIP_S) -> dict[str, Any]:
     """RMS / median / max |e| of the true position error (mm) per axis and 3-D after ``skip_s``."""
     from cosim.master.recorder import load_ticks
+    from cosim.master.summary import position_error_mm
 
     df = load_ticks(run_dir)
     df = df[df["t"] >= skip_s]
     if df.empty:
         raise ValueError(f"{run_dir}: no ticks after {skip_s} s")
-    e = np.column_stack([(df[f"true_p{a}"] - df[f"ref_p{a}"]).to_numpy() for a in "xyz"]) * 1e3
+    e = position_error_mm(df)
     return {"rms_mm": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))],
             "rms3d_mm": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
             "median_mm": [float(v) for v in np.median(e, axis=0)],
@@ -240,10 +241,11 @@ def blend_weights(run_dir: Path, model_file: Path, blend_ratio: float, near_x: f
 def region_errors(run_dir: Path, near_x: float) -> dict[str, float]:
     """3-D RMS (mm) of the position error with the reference near the wall (x ≥ ``near_x``) and away from it."""
     from cosim.master.recorder import load_ticks
+    from cosim.master.summary import position_error_mm
 
     df = load_ticks(run_dir)
     df = df[df["t"] >= SKIP_S]
-    e2 = sum(((df[f"true_p{a}"] - df[f"ref_p{a}"]).to_numpy() * 1e3) ** 2 for a in "xyz")
+    e2 = np.sum(position_error_mm(df) ** 2, axis=1)
     near = df["ref_px"].to_numpy() >= near_x
     return {"near_rms3d_mm": float(np.sqrt(e2[near].mean())), "away_rms3d_mm": float(np.sqrt(e2[~near].mean()))}
 

@@ -26,6 +26,7 @@ from cosim.fmu.build import ensure_fmu
 from cosim.fmu.parameters import plant_parameters
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
+from cosim.master.summary import position_error_mm
 from cosim.master.timing import format_causes
 from cosim.scenario.schema import load_scenario
 from cosim.sdk import Controller, Measurement, trace
@@ -67,14 +68,8 @@ def solve_times(cls: type[NMPCController], ticks: int = 5000, params: dict | Non
 
 
 def _errors(run_dir: Path, skip: float) -> dict:
-    df = load_ticks(run_dir)
-    df = df[df["t"] >= skip]
-    med, rng = [], []
-    for a in "xyz":
-        e = (df[f"true_p{a}"] - df[f"ref_p{a}"]).to_numpy() * 1e3
-        med.append(float(np.median(e)))
-        rng.append(float(e.max() - e.min()))
-    return {"median_mm": med, "range_mm": rng}
+    e = position_error_mm(load_ticks(run_dir), skip)
+    return {"median_mm": [float(v) for v in np.median(e, axis=0)], "range_mm": [float(v) for v in np.ptp(e, axis=0)]}
 
 
 def realtime_run(name: str, duration: float, runs: Path) -> dict:

@@ -13,12 +13,9 @@ import numpy as np
 
 from controllers.nmpc.controller import NMPCController
 from controllers.nmpc.hpipm_direct import DirectRti
-from cosim.config.effects import Effects
-from cosim.config.environment import Environment
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.parameters import plant_parameters
-from cosim.fmu.plant_fmu import PlantFMU
-from cosim.sdk import Measurement
+from cosim.master.closed_loop import fly
+from tests.master_helpers import scenario
 
 TIGHT = {"hpipm_mode": "balance", "qp_tol": 1e-9, "qp_max_iter": 100, "force_rate_limit": 20.0, "output": "states"}
 
@@ -50,16 +47,12 @@ def test_direct_backend_solves_the_same_qp_as_the_conic_plugin(fmu_path, fiberth
         return out_c
 
     conic.rti = both  # type: ignore[assignment]
-    with PlantFMU(fmu_path) as plant:
-        plant.configure(plant_parameters(fiberthex, Environment(), Effects(), initial_position=(0, 0, 1.0)))
-        plant.initialize()
-        i = plant.output_index["meas_px"]
-        for k in range(150):
-            y = plant.outputs[i : i + 13]
-            ref = np.array([0.3, -0.2, 1.4]) if k >= 20 else np.array([0.0, 0.0, 1.0])  # a step at tick 20
-            m = Measurement(k, k * period, y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy(), ref,
-                            np.zeros(3), np.zeros(3), 0.0, period, True)
-            plant.step(conic.step(m), period)
+    # The shared closed loop (the kernel, in-process), 150 ticks with a reference step at tick 20.
+    step = {"at": 20 * period, "action": "set_reference", "reference": {"kind": "hover", "position": [0.3, -0.2, 1.4]}}
+    flight = fly(scenario([{"name": "conic", "module": "controllers.nmpc", "active": True,
+                            "params": {**TIGHT, "qp_backend": "casadi_conic"}}], duration=150 * period, effects={},
+                          events=[step]), instances={"conic": conic})
+    assert flight.manifest["status"] == "completed" and len(flight.ticks) == 150
     assert saturated > 10  # the rate bounds were active in many of the compared QPs
     # Two interior-point runs to μ ≤ 1e-9 agree to ~1e-9 (relative); a tick where a rate bound is just becoming
     # active amplifies the residual tolerance (measured worst 2.4e-5).

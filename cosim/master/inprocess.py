@@ -32,9 +32,10 @@ class InProcessFleet:
     """Every controller of the scenario as an object in this process, stepped when its answer is wanted."""
 
     def __init__(self, scenario: Scenario, run_id: str, accounting: OverrunAccounting, run_dir: Path,
-                 concurrent: bool = False) -> None:
+                 concurrent: bool = False, instances: dict[str, Controller] | None = None) -> None:
         self.scenario, self.run_id, self.accounting, self.run_dir = scenario, run_id, accounting, run_dir
         self.controllers: dict[str, Controller] = {}
+        self.instances = dict(instances or {})  # prebuilt controllers by name (a test's instrumented one)
         self._state: StateMsg | None = None
         self._seq = 0
         self._errors: dict[str, set[str]] = {}
@@ -48,18 +49,24 @@ class InProcessFleet:
         for c in sc.controllers:
             if c.attach:
                 raise RunError(f"controller {c.name!r}: attach needs the Zenoh fleet", "invalid_input")
-            try:
-                cls = controller_class(c.module)
-            except ConfigError as err:
-                raise RunError(f"controller {c.name!r}: {err}", "invalid_input") from None
-            try:
-                self.controllers[c.name] = cls(sc.vehicle_model, run.period, dict(c.params))
-            except Exception as err:
-                raise RunError(f"controller {c.name!r} ({c.module}) could not be built: {type(err).__name__}: "
-                               f"{err}", "invalid_input") from None
+            if c.name in self.instances:
+                self.controllers[c.name] = self.instances[c.name]
+            else:
+                self._build(c.name, c.module, c.params, run.period)
             run.roles.alive[c.name] = True
             run.roles.logs[c.name] = f"controllers/{c.name}.log"
             self._errors[c.name] = set()
+
+    def _build(self, name: str, module: str, params: dict[str, Any], period: float) -> None:
+        try:
+            cls = controller_class(module)
+        except ConfigError as err:
+            raise RunError(f"controller {name!r}: {err}", "invalid_input") from None
+        try:
+            self.controllers[name] = cls(self.scenario.vehicle_model, period, dict(params))
+        except Exception as err:
+            raise RunError(f"controller {name!r} ({module}) could not be built: {type(err).__name__}: {err}",
+                           "invalid_input") from None
 
     def poll(self, run: RunState) -> list[tuple[str, str]]:
         return []

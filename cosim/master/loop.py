@@ -7,6 +7,7 @@ turns every way a run can end into one status of ``outcome.OUTCOMES``.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import secrets
 import signal
@@ -63,6 +64,7 @@ class RunOptions:
     rt_priority: bool = True  # realtime mode: SCHED_FIFO for the master and its controllers where permitted
     fleet: str | None = None  # "zenoh" | "inprocess"; overrides the scenario's timing.fleet
     concurrent_shadows: bool = False  # in-process fleet: step standbys on threads next to the active one
+    instances: dict[str, Any] | None = None  # in-process fleet: prebuilt controller objects by name
     fmu: Path | None = None  # another plant FMU (with its mapping file beside it); default the multirotor's
     plant: str = "fmu"  # "fmu" | "casadi" (the in-process reference model)
 
@@ -126,8 +128,9 @@ class Master:
             if self.scheduling["master"] != "normal":  # a master embedded in a longer-lived process gives it back
                 restore_normal_scheduling()
             fleet.close()
-            events.write("end", tick=run.tick, status=run.status, reason=run.stop_reason)
-            events.close()
+            with contextlib.suppress(OSError):  # an io_error run keeps what was written
+                events.write("end", tick=run.tick, status=run.status, reason=run.stop_reason)
+                events.close()
             manifest = self._write_manifest(final=True)
         if error is not None:
             raise RunError(f"{error} (run recorded in {self.run_dir})", run.status)
@@ -143,7 +146,8 @@ class Master:
 
             self.endpoint = "inprocess"
             self.fleet = InProcessFleet(self.scenario, self.run_id, accounting, self.run_dir,
-                                        concurrent=self.options.concurrent_shadows)
+                                        concurrent=self.options.concurrent_shadows,
+                                        instances=self.options.instances)
             return self.fleet
         loopback = f"tcp/127.0.0.1:{free_port()}"
         self.endpoint = self.options.listen or loopback
@@ -199,6 +203,11 @@ class Master:
         except KeyboardInterrupt:
             run.status = "interrupted"
             run.event("interrupted", tick=run.tick, t=run.t)
+        except OSError as exc:  # the run directory could not be written (the recorder's RecordingError too)
+            run.status, run.stop_reason = "io_error", f"{type(exc).__name__}: {exc}"
+            with contextlib.suppress(OSError):
+                run.event("error", tick=run.tick, t=run.t, message=run.stop_reason)
+            return run.stop_reason
         except (FmuError, RunError) as exc:
             run.status = exc.status if isinstance(exc, RunError) else "plant_failed"
             run.stop_reason = str(exc)
@@ -206,8 +215,9 @@ class Master:
             return str(exc)
         finally:
             for closing in (log, trace, plant):
-                if closing is not None:
-                    closing.close() if not isinstance(closing, TickTrace) else closing.save()
+                with contextlib.suppress(OSError):
+                    if closing is not None:
+                        closing.close() if not isinstance(closing, TickTrace) else closing.save()
         return None
 
     def _fly(self, execution: Execution, ticks: int, collector: SlackCollector) -> None:
@@ -262,5 +272,9 @@ class Master:
                 "bus": fleet.counters() if fleet is not None else {},
                 "events": run.events.count, "stop_reason": run.stop_reason,
             }
-        write_manifest(self.run_dir, manifest)
+        try:
+            write_manifest(self.run_dir, manifest)
+        except OSError:
+            if run.status != "io_error":  # a disk that is full already: the run's end is told by the exception
+                raise
         return manifest

@@ -1,0 +1,95 @@
+"""Fleet benchmark: the same lockstep runs over Zenoh processes and with the in-process fleet, side by side.
+
+Pairs: the thesis NMPC pair (nominal NMPC active, DO-NMPC in shadow; scenarios/thesis_nmpc.toml) and the
+geometric pair (scenarios/pid_shadow.toml). Runs alternate between the fleets, ``repeats`` times each; the
+JSON holds medians. Targets (issue 15 item 3): thesis pair in-process ≥ 1.5× faster than over Zenoh with the
+fleet's own overhead (wall per tick beyond plant + controller compute) ≤ 10 %; geometric pair ≥ 20× real time
+in-process. ``concurrent`` steps the shadow on a thread next to the active one: faster only where the solver
+releases the GIL, so ``concurrent_speedup`` measures whether casadi's call does.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import write_result
+from cosim.fmu.build import ensure_fmu
+from cosim.master.loop import Master, RunOptions
+from cosim.master.recorder import load_ticks
+from cosim.plant.build import build_plant
+from cosim.scenario.schema import Scenario, load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+PAIRS = {"thesis_nmpc": SCENARIOS / "thesis_nmpc.toml", "geometric": SCENARIOS / "pid_shadow.toml"}
+
+
+def plant_step_us(sc: Scenario, steps: int = 2000) -> float:
+    """Median wall time of one plant step (the multirotor FMU at hover forces), µs."""
+    plant, _ = build_plant(sc, ensure_fmu()[0])
+    hover = sc.vehicle_model.hover_forces()
+    samples = np.empty(steps)
+    for i in range(steps):
+        t0 = time.perf_counter_ns()
+        plant.step(hover, sc.timing.period)
+        samples[i] = time.perf_counter_ns() - t0
+    plant.close()
+    return float(np.median(samples) / 1e3)
+
+
+def fly(sc: Scenario, fleet: str, runs: Path, concurrent: bool = False) -> dict[str, Any]:
+    master = Master(sc, RunOptions(mode="lockstep", runs_dir=runs, fleet=fleet, concurrent_shadows=concurrent))
+    manifest = master.run()
+    df = load_ticks(master.run_dir)
+    names = [c.name for c in sc.controllers]
+    compute_ms = sum(np.nan_to_num(df[f"{c}__solve_ms"].to_numpy()) for c in names)
+    wall_per_tick_us = manifest["wall_time_s"] / len(df) * 1e6
+    return {"real_time_factor": manifest["real_time_factor"], "wall_per_tick_us": wall_per_tick_us,
+            "controllers_us": float(np.mean(compute_ms) * 1e3), "ticks": len(df), "status": manifest["status"]}
+
+
+def _median(rows: list[dict[str, Any]], key: str) -> float:
+    return float(np.median([r[key] for r in rows]))
+
+
+def bench_pair(name: str, duration: float, repeats: int, runs: Path) -> dict[str, Any]:
+    sc = load_scenario(PAIRS[name]).with_overrides(duration=duration, mode="lockstep")
+    plant_us = plant_step_us(sc)
+    variants = {"zenoh": ("zenoh", False), "inprocess": ("inprocess", False),
+                "inprocess_concurrent": ("inprocess", True)}
+    rows: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
+    for _ in range(repeats):  # alternating, so machine load drifts hit every variant alike
+        for v, (fleet, concurrent) in variants.items():
+            rows[v].append(fly(sc, fleet, runs, concurrent))
+    out: dict[str, Any] = {"scenario": PAIRS[name].name, "duration_s": duration, "repeats": repeats,
+                           "plant_step_us_p50": plant_us}
+    for v, r in rows.items():
+        wall, ctrl = _median(r, "wall_per_tick_us"), _median(r, "controllers_us")
+        out[v] = {"real_time_factor": _median(r, "real_time_factor"), "wall_per_tick_us": wall,
+                  "controllers_us": ctrl, "overhead_fraction": (wall - plant_us - ctrl) / wall,
+                  "runs": r}
+    out["inprocess_speedup_vs_zenoh"] = out["zenoh"]["wall_per_tick_us"] / out["inprocess"]["wall_per_tick_us"]
+    out["concurrent_speedup"] = out["inprocess"]["wall_per_tick_us"] / out["inprocess_concurrent"]["wall_per_tick_us"]
+    return out
+
+
+def main(duration: float = 4.0, repeats: int = 3) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-fleet-") as tmp:
+        result = {"description": __doc__.strip().splitlines()[0],
+                  "pairs": {name: bench_pair(name, duration, repeats, Path(tmp)) for name in PAIRS}}
+    path = write_result("fleet", result)
+    for name, r in result["pairs"].items():
+        print(f"{name}: zenoh ×{r['zenoh']['real_time_factor']:.2f} real time, in-process "
+              f"×{r['inprocess']['real_time_factor']:.2f} (speed-up {r['inprocess_speedup_vs_zenoh']:.2f}, overhead "
+              f"{r['inprocess']['overhead_fraction']:.1%}), concurrent shadow ×{r['concurrent_speedup']:.2f}")
+    print(f"-> {path}")
+    return result
+
+
+if __name__ == "__main__":
+    main(*(float(a) for a in sys.argv[1:2]), *(int(a) for a in sys.argv[2:3]))
