@@ -86,3 +86,17 @@ def test_binary_exports_only_fmi_functions(fmu_path: Path) -> None:
         symbols = _dynamic_symbols(Path(tmp) / "binaries/linux64/Multirotor.so")
     assert {"fmi2Instantiate", "fmi2DoStep", "fmi2GetReal", "fmi2SetReal"} <= symbols
     assert all(s.startswith("fmi2") for s in symbols), sorted(s for s in symbols if not s.startswith("fmi2"))
+
+
+def test_physical_ranges_and_documentation(fmu_path: Path) -> None:
+    md = read_model_description(str(fmu_path))
+    by = {v.name: v for v in md.modelVariables}
+    for name in ("true_qw", "meas_qz"):
+        assert (float(by[name].min), float(by[name].max)) == (-1.0, 1.0)
+    assert float(by["mass"].min) == 0.0 and by["n_rotors"].min is not None
+    with zipfile.ZipFile(fmu_path) as z:
+        page = z.read("documentation/index.html").decode()
+    assert "How to fly it" in page
+    for v in md.modelVariables:  # every variable documented, with its causality, type and unit
+        row = f"<tr><td>{v.name}</td><td>{v.causality}</td><td>{v.variability}</td><td>{v.type}</td>"
+        assert row + f"<td>{v.unit if v.type == 'Real' else '-'}</td>" in page, v.name

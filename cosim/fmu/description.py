@@ -74,11 +74,13 @@ def _start(v: Variable) -> str:
 
 def _real_attrs(v: Variable) -> str:
     attrs = f" unit={quoteattr(v.unit)}" if v.unit else ""
-    if v.spec is not None and v.spec.min is not None:
-        attrs += f' min="{_fmt(v.spec.min)}"'
-    if v.spec is not None and v.spec.max is not None:
-        attrs += f' max="{_fmt(v.spec.max)}"'
-    return attrs
+    return attrs + _bounds(v)
+
+
+def _bounds(v: Variable) -> str:
+    low, high = v.bounds
+    fmt = (lambda x: str(int(x))) if v.type == "Integer" else _fmt
+    return (f' min="{fmt(low)}"' if low is not None else "") + (f' max="{fmt(high)}"' if high is not None else "")
 
 
 def _units() -> list[str]:
@@ -106,6 +108,8 @@ def fmi2_description(guid: str, source_files: list[str]) -> str:
         type_attrs = "" if v.start is None else f' start="{_start(v)}"'
         if v.type == "Real":
             type_attrs += _real_attrs(v)
+        elif v.type == "Integer":
+            type_attrs += _bounds(v)
         lines.append(f"    <ScalarVariable {attrs}><{v.type}{type_attrs}/></ScalarVariable>")
     lines += ["  </ModelVariables>", "  <ModelStructure>", "    <Outputs>"]
     lines += [f'      <Unknown index="{i}"/>' for i in outputs]
@@ -125,6 +129,8 @@ def _fmi3_variable(var: Fmi3Variable) -> str:
         attrs += f' start="{" ".join(_start(w) for w in var.members)}"'
     if v.type == "Real":
         attrs += _real_attrs(v)
+    elif v.type == "Integer":
+        attrs += _bounds(v)
     tag = FMI3_TYPE[v.type]
     if len(var.members) == 1:
         return f"    <{tag} {attrs}/>"

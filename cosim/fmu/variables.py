@@ -34,6 +34,20 @@ class Variable:
     p_index: int = -1  # slot in the CasADi parameter vector, or -1
     spec: ParamSpec | None = None
 
+    @property
+    def bounds(self) -> tuple[float | None, float | None]:
+        """(min, max) declared in the model description: a parameter's checked range, else a physical one."""
+        if self.spec is not None:
+            return self.spec.min, self.spec.max
+        return _PHYSICAL_BOUNDS.get(self.name.removeprefix("meas_").removeprefix("true_"), (None, None))
+
+
+# Ranges that hold by construction (unit quaternion) or are checked by the FMU (counts, step size).
+_PHYSICAL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    **{f"q{c}": (-1.0, 1.0) for c in "wxyz"},
+    "solver_step_max": (0.0, 1.0e-3), "n_rotors": (1, 8), "n_walls": (0, 4),
+}
+
 
 _POSE = {
     "px": ("position x", "m"), "py": ("position y", "m"), "pz": ("position z", "m"),
