@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,33 @@ def fly(sc: Scenario, fleet: str, runs: Path, concurrent: bool = False) -> dict[
             "controllers_us": float(np.mean(compute_ms) * 1e3), "ticks": len(df), "status": manifest["status"]}
 
 
+def gil_release(steps: int = 300) -> dict[str, float]:
+    """Does the NMPC step release the GIL? The thesis pair's two controllers stepped one after the other vs the
+    shadow on a thread next to the active one, alternating per tick; medians in µs."""
+    from cosim.config.vehicle import default_vehicle_path, load_vehicle
+    from cosim.sdk import Measurement
+    from cosim.sdk.loading import controller_class
+
+    vehicle = load_vehicle(default_vehicle_path())
+    active, shadow = (controller_class(m)(vehicle, 0.004, {}) for m in ("controllers.nmpc", "controllers.do_nmpc"))
+    pool = ThreadPoolExecutor(max_workers=1)
+    seq, con = np.empty(steps), np.empty(steps)
+    for k in range(steps):
+        m = Measurement(k, k * 0.004, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
+                        np.zeros(3), np.array([0.1, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, 0.004, True)
+        t0 = time.perf_counter_ns()
+        active.step(m)
+        shadow.step(m)
+        t1 = time.perf_counter_ns()
+        future = pool.submit(shadow.step, m)
+        active.step(m)
+        future.result()
+        seq[k], con[k] = t1 - t0, time.perf_counter_ns() - t1
+    pool.shutdown()
+    s, c = float(np.median(seq[50:]) / 1e3), float(np.median(con[50:]) / 1e3)
+    return {"sequential_pair_us": s, "concurrent_pair_us": c, "concurrent_speedup": s / c}
+
+
 def _median(rows: list[dict[str, Any]], key: str) -> float:
     return float(np.median([r[key] for r in rows]))
 
@@ -81,13 +109,16 @@ def bench_pair(name: str, duration: float, repeats: int, runs: Path) -> dict[str
 def main(duration: float = 4.0, repeats: int = 3) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="cosim-bench-fleet-") as tmp:
         result = {"description": __doc__.strip().splitlines()[0],
-                  "pairs": {name: bench_pair(name, duration, repeats, Path(tmp)) for name in PAIRS}}
+                  "pairs": {name: bench_pair(name, duration, repeats, Path(tmp)) for name in PAIRS},
+                  "gil_release": gil_release()}
     path = write_result("fleet", result)
     for name, r in result["pairs"].items():
         print(f"{name}: zenoh ×{r['zenoh']['real_time_factor']:.2f} real time, in-process "
               f"×{r['inprocess']['real_time_factor']:.2f} (speed-up {r['inprocess_speedup_vs_zenoh']:.2f}, overhead "
               f"{r['inprocess']['overhead_fraction']:.1%}), concurrent shadow ×{r['concurrent_speedup']:.2f}")
-    print(f"-> {path}")
+    g = result["gil_release"]
+    print(f"NMPC pair steps: sequential {g['sequential_pair_us']:.0f} us, shadow on a thread "
+          f"{g['concurrent_pair_us']:.0f} us (x{g['concurrent_speedup']:.2f}) -> {path}")
     return result
 
 

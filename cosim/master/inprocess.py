@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.bus.messages import CommandMsg, MessageError, StateMsg, decode, encode
+from cosim.bus.messages import MAX_FORCES, CommandMsg, MessageError, StateMsg, decode, encode
 from cosim.config.errors import ConfigError
 from cosim.master.accounting import InvalidAnswer, OverrunAccounting
 from cosim.master.fleet import Got, RunError
@@ -89,7 +89,13 @@ class InProcessFleet:
             self._log(name, state.tick, err)
             return None
         solve_ms = (time.perf_counter_ns() - t0) / 1e6
-        try:
+        f = np.asarray(forces, dtype=float) if c.raw_payload is None else None
+        if f is not None and f.ndim == 1 and len(f) <= MAX_FORCES and bool(np.isfinite(f).all()):
+            # What decode(encode(...)) would give, without the round trip (float64 survives it exactly).
+            sent = time.perf_counter_ns()
+            return sent, CommandMsg(self.run_id, state.tick, state.t, self._seq, name, f.copy(), solve_ms,
+                                    c.status if c.status in (0, 1, 2) else 2, sent)
+        try:  # anything else takes the wire's path, so its rejection is the wire's
             data = bytes(c.raw_payload) if c.raw_payload is not None else encode(CommandMsg(
                 self.run_id, state.tick, state.t, self._seq, name, np.asarray(forces, dtype=float), solve_ms,
                 c.status if c.status in (0, 1, 2) else 2, time.perf_counter_ns()))
