@@ -106,6 +106,7 @@ class GeometricProcess(Controller):
     """The geometric controller as a bus process; ``params`` are GeometricGains fields."""
 
     name = "pid"
+    check_params = staticmethod(gains_from_params)  # the master's preflight check, without building the law
 
     def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
         super().__init__(vehicle, period, params)

@@ -138,6 +138,7 @@ def run(
     from cosim.bus.session import check_endpoint, exposure_error
     from cosim.master.loop import Master, RunError, RunOptions
     from cosim.master.outcome import exit_code
+    from cosim.master.preflight import preflight
     from cosim.master.summary import tracking_error
     from cosim.scenario.schema import load_scenario
 
@@ -162,6 +163,7 @@ def run(
         tls = _tls(tls_config)
         if listen is not None and listen.startswith("tls/") and tls is None:
             raise ConfigError("a tls/ endpoint needs --tls-config FILE (see docs/remote.md)", field="--listen")
+        preflight(sc, scenario, out, run_id)  # controllers, params, model files, --out: before anything starts
     except ConfigError as exc:
         raise _fail(str(exc)) from None
     # Redrawing holds the GIL: in realtime, 2 Hz (rich's default 10 Hz put a miss every 100 ms on a 2-core machine).
