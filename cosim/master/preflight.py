@@ -72,16 +72,21 @@ def _check_params(cls: type[Controller], params: dict[str, Any], source: Path | 
 
 
 def _check_model_file(path: Path, scenario: Scenario, source: Path | None, field: str) -> None:
-    if not path.is_file():
+    """``model``: a GP model file (the GP-NMPC family); ``model_file``: an identified model (cosim identify)."""
+    if not path.exists():
         raise ConfigError(f"model file {path} not found (relative paths are from the directory cosim run is "
                           "started in)", path=source, field=field)
-    if path.suffix in (".pt", ".gp", ".safetensors") or path.name.endswith(".gp.json"):
-        from cosim.gp.model import load_gp
+    try:
+        if field.endswith(".model"):
+            from cosim.gp.model_file import load_gp
 
-        try:
             load_gp(path, scenario.vehicle_model)
-        except ConfigError as exc:
-            raise ConfigError(f"{exc}", path=source, field=field) from None
+        else:
+            from cosim.identify.model_file import load_model_file
+
+            load_model_file(path)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}", path=source, field=field) from None
 
 
 def check_output(out: Path, run_id: str | None) -> None:
