@@ -81,3 +81,30 @@ def test_every_outcome_has_an_exit_code_and_only_successes_are_zero() -> None:
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     for status, (code, _) in OUTCOMES.items():
         assert f"| `{status}` | {code} |" in readme
+
+
+def test_cosim_run_exits_with_the_outcome_code(tmp_path: Path) -> None:
+    """Through the real entry point, in-process: a controller that raises with no standby exits 4, the
+    scenario's duration flown exits 0."""
+    import json
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    text = (repo / "scenarios" / "pid_shadow.toml").read_text()
+    text = text.replace('"vehicles/', f'"{repo}/scenarios/vehicles/').replace(
+        '"environments/', f'"{repo}/scenarios/environments/')
+    failing = text.replace('module = "controllers.geometric"\nactive = true\nparams = { position_frequency = 3.0 }',
+                           'module = "controllers.faulty"\nactive = true\nparams = { raise_ticks = [50, 51] }')
+    failing = failing[: failing.index('[[controllers]]\nname = "pid_stiff"')]  # no standby
+    assert "controllers.faulty" in failing and "pid_stiff" not in failing.split("[[controllers]]", 1)[1]
+    for name, body, code in (("ok", text, 0), ("failing", failing, 4)):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(body.replace("[timing]", "[timing]\nlockstep_timeout = 0.3"))
+        done = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--fleet", "inprocess",
+                               "--duration", "1", "--out", str(tmp_path), "--run-id", name], cwd=repo,
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == code, done.stderr[-2000:]
+        manifest = json.loads((tmp_path / name / "manifest.json").read_text())
+        assert manifest["status"] == ("completed" if code == 0 else "controller_failed")
+        assert manifest["fleet"] == "inprocess"
