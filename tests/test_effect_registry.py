@@ -21,8 +21,8 @@ from cosim.config.vehicle import Vehicle
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.physics import registry
-from cosim.physics.effects import AXES
-from cosim.physics.prediction import PredictionModel, continuous_model
+from cosim.physics.effects import AXES, EffectContext, RotorContext
+from cosim.physics.prediction import PredictionModel, continuous_model, surfaces_of
 from tests.conftest import ENVIRONMENTS, REPO
 
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
@@ -155,3 +155,24 @@ def test_prediction_digest_follows_the_expression(fiberthex: Vehicle, small_room
     nominal = PredictionModel(fiberthex)
     assert nominal.digest() == PredictionModel(fiberthex).with_effects({}).digest()
     assert nominal.digest() != nominal.with_effects({"ground": {}}, small_room).digest()
+
+
+def test_candidate_terms_are_the_effect_laws(fiberthex: Vehicle) -> None:
+    """A candidate's term at θ is the effect's own law at those parameters (what identification fits)."""
+    from cosim.physics.effects.drag import drag_wrench
+
+    e = registry.effect("drag")
+    (c,) = e.candidates
+    assert [b[1:] for b in registry.candidate_bounds(e, c)] == [(0.0, 100.0)] * 3 + [(-100.0, 100.0)] * 3
+    theta = [0.2, 0.25, 0.05, 1.0, -0.5, 0.1]
+    values = registry.candidate_values(e, c, theta, fiberthex.n_rotors, vec3=lambda v: ca.DM(v))
+    R, v = ca.DM(np.eye(3)), ca.DM([1.0, 0.5, -0.2])
+    ctx = EffectContext(RotorContext(R, [], [], [], [], [], 0.1), surfaces_of(None), ca.DM.zeros(3), v, [], [])
+    assert e.term is not None
+    np.testing.assert_allclose(np.asarray(e.term(ctx, values)), np.asarray(drag_wrench(R, v, ca.DM(theta[3:]),
+                                                                                         ca.DM(theta[:3]))))
+    loss = registry.effect("rotor_loss")
+    values = registry.candidate_values(loss, loss.candidates[0], [0.7], 6, rotor=2)
+    assert values["efficiency"] == [1.0, 1.0, 0.7, 1.0, 1.0, 1.0]
+    with pytest.raises(ValueError, match="per rotor"):
+        registry.candidate_values(loss, loss.candidates[0], [0.7], 6)

@@ -8,7 +8,7 @@ the same QP (tests/test_nmpc_backends.py compares the two), uses the HPIPM and B
 wheel, and is still one call per tick (ctypes, preallocated buffers).
 
 Build: ``lin(x, u, d) -> (φ, ∂φ/∂x, ∂φ/∂u)`` generated to C, compiled with hpipm_rti.c into one shared library,
-cached by :mod:`cosim.codegen` under build/nmpc/<hash of the generated code, driver and flags>.
+cached by :mod:`cosim.codegen` under build/nmpc/<hash of φ and y, this module, the driver and the flags>.
 """
 
 from __future__ import annotations
@@ -102,8 +102,11 @@ def compile_direct(phi: ca.Function, output: ca.Function, dims: ModelDims, shape
     layout = RtiLayout(dims.nx, dims.nu, shape.horizon, n_params, duals=False, ny=ny)
     defines = {"RTI_N": shape.horizon, "RTI_NX": dims.nx, "RTI_NU": dims.nu, "RTI_NY": ny, "RTI_NP": n_params,
                "RTI_NBX": dims.n, "RTI_IBX0": 12}
-    sources = codegen.generate_sources(linearisation(phi, output, dims, n_params), "nmpc_lin", with_header=True)
-    lib = codegen.cached_library(build_dir.name, "nmpc_rti_direct", sources, CFLAGS,
+    def generate() -> dict[str, str]:
+        return codegen.generate_sources(linearisation(phi, output, dims, n_params), "nmpc_lin", with_header=True)
+
+    inputs = [codegen.function_key(phi, output), n_params, Path(__file__).read_bytes().hex()]
+    lib = codegen.cached_library(build_dir.name, "nmpc_rti_direct", inputs, generate, CFLAGS,
                                  [*(f"-D{k}={v}" for k, v in defines.items()), *link_args()], extra_files=[DRIVER],
                                  note={**key, "backend": "hpipm_direct"}, root=build_dir.parent)
     return DirectRti(lib, layout, shape)

@@ -218,13 +218,20 @@ def link_args() -> list[str]:
 
 
 def compile_rti(fn: ca.Function, key: dict, build_dir: Path = BUILD_DIR) -> tuple[ca.Function, Path]:
-    """Generate C for ``fn``, patch it, compile it once per distinct code (:mod:`cosim.codegen`), load it."""
-    sources = codegen.generate_sources(fn, "nmpc_rti", with_header=False)
-    source = _patch_hpipm_arg(sources["nmpc_rti.c"])
-    if key.get("shape", key).get("riccati", "square_root") == "classical":
-        source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
-                        source)
-    lib = codegen.cached_library(build_dir.name, "nmpc_rti", {"nmpc_rti.c": source}, CFLAGS, link_args(),
-                                 note=key, root=build_dir.parent)
+    """Generate C for ``fn``, patch it, compile it once per distinct input (:mod:`cosim.codegen`), load it."""
+    classical = key.get("shape", key).get("riccati", "square_root") == "classical"
+
+    def generate() -> dict[str, str]:
+        source = _patch_hpipm_arg(codegen.generate_sources(fn, "nmpc_rti", with_header=False)["nmpc_rti.c"])
+        if classical:
+            source = re.sub(r"(\w+)\.hpipm_options\.square_root_alg = 1;", r"\1.hpipm_options.square_root_alg = 0;",
+                            source)
+        return {"nmpc_rti.c": source}
+
+    # CasADi's serialisation of fn leaves out the options of the conic node inside it (measured: tol and max_iter
+    # give the same bytes), so the key carries them explicitly through ``key`` (the shape).
+    inputs = [codegen.function_key(fn), key, classical, Path(__file__).read_bytes().hex()]
+    lib = codegen.cached_library(build_dir.name, "nmpc_rti", inputs, generate, CFLAGS, link_args(), note=key,
+                                 root=build_dir.parent)
     return ca.external("nmpc_rti", str(lib)), lib
 

@@ -172,10 +172,9 @@ class PredictionModel:
         return discrete_model(self.continuous(residual), dt, substeps)
 
     def digest(self) -> str:
-        """Hash of the model's dynamics as generated C: what a trained residual or a cache depends on. Unchanged by
-        edits that leave the expression as it was (a moved module, a new effect not included here)."""
-        sources = codegen.generate_sources(self.continuous(), "prediction", with_header=False)
-        return codegen.digest(sources)[: codegen.KEY_LENGTH]
+        """Hash of the model's dynamics (its CasADi expression): what a trained residual or a cache depends on.
+        Unchanged by edits that leave the expression as it was (a moved module, a new effect not included here)."""
+        return codegen.function_key(self.continuous())[: codegen.KEY_LENGTH]
 
 
 def _freeze(v: Any) -> Any:

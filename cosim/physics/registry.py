@@ -11,7 +11,8 @@ identification candidates. From the declarations derive:
   prediction model with identified effects (:meth:`cosim.physics.prediction.PredictionModel.with_effects`);
 - the scenario's ``[effects]`` sections (:mod:`cosim.config.effects`) and their FMU values
   (:func:`fmu_values`), ``cosim hover --effect``;
-- identification's vocabulary (:func:`candidates`, ``cosim.config.environment.EffectName``);
+- identification's vocabulary (:func:`candidates`, ``cosim.config.environment.EffectName``), each candidate's
+  bounds (:func:`candidate_bounds`) and its term with free parameters (:func:`candidate_values`);
 - the table in ``docs/effects.md`` (:func:`markdown_table`; a test checks it is up to date).
 
 Adding an effect
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import math
 import pkgutil
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -97,6 +99,49 @@ def source_param(e: Effect, source: str) -> tuple[Param, int]:
     """The Param (and vec3 component, else 0) a candidate's ``sources`` entry ``key`` or ``key.c`` refers to."""
     key, _, c = source.partition(".")
     return e.param(key), AXES.index(c) if c else 0
+
+
+def candidate_bounds(e: Effect, c: Candidate) -> list[tuple[float, float, float]]:
+    """(default, lower, upper) of each of the candidate's fitted parameters, from its source Param (±inf where
+    the Param is unbounded); empty for a vehicle correction (no sources: bounds from the vehicle)."""
+    out = []
+    for source in c.sources:
+        p, k = source_param(e, source)
+        lower, upper = -math.inf if p.min is None else p.min, math.inf if p.max is None else p.max
+        out.append((p.component_default(k), lower, upper))
+    return out
+
+
+def candidate_values(e: Effect, c: Candidate, theta: Sequence[Any], n_rotors: int, rotor: int | None = None,
+                     given: Mapping[str, Any] | None = None, vec3: Any = None) -> dict[str, Any]:
+    """The term's ``values`` with the candidate's fitted parameters at ``theta`` (``c.params`` order, e.g. free
+    symbols), the others at ``given`` (by ``Param.key``) or their defaults. ``rotor`` (0-based): which rotor a
+    per-rotor candidate is about (the other rotors keep the default); ``vec3`` builds a 3-vector (default: a
+    tuple, for CasADi pass ``lambda v: ca.vertcat(*v)``)."""
+    given = dict(given or {})
+    comps: dict[str, list[Any]] = {}
+    out: dict[str, Any] = {}
+    for p in e.params:
+        value = given.get(p.key, p.default)
+        if p.shape == "vec3":
+            comps[p.key] = list(value)
+        elif p.shape == "rotor":
+            seq = list(value) if isinstance(value, (list, tuple)) else [value] * n_rotors
+            out[p.key] = [seq[i] if i < len(seq) else p.component_default() for i in range(n_rotors)]
+        else:
+            out[p.key] = value
+    for source, th in zip(c.sources, theta):
+        p, k = source_param(e, source)
+        if p.shape == "vec3":
+            comps[p.key][k] = th
+        elif p.shape == "rotor":
+            if rotor is None:
+                raise ValueError(f"candidate {c.name!r} is per rotor: say which rotor")
+            out[p.key][rotor] = th
+        else:
+            out[p.key] = th
+    make = vec3 or tuple
+    return out | {key: make(v) for key, v in comps.items()}
 
 
 # --- FMU values of a scenario section -----------------------------------------------------------------------
