@@ -132,8 +132,8 @@ class Master:
                 events.write("end", tick=run.tick, status=run.status, reason=run.stop_reason)
                 events.close()
             manifest = self._write_manifest(final=True)
-        if error is not None:
-            raise RunError(f"{error} (run recorded in {self.run_dir})", run.status)
+        if error is not None or run.status == "io_error":
+            raise RunError(f"{error or run.stop_reason} (run recorded in {self.run_dir})", run.status)
         return manifest
 
     # --- set-up --------------------------------------------------------------------------------------------
@@ -204,10 +204,7 @@ class Master:
             run.status = "interrupted"
             run.event("interrupted", tick=run.tick, t=run.t)
         except OSError as exc:  # the run directory could not be written (the recorder's RecordingError too)
-            run.status, run.stop_reason = "io_error", f"{type(exc).__name__}: {exc}"
-            with contextlib.suppress(OSError):
-                run.event("error", tick=run.tick, t=run.t, message=run.stop_reason)
-            return run.stop_reason
+            return self._io_error(run, exc)
         except (FmuError, RunError) as exc:
             run.status = exc.status if isinstance(exc, RunError) else "plant_failed"
             run.stop_reason = str(exc)
@@ -215,10 +212,21 @@ class Master:
             return str(exc)
         finally:
             for closing in (log, trace, plant):
-                with contextlib.suppress(OSError):
+                try:
                     if closing is not None:
                         closing.close() if not isinstance(closing, TickTrace) else closing.save()
+                except OSError as exc:  # e.g. converting the tick log at the end: the run did not record it all
+                    self._io_error(run, exc)
         return None
+
+    def _io_error(self, run: RunState, exc: OSError) -> str:
+        """The run log could not be written: the run ends io_error (the first failure is the cause)."""
+        if run.status != "io_error":
+            run.status, run.stop_reason = "io_error", f"{type(exc).__name__}: {exc}"
+            with contextlib.suppress(OSError):
+                run.event("io_error", tick=run.tick, t=run.t, message=run.stop_reason, errno=exc.errno,
+                          failed_at_unix=getattr(exc, "failed_at", time.time()))
+        return run.stop_reason or str(exc)
 
     def _fly(self, execution: Execution, ticks: int, collector: SlackCollector) -> None:
         wall_start = time.perf_counter()
@@ -274,7 +282,8 @@ class Master:
             }
         try:
             write_manifest(self.run_dir, manifest)
-        except OSError:
-            if run.status != "io_error":  # a disk that is full already: the run's end is told by the exception
+        except OSError as exc:
+            if not final:
                 raise
+            self._io_error(run, exc)  # manifest.json stays the one written at start; events.jsonl says why
         return manifest

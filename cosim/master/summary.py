@@ -10,17 +10,20 @@ import pandas as pd
 
 from cosim.master.recorder import load_ticks
 
+_TRACKING_COLUMNS = ["t", *(f"{w}_p{a}" for w in ("true", "ref") for a in "xyz")]
+
 
 def position_error_mm(ticks: pd.DataFrame, skip_s: float = 0.0) -> np.ndarray:
     """(n, 3) true position minus reference, mm, for the ticks at t ≥ ``skip_s``."""
-    rows = ticks[ticks["t"] >= skip_s]
-    return np.column_stack([(rows[f"true_p{a}"] - rows[f"ref_p{a}"]).to_numpy(dtype=float) for a in "xyz"]) * 1e3
+    keep = (ticks["t"] >= skip_s).to_numpy()  # column by column, not a filtered copy of the frame (long runs)
+    return np.column_stack([(ticks[f"true_p{a}"].to_numpy(dtype=float) - ticks[f"ref_p{a}"].to_numpy(dtype=float))[keep]
+                            for a in "xyz"]) * 1e3
 
 
 def tracking_error(run: Path | str | pd.DataFrame, skip_s: float = 1.0) -> dict[str, dict[str, float]]:
     """Median, IQR, RMS and max |e| (mm) per axis after ``skip_s`` of settling (all ticks if the run is shorter);
     ``run`` is a run directory or its ticks."""
-    ticks = run if isinstance(run, pd.DataFrame) else load_ticks(Path(run))
+    ticks = run if isinstance(run, pd.DataFrame) else load_ticks(Path(run), columns=_TRACKING_COLUMNS)
     e = position_error_mm(ticks, skip_s if (ticks["t"] >= skip_s).any() else -np.inf)
     out = {}
     for i, axis in enumerate("xyz"):

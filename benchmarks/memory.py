@@ -1,0 +1,87 @@
+"""Master memory: peak RSS of ``cosim run`` for a 60 s and a 600 s lockstep run, side by side (issue 16.6).
+
+Each run is a fresh ``cosim run`` process (the demo scenario: two cheap geometric controllers, so 600 s stays
+affordable); its own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``, the kernel's high-water mark, so the
+final conversion of the tick log and the end-of-run summary count) is written by the process itself as it
+exits. Target: the 600 s peak within 10 % of the 60 s peak, i.e. the run log is written by streaming and
+nothing else in the master grows with the run's length beyond a few bytes per tick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from benchmarks.common import write_result
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = REPO / "scenarios" / "demo.toml"
+DURATIONS = (60.0, 600.0)
+TARGET_RATIO = 1.10
+
+
+def _child(duration: float, out: Path, result: Path) -> None:
+    """Run ``cosim run`` in this process and report its own peak RSS (kB) and exit code to ``result``."""
+    import resource
+
+    from cosim.cli import app
+
+    code: Any = 0
+    try:
+        app(["run", str(SCENARIO), "--mode", "lockstep", "--duration", str(duration), "--out", str(out),
+             "--run-id", "memory"], standalone_mode=False)
+    except SystemExit as exc:
+        code = exc.code
+    finally:
+        peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        result.write_text(json.dumps({"peak_rss_kb": peak_kb, "exit_code": code}))
+
+
+def measure(duration: float, tmp: Path) -> dict[str, Any]:
+    out, result = tmp / f"runs-{duration:g}", tmp / f"result-{duration:g}.json"
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.memory", "--child", str(duration), str(out), str(result)],
+                          cwd=REPO, capture_output=True, text=True, env=dict(os.environ), check=False)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0 or not result.exists():
+        raise RuntimeError(f"memory run of {duration:g} s failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
+    child = json.loads(result.read_text())
+    run_dir = out / "memory"
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    return {"duration_s": duration, "ticks": manifest["ticks"], "status": manifest["status"],
+            "peak_rss_mb": child["peak_rss_kb"] / 1024, "wall_s": wall,
+            "ticks_parquet_mb": (run_dir / "ticks.parquet").stat().st_size / 2**20}
+
+
+def main(durations: tuple[float, ...] = DURATIONS) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="cosim-memory-") as tmp:
+        runs = [measure(d, Path(tmp)) for d in durations]
+    short, long = runs[0], runs[-1]
+    ratio = long["peak_rss_mb"] / short["peak_rss_mb"]
+    growth = (long["peak_rss_mb"] - short["peak_rss_mb"]) / (long["duration_s"] - short["duration_s"])
+    result = {"description": __doc__.strip().splitlines()[0], "scenario": SCENARIO.name, "mode": "lockstep",
+              "runs": runs, "peak_ratio": ratio, "growth_mb_per_sim_s": growth, "target_ratio": TARGET_RATIO,
+              "within_target": ratio <= TARGET_RATIO}
+    path = write_result("memory", result)
+    print(f"memory: peak RSS {short['peak_rss_mb']:.0f} MB ({short['duration_s']:g} s) vs "
+          f"{long['peak_rss_mb']:.0f} MB ({long['duration_s']:g} s): ×{ratio:.3f} "
+          f"({growth * 1e3:+.0f} kB per simulated second; target ≤ ×{TARGET_RATIO}) -> {path}")
+    return result
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument("--child", nargs=3, metavar=("DURATION", "OUT", "RESULT"), help=argparse.SUPPRESS)
+    parser.add_argument("--durations", type=float, nargs="+", default=list(DURATIONS))
+    args = parser.parse_args()
+    if args.child:
+        _child(float(args.child[0]), Path(args.child[1]), Path(args.child[2]))
+    else:
+        main(tuple(args.durations))
