@@ -3,8 +3,10 @@ manifest, a schema version, ``cosim.log.read_run``; and the streaming conversion
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,7 @@ import pytest
 from cosim.log import SCHEMA_VERSION, UndescribedColumnError, column, read_run
 from cosim.log import parts as raw
 from cosim.log.strict_json import loads
-from cosim.master.recorder import EventLog, TickRecorder, load_ticks
+from cosim.master.recorder import EventLog, RecordingError, TickRecorder, load_ticks
 from tests.master_helpers import run, scenario
 
 TWO = [
@@ -127,3 +129,38 @@ def test_close_replaces_the_parts_by_one_parquet_file(tmp_path: Path) -> None:
     assert len(pd.read_parquet(out)) == 250
     assert json.loads(json.dumps(read_run(tmp_path).units)) == {"tick": "1", "t": "s", "px": "m", "overrun": "-",
                                                                  "active": "-"}
+
+
+def test_a_failed_part_write_is_raised_on_the_next_commit_and_what_was_written_stays(tmp_path: Path) -> None:
+    rec = _recorder_with_rows(tmp_path, rows=100, flush_every=100)  # part 0 handed to the writer
+    deadline = time.monotonic() + 10
+    while not (tmp_path / raw.PARTS_DIR / "part-000000.rows").exists():
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    saved = tmp_path / "saved"
+    (tmp_path / raw.PARTS_DIR).rename(saved)
+    (tmp_path / raw.PARTS_DIR).write_text("a file where the parts directory was")  # fails even for root
+    for k in range(100):  # part 1 is handed over at the 100th row and fails in the writer thread
+        rec.row()[1][0] = 100 + k
+        rec.commit(["x"])
+    while not rec.failed:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    with pytest.raises(RecordingError, match="part-000001") as raised:
+        rec.commit(["x"])
+    assert isinstance(raised.value, OSError) and raised.value.errno == errno.ENOTDIR
+    rec.commit(["x"])  # raised once; the run is ending
+    assert rec.close() == tmp_path / raw.PARTS_DIR  # no conversion after a failure, nothing raised again
+    (tmp_path / raw.PARTS_DIR).unlink()
+    saved.rename(tmp_path / raw.PARTS_DIR)
+    assert list(load_ticks(tmp_path)["tick"]) == list(range(100))
+
+
+def test_a_failed_event_write_raises_once_then_the_broken_log_drops(tmp_path: Path) -> None:
+    log = EventLog(Path("/dev/full"))  # every write: ENOSPC
+    with pytest.raises(RecordingError) as raised:
+        log.write("start", tick=0)
+    assert raised.value.errno == errno.ENOSPC
+    log.write("end", tick=1)
+    assert log.dropped == 2 and log.count == 0
+    log.close()

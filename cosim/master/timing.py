@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,8 +40,8 @@ class ControllerTiming:
     """What one controller did, over the run (solve times of every proposal, overruns while active)."""
 
     name: str
-    solve_ms: list[float] = field(default_factory=list)
-    latency_ms: list[float] = field(default_factory=list)
+    solve_ms: array[float] = field(default_factory=lambda: array("d"))  # 8 bytes a proposal, not a list's 32
+    latency_ms: array[float] = field(default_factory=lambda: array("d"))
     proposals: int = 0
     overruns: int = 0  # ticks, while active, whose command missed the deadline (or would have, lockstep)
     missed_cycles: int = 0
@@ -56,8 +57,8 @@ class ControllerTiming:
         self.latency_ms.append(latency_ms)
 
     def summary(self) -> dict[str, Any]:
-        s = np.asarray(self.solve_ms) if self.solve_ms else np.array([np.nan])
-        lat = np.asarray(self.latency_ms) if self.latency_ms else np.array([np.nan])
+        s = np.array(self.solve_ms) if self.solve_ms else np.array([np.nan])
+        lat = np.array(self.latency_ms) if self.latency_ms else np.array([np.nan])
         return {
             "proposals": self.proposals,
             "mean_ms": float(np.mean(s)), "p50_ms": float(np.median(s)), "p99_ms": float(np.percentile(s, 99)),
