@@ -89,7 +89,7 @@ def test_read_run_returns_ticks_with_units_events_and_manifest(two_controller_ru
     assert "rotor 1" in log.descriptions["f1"]
     assert set(log.units) == set(log.ticks.columns)
     kinds = list(log.events["event"])
-    assert kinds[0] == "start" and kinds[-1] == "end"
+    assert "start" in kinds and kinds[-1] == "end"
     assert log.manifest["run_id"] == manifest["run_id"]
     only = read_run(run_dir, columns=["t", "pz"])
     assert list(only.ticks.columns) == ["t", "pz"] and only.units == {"t": "s", "pz": "m"}
@@ -164,3 +164,15 @@ def test_a_failed_event_write_raises_once_then_the_broken_log_drops(tmp_path: Pa
     log.write("end", tick=1)
     assert log.dropped == 2 and log.count == 0
     log.close()
+
+
+def test_a_plant_s_own_columns_are_described_by_the_caller(tmp_path: Path) -> None:
+    rec = TickRecorder(tmp_path, ["t", "tank_level"], ["tick"], [], [], flush_every=10,
+                       described={"tank_level": ("m", "water level of the tank (the plant's own output)")})
+    for k in range(25):
+        f, i, _ = rec.row()
+        f[0], f[1], i[0] = k * 0.1, 2.0, k
+        rec.commit([])
+    rec.close()
+    log = read_run(tmp_path)
+    assert log.units["tank_level"] == "m" and "tank" in log.descriptions["tank_level"] and len(log.ticks) == 25

@@ -56,7 +56,7 @@ def _finish(proc: subprocess.Popen[str], run_dir: Path, run_id: str) -> tuple[st
     exited = time.time()
     reader.join(timeout=10)
     err = "".join(line for _, line in lines)
-    assert proc.returncode == 1, err
+    assert proc.returncode == 5, err  # io_error (cosim/master/outcome.py)
     assert "Traceback" not in err and "cannot write the run log" in err
     assert len(err.strip().splitlines()) == 1, err
     (event,) = [e for e in read_events(run_dir) if e["event"] == "io_error"]

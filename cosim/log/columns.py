@@ -87,11 +87,18 @@ def _base(name: str) -> Column | None:
     return None
 
 
-def column(name: str) -> Column:
-    """Unit and description of one tick column; raises :class:`UndescribedColumnError` for an unknown one."""
+#: Units and descriptions of columns only a particular plant records (e.g. from its FMU's model description).
+Described = dict[str, tuple[str, str]]
+
+
+def column(name: str, described: Described | None = None) -> Column:
+    """Unit and description of one tick column (``described`` adds a plant's own); raises
+    :class:`UndescribedColumnError` for an unknown one."""
     found = _base(name)
     if found is not None:
         return found
+    if described and name in described:
+        return Column(*described[name])
     controller, sep, rest = name.rpartition("__")
     if sep and controller:
         rotor = re.fullmatch(r"f([1-9][0-9]*)", rest)
@@ -103,16 +110,17 @@ def column(name: str) -> Column:
     raise UndescribedColumnError(f"tick column {name!r} has no unit and description (add it to cosim/log/columns.py)")
 
 
-def field(name: str, type_: pa.DataType) -> pa.Field:
+def field(name: str, type_: pa.DataType, described: Described | None = None) -> pa.Field:
     """An Arrow field carrying the column's unit and description in its metadata."""
-    spec = column(name)
+    spec = column(name, described)
     return pa.field(name, type_, metadata={"unit": spec.unit, "description": spec.description})
 
 
-def tick_schema(ints: list[str], floats: list[str], bools: list[str], strings: list[str]) -> pa.Schema:
+def tick_schema(ints: list[str], floats: list[str], bools: list[str], strings: list[str],
+                described: Described | None = None) -> pa.Schema:
     """The Arrow schema of ticks.parquet, in the order the parts are read (ints, floats, bools, strings)."""
-    fields = ([field(c, pa.int64()) for c in ints] + [field(c, pa.float64()) for c in floats]
-              + [field(c, pa.bool_()) for c in bools] + [field(c, pa.string()) for c in strings])
+    fields = [field(c, t, described) for cols, t in ((ints, pa.int64()), (floats, pa.float64()),
+                                                     (bools, pa.bool_()), (strings, pa.string())) for c in cols]
     return pa.schema(fields, metadata={"cosim.schema_version": str(SCHEMA_VERSION)})
 
 

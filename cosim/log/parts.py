@@ -21,7 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from cosim.log.columns import SCHEMA_VERSION, UndescribedColumnError, tick_schema
+from cosim.log.columns import SCHEMA_VERSION, Described, UndescribedColumnError, tick_schema
 
 PARTS_DIR = "ticks.parts"
 PART_SUFFIXES = (".f64", ".i64", ".bool", ".rows.tmp", ".rows")
@@ -29,9 +29,11 @@ PART_SUFFIXES = (".f64", ".i64", ".bool", ".rows.tmp", ".rows")
 ROWS_PER_GROUP = 10_000
 
 
-def write_schema(parts: Path, columns: dict[str, list[str]]) -> None:
-    """schema.json: the column names per block, what reading the parts needs after a hard kill."""
-    (parts / "schema.json").write_text(json.dumps({**columns, "schema_version": SCHEMA_VERSION}))
+def write_schema(parts: Path, columns: dict[str, list[str]], described: Described | None = None) -> None:
+    """schema.json: the column names per block (and a plant's own column units), what reading the parts needs
+    after a hard kill."""
+    (parts / "schema.json").write_text(json.dumps({**columns, "described": described or {},
+                                                   "schema_version": SCHEMA_VERSION}))
 
 
 def write_part(stem: Path, floats: np.ndarray, ints: np.ndarray, bools: np.ndarray, strings: list[list[str]]) -> None:
@@ -57,7 +59,8 @@ def _schema(parts: Path) -> tuple[dict[str, list[str]], pa.Schema | None] | None
         return None
     names = json.loads(schema_file.read_text())
     try:
-        return names, tick_schema(names["int"], names["float"], names["bool"], names["str"])
+        described = {k: (v[0], v[1]) for k, v in names.get("described", {}).items()}
+        return names, tick_schema(names["int"], names["float"], names["bool"], names["str"], described)
     except UndescribedColumnError:  # a log from before a column got its description: plain columns
         return names, None
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from cosim.log import parts as raw
 from cosim.log import strict_json
-from cosim.log.columns import SCHEMA_VERSION, tick_schema
+from cosim.log.columns import SCHEMA_VERSION, Described, tick_schema
 from cosim.log.reader import tick_table
 from cosim.scheduling import background_priority_thread
 
@@ -70,12 +70,14 @@ class TickRecorder:
     """
 
     def __init__(self, run_dir: Path, float_columns: list[str], int_columns: list[str], bool_columns: list[str],
-                 str_columns: list[str], flush_every: int) -> None:
+                 str_columns: list[str], flush_every: int, described: Described | None = None) -> None:
+        """``described``: unit and description of columns the schema (cosim/log/columns.py) does not know, such
+        as a foreign plant's recorded outputs; any other unknown column is refused."""
         self.run_dir = run_dir
         self.parts = run_dir / PARTS_DIR
         self.float_columns, self.int_columns = float_columns, int_columns
         self.bool_columns, self.str_columns = bool_columns, str_columns
-        tick_schema(int_columns, float_columns, bool_columns, str_columns)  # every column described, or raise
+        tick_schema(int_columns, float_columns, bool_columns, str_columns, described)  # all described, or raise
         self.flush_every = flush_every
         self._sizes = (flush_every, len(float_columns), len(int_columns), len(bool_columns), len(str_columns))
         self._buffer = _Buffer(*self._sizes)
@@ -93,7 +95,7 @@ class TickRecorder:
         try:
             self.parts.mkdir(parents=True, exist_ok=True)
             raw.write_schema(self.parts, {"float": float_columns, "int": int_columns, "bool": bool_columns,
-                                          "str": str_columns})
+                                          "str": str_columns}, described)
         except OSError as exc:
             raise RecordingError("ticks.parts/schema.json", exc) from exc
 
