@@ -40,7 +40,9 @@ class TickLog:
     def __init__(self, run_dir: Path, run: RunState, extras: list[str], names: list[str]) -> None:
         n = self.n = run.n_rotors
         floats, ints, bools, strings = tick_columns(n, extras, names)
-        self.recorder = TickRecorder(run_dir, floats, ints, bools, strings, max(1, round(1.0 / run.period)))
+        # A foreign plant's own outputs (cosim/log/columns.py describes the multirotor's): named, unit undeclared.
+        own = {c: ("", f"plant output recorded as {c} (its unit is not declared to the master)") for c in extras}
+        self.recorder = TickRecorder(run_dir, floats, ints, bools, strings, max(1, round(1.0 / run.period)), own)
         col = self.col = self.recorder.float_index
         self.c_pose, self.c_f, self.c_true = col["px"], col["f1"], col["true_px"]
         self.c_ref, self.c_extra, self.n_extra = col["ref_px"], col[extras[0]] if extras else 0, len(extras)
