@@ -40,8 +40,10 @@ from cosim.identify.select import Identification, identify
 
 PLANT_FORM = ["ground", "ceiling", "wall", "rotor_loss", "com_offset", "drag_wind", "mass_error", "ground_com"]
 OTHER_FORM = ["exp_ground", "exp_wall"]
-SCHEMA_KEYS = {"effects", "rmse_before", "rmse_after", "heldout", "unexplained_fraction"}
-EFFECT_KEYS = {"name", "params", "stderr", "explained_fraction", "rotor", "surface"}
+SCHEMA_KEYS = {"effects", "warnings", "indistinguishable", "before", "after", "settings", "rmse_before", "rmse_after",
+               "heldout", "unexplained_fraction"}
+EFFECT_KEYS = {"name", "key", "params", "uncertainty", "share", "drop_one_gain", "evidence", "stderr",
+               "explained_fraction", "rotor", "surface"}
 
 
 @pytest.fixture(scope="session")
@@ -88,7 +90,7 @@ def test_clean_log_yields_no_effect(identified: dict[str, tuple[Dataset, Identif
     assert ident.effects == []
     assert ident.unexplained_fraction == pytest.approx(1.0)
     assert ident.rmse_after == ident.rmse_before
-    assert ident.rounds[-1].chosen is None
+    assert ident.rounds == [] and ident.warnings == []
 
 
 @pytest.mark.parametrize("name", PLANT_FORM + OTHER_FORM)
@@ -102,8 +104,9 @@ def test_effect_is_traced_fitted_and_removed(name: str, identified: dict[str, tu
         effect = found[effect_name]
         if "rotor" in truth:
             assert effect.candidate.rotor == truth["rotor"]
-        if truth:  # plant-form data: the library's own law, so the parameters must come back
-            _check_params(effect.params, truth, effect_name)
+        if truth:  # plant-form data: the library's own law, so its parameters must come back (for a shape-free
+            # proximity law: the plant law fitted to the identified shape, what the model file carries)
+            _check_params(effect.model_params or effect.params, truth, effect_name)
             assert np.all(np.isfinite(effect.stderr)) and np.all(effect.stderr >= 0)
         assert effect.explained_fraction > 0.1
     if "wall" in found:

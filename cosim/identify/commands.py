@@ -53,11 +53,19 @@ class Outcome:
 
 
 def default_out_dir(log: Path) -> Path:
-    """``runs/<id>/identify`` for a run log, else ``identify/<log stem>`` in the working directory."""
+    """A new directory per run, never an earlier one: ``runs/<id>/identify-<time>[-k]`` for a run log, else
+    ``identify/<log stem>-<time>[-k]`` in the working directory."""
     run_dir = log if log.is_dir() else log.parent
-    if (run_dir / "manifest.json").exists():
-        return run_dir / "identify"
-    return Path("identify") / log.stem
+    parent, stem = (run_dir, "identify") if (run_dir / "manifest.json").exists() else (Path("identify"), log.stem)
+    base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    for k in range(1000):
+        path = parent / (base if k == 0 else f"{base}-{k}")
+        try:
+            path.mkdir(parents=True, exist_ok=False)
+            return path
+        except FileExistsError:
+            continue
+    raise ConfigError("cannot find a new output directory name", path=parent)
 
 
 def run_identification(
@@ -74,7 +82,9 @@ def run_identification(
     from cosim.identify.model_file import model_from_identification, write_model_file, write_plant_files
     from cosim.identify.report import ReportInputs, write_report
     from cosim.identify.residual import compute_residual
+    from cosim.identify.sanity import check_log
     from cosim.identify.select import identify
+    from cosim.identify.tables import write_residual_table
 
     clock = time.perf_counter()
     seconds: dict[str, float] = {}
@@ -89,15 +99,18 @@ def run_identification(
     vehicle = load_vehicle(vehicle_file)
     env = load_environment(environment_file)
     flight = read_log(log_path, map_file, vehicle)
+    log_warnings = check_log(flight, vehicle)
     residual = compute_residual(flight, vehicle, env, residual_options)
     lap("residual")
     ident = identify(residual, select_options)
+    ident.warnings[:0] = log_warnings
     lap("selection")
     out = Path(out_dir) if out_dir is not None else default_out_dir(log_path)
     out.mkdir(parents=True, exist_ok=True)
     model = model_from_identification(ident, vehicle_file, environment_file, log_path)
     files = {"model": write_model_file(model, out / "model.toml")}
     files.update(write_plant_files(model, vehicle, out))
+    files["residual"] = write_residual_table(ident, out / "residual.parquet")
     result_path = out / "result.json"
     result_path.write_text(json.dumps(ident.to_json(), indent=2) + "\n")
     files["result"] = result_path

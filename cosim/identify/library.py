@@ -14,7 +14,8 @@ ground           plant ground law (Cheeseman–Bennett + rotors     body_coeffic
 ceiling          plant ceiling law, gain (R/d)²                   gain; d_min_ratio fixed
 wall (per wall)  plant wall law: pull + thrust loss, (R/d)²       attraction, thrust_loss
 rotor_loss (i)   (η_i − 1) γ_i G_i                                efficiency
-com_offset       τ = −c × F, F the measured body force            x, y (z: unobservable from thrust
+com_offset       τ = −c × F, F the measured body force; force     x, y (z: unobservable from thrust
+                 −m (ω̇ × c + ω × (ω × c)) (origin ≠ CoM)
                                                                   along body z, fixed 0)
 mass_error       F = (m_declared − m) R^T (a + g e_z)             mass
 inertia_error    τ = ΔJ ω̇ + ω × ΔJ ω, ΔJ = J_declared − J         xx, yy, zz (diagonal)
@@ -32,6 +33,7 @@ A candidate that the environment file already declares is the same term *relativ
 from __future__ import annotations
 
 import functools
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -41,6 +43,8 @@ import numpy as np
 
 from cosim.config.environment import DeclaredEffect, Environment
 from cosim.config.vehicle import Vehicle
+from cosim.identify import shapes
+from cosim.identify.evaluation import Buffered, samples_matrix, smooth_wrench
 from cosim.identify.samples import Samples, lagged_forces
 from cosim.physics.effects import RotorContext
 from cosim.physics.effects.ceiling import ceiling_wrench
@@ -90,34 +94,6 @@ def sample_size(n_rotors: int) -> int:
 Builder = Callable[[Sym, Any], Any]
 
 
-class _Buffered:
-    """A mapped CasADi Function evaluated through its FunctionBuffer: numpy in, numpy out, no DM conversions
-    (which cost more than the evaluation itself at thousands of samples)."""
-
-    def __init__(self, fn: ca.Function, m: int, k: int) -> None:
-        self.fn, self.m, self.k = fn, m, k
-        ns = fn.size1_in(0)
-        self._flat = [np.zeros(ns * m), np.zeros(k), np.zeros(6 * m), np.zeros(6 * k * m)]  # CasADi: column-major
-        self.s = self._flat[0].reshape((ns, m), order="F")
-        self.theta = self._flat[1]
-        self.pred = self._flat[2].reshape((6, m), order="F")
-        self.jac = self._flat[3].reshape((6, k * m), order="F")
-        buffer: Any  # CasADi's stubs want a size argument the Python binding does not take
-        buffer, self.call = fn.buffer()
-        buffer.set_arg(0, self._flat[0].data)
-        buffer.set_arg(1, self._flat[1].data)
-        buffer.set_res(0, self._flat[2].data)
-        buffer.set_res(1, self._flat[3].data)
-        self.buffer = buffer
-
-    def __call__(self, matrix: np.ndarray, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        np.take(matrix, idx, axis=1, out=self.s)
-        self.theta[:] = theta
-        self.call()
-        jac = self.jac.T.reshape(self.m, self.k, 6).transpose(0, 2, 1)
-        return self.pred.T.copy(), jac.copy()
-
-
 @dataclass
 class Candidate:
     """One candidate effect: a wrench prediction with free parameters, bounds and what it is traced against."""
@@ -144,16 +120,21 @@ class Candidate:
     #: Smooth the prediction as the residual's model side is smoothed (terms of the fast, jittery rotor forces
     #: γ); terms of the already-filtered specific force or ω̇, or of slow signals (velocity: drag), are not.
     smooth: bool = False
-    _maps: dict[int, _Buffered] = field(default_factory=dict, repr=False)
+    #: Taken part in the search (False: a plant law kept only to map a fitted shape onto the plant's parameters).
+    searched: bool = True
+    #: "shape": the shape-free monotone law (:mod:`cosim.identify.shapes`); "law": the plant's named law.
+    variant: str | None = None
+    #: A shape's knots (m).
+    knots: np.ndarray | None = None
+    _maps: dict[int, Buffered] = field(default_factory=dict, repr=False)
 
     @property
     def key(self) -> str:
         """Unique label: the name plus the rotor or surface it is about."""
         if self.rotor is not None:
             return f"{self.name}[{self.rotor}]"
-        if self.surface is not None and self.name == "wall":
-            return f"{self.name}@{self.surface}"
-        return self.name
+        base = f"{self.name}@{self.surface}" if self.surface is not None and self.name == "wall" else self.name
+        return f"{base}~law" if self.variant == "law" else base
 
     @property
     def k(self) -> int:
@@ -166,13 +147,13 @@ class Candidate:
         s = ca.SX.sym("s", sample_size(self.n_rotors))
         th = ca.SX.sym("theta", self.k)
         wrench = self.builder(Sym.from_vector(s, self.n_rotors), th)
-        return ca.Function(self.key.replace("[", "_").replace("]", "").replace("@", "_"), [s, th],
+        return ca.Function(re.sub(r"[^A-Za-z0-9]+", "_", self.key).strip("_"), [s, th],
                            [ca.densify(wrench), ca.densify(ca.jacobian(wrench, th))])  # dense: buffers
 
-    def _mapped(self, m: int) -> _Buffered:
+    def _mapped(self, m: int) -> Buffered:
         fn = self._maps.get(m)
         if fn is None:
-            fn = _Buffered(self.function.map(f"map{m}", "serial", m, [1], []), m, self.k)
+            fn = Buffered(self.function.map(f"map{m}", "serial", m, [1], []), m, self.k)
             self._maps[m] = fn
         return fn
 
@@ -201,29 +182,6 @@ class Candidate:
         if self.reference is not None:
             out = out - self.builder(sym, ca.DM(self.reference))
         return out
-
-
-def smooth_wrench(samples: Samples, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Body wrenches (N, 6[, k]) smoothed like the residual's model side (forces in the world frame), at ``idx``."""
-    flat = w.reshape(len(w), 6, -1)
-    force_world = samples.smooth_at(np.einsum("nij,njk->nik", samples.R, flat[:, 0:3]), idx, samples.force_passes)
-    torque = samples.smooth_at(flat[:, 3:6], idx)
-    out = np.concatenate([np.einsum("nji,njk->nik", samples.R[idx], force_world), torque], axis=1)
-    return out.reshape((len(idx), *w.shape[1:]))
-
-
-_MATRIX_CACHE: dict[int, tuple[Samples, np.ndarray]] = {}
-
-
-def samples_matrix(samples: Samples) -> np.ndarray:
-    """:meth:`Samples.matrix`, computed once per Samples object."""
-    hit = _MATRIX_CACHE.get(id(samples))
-    if hit is None or hit[0] is not samples:
-        if len(_MATRIX_CACHE) > 8:
-            _MATRIX_CACHE.clear()
-        hit = (samples, samples.matrix())
-        _MATRIX_CACHE[id(samples)] = hit
-    return hit[1]
 
 
 class MotorLag(Candidate):
@@ -293,8 +251,9 @@ def _param_vector(declared: DeclaredEffect | None, names: tuple[str, ...], defau
     return np.array([declared.params.get(n, d) for n, d in zip(names, defaults)], dtype=float)
 
 
-def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
-    """Every candidate for this vehicle and environment (walls and the ceiling only where declared)."""
+def build_library(vehicle: Vehicle, env: Environment, samples: Samples | None = None) -> list[Candidate]:
+    """Every candidate for this vehicle and environment (walls and the ceiling only where declared; the
+    shape-free proximity laws only with ``samples``, whose distances place their knots)."""
     n = vehicle.n_rotors
     m, J = vehicle.mass, vehicle.inertia_matrix
     floor = env.floor
@@ -308,13 +267,14 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
             builder: Builder | None, *, rotor: int | None = None, surface: str | None = None, kind: Kind = "wrench",
             linear: bool = False, fixed: dict[str, float] | None = None,
             traced: tuple[str, Callable[[Samples], np.ndarray]] = ("t [s]", lambda s: s.t),
-            declared_surface: str | None = None, smooth: bool = False) -> None:
+            declared_surface: str | None = None, smooth: bool = False, variant: str | None = None) -> None:
         d0 = np.array(defaults, dtype=float)
         declared = _declared(env, name, rotor, declared_surface)
         ref = _param_vector(declared, params, d0)
         out.append(Candidate(name, params, d0 if ref is None else ref.copy(), np.array([b[0] for b in bounds]),
                              np.array([b[1] for b in bounds]), builder, n, rotor, surface, kind, linear,
-                             fixed or {}, ref, traced, smooth))
+                             fixed or {}, ref, traced, smooth, searched=variant != "law" or ref is not None,
+                             variant=None if ref is not None else variant))
 
     # --- proximity -------------------------------------------------------------------------------------------
     g_decl = _declared(env, "ground")
@@ -324,8 +284,28 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
         return ground_wrench(_rotor_context(vehicle, sym), floor.z, extent, th[0], z_min_ratio)
 
     add("ground", ("body_coefficient",), [_default("ground.body_coefficient")], [_bounds("ground.body_coefficient")],
-        ground, surface="floor", fixed={"z_min_ratio": z_min_ratio}, smooth=True,
+        ground, surface="floor", fixed={"z_min_ratio": z_min_ratio}, smooth=True, variant="law",
         traced=("height above the floor [m]", lambda s: s.p[:, 2] - floor.z))
+    positions = [np.array(r.position) for r in vehicle.rotors]
+    axes = [np.array(r.axis) for r in vehicle.rotors]
+    K, R_rot = shapes.n_bases(), vehicle.rotor_radius
+
+    def shape(kind: str, surface: str, plane: tuple[np.ndarray, np.ndarray], traced: Any, k: int = K,
+              ext: tuple[float, float, float, float] | None = None) -> None:
+        if samples is None or _declared(env, kind, surface=surface if kind == "wall" else None) is not None:
+            return
+        hubs = samples.p[:, None, :] + np.einsum("nij,kj->nki", samples.R, np.array(positions))
+        knots = shapes.knots_for(((hubs - plane[0]) @ plane[1]).min(axis=1), R_rot)
+        if knots is None:
+            return
+        names = shapes.param_names() if k == K else shapes.param_names("pull") + shapes.param_names("loss")
+        add(kind, names, [0.0] * k, [(0.0, 10.0)] * k,
+            shapes.proximity_builder(kind, positions, axes, knots, plane, ext), surface=surface, linear=True,
+            smooth=True, traced=traced, variant="shape", declared_surface=surface if kind == "wall" else None)
+        out[-1].knots = knots
+
+    shape("ground", "floor", (np.array([0.0, 0.0, floor.z]), np.array([0.0, 0.0, 1.0])), out[-1].traced,
+          ext=None if extent == (-FAR, FAR, -FAR, FAR) else extent)
     if env.ceiling is not None:
         ceiling_z = env.ceiling.z
         c_decl = _declared(env, "ceiling")
@@ -335,8 +315,9 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
             return ceiling_wrench(_rotor_context(vehicle, sym), ceiling_z, th[0], d_min)
 
         add("ceiling", ("gain",), [_default("ceiling.gain")], [_bounds("ceiling.gain")], ceiling, surface="ceiling",
-            fixed={"d_min_ratio": d_min}, smooth=True,
+            fixed={"d_min_ratio": d_min}, smooth=True, variant="law",
             traced=("distance to the ceiling [m]", lambda s: ceiling_z - s.p[:, 2]))
+        shape("ceiling", "ceiling", (np.array([0.0, 0.0, ceiling_z]), np.array([0.0, 0.0, -1.0])), out[-1].traced)
     for j, wall in enumerate(env.walls, start=1):
         label = f"wall{j}"
         w_decl = _declared(env, "wall", surface=label)
@@ -349,8 +330,9 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
 
         add("wall", ("attraction", "thrust_loss"), [_default("wall.attraction"), _default("wall.thrust_loss")],
             [_bounds("wall.attraction"), _bounds("wall.thrust_loss")], wall_term, surface=label, linear=True,
-            fixed={"d_min_ratio": d_min_w}, declared_surface=label, smooth=True,
+            fixed={"d_min_ratio": d_min_w}, declared_surface=label, smooth=True, variant="law",
             traced=(f"distance to {label} [m]", functools.partial(_wall_distance, point=pt, normal=nm)))
+        shape("wall", label, (pt, nm), out[-1].traced, k=2 * K)
 
     # --- vehicle faults --------------------------------------------------------------------------------------
     for i, rotor in enumerate(vehicle.rotors):
@@ -363,9 +345,10 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
         add("rotor_loss", ("efficiency",), [1.0], [(0.0, 2.0)], loss, rotor=i + 1, linear=True, smooth=True,
             traced=(f"rotor {i + 1} force [N]", functools.partial(_rotor_force, rotor=i)))
 
-    def com(sym: Sym, th: Any) -> Any:
+    def com(sym: Sym, th: Any) -> Any:  # thrust about the true CoM, and the declared origin's extra acceleration
         c = ca.vertcat(th[0], th[1], 0.0)
-        return ca.vertcat(ca.DM.zeros(3), -ca.cross(c, m * sym.sf))
+        force = -m * (ca.cross(sym.wdot, c) + ca.cross(sym.w, ca.cross(sym.w, c)))
+        return ca.vertcat(force, -ca.cross(c, m * sym.sf))
 
     add("com_offset", ("x", "y"), [0.0, 0.0], [(-1.0, 1.0), (-1.0, 1.0)], com, linear=True, fixed={"z": 0.0},
         traced=("total body force [N]", lambda s: m * np.linalg.norm(s.sf, axis=1)))
@@ -384,12 +367,13 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
     add("inertia_error", ("xx", "yy", "zz"), list(jd), [(0.2 * x, 5.0 * x) for x in jd], inertia, kind="vehicle",
         linear=True, traced=("angular acceleration |ω̇| [rad/s²]", lambda s: np.linalg.norm(s.wdot, axis=1)))
 
-    def drag(sym: Sym, th: Any) -> Any:
-        return drag_wrench(sym.R, sym.v, th[3:6], th[0:3])
+    def drag(sym: Sym, th: Any) -> Any:  # horizontal wind: a vertical one would be a force bias in disguise
+        return drag_wrench(sym.R, sym.v, ca.vertcat(th[3], th[4], 0.0), th[0:3])
 
-    d_names = ("coefficient_x", "coefficient_y", "coefficient_z", "wind_x", "wind_y", "wind_z")
-    d_bounds = [_bounds("drag.coefficient.x")] * 3 + [_bounds("wind.x")] * 3
-    add("drag_wind", d_names, [*(_default(f"drag.coefficient.{c}") for c in "xyz"), 0.0, 0.0, 0.0], d_bounds, drag,
+    d_names = ("coefficient_x", "coefficient_y", "coefficient_z", "wind_x", "wind_y")
+    d_bounds = [_bounds("drag.coefficient.x")] * 3 + [_bounds("wind.x")] * 2
+    add("drag_wind", d_names, [*(_default(f"drag.coefficient.{c}") for c in "xyz"), 0.0, 0.0], d_bounds, drag,
+        fixed={"wind_z": 0.0},
         traced=("body-frame velocity [m/s]", lambda s: np.einsum("nji,nj->ni", s.R, s.v)[:, 0]))
 
     def force_bias(sym: Sym, th: Any) -> Any:
@@ -403,31 +387,3 @@ def build_library(vehicle: Vehicle, env: Environment) -> list[Candidate]:
     lag_decl = _declared(env, "motor_lag")
     out.append(MotorLag(vehicle, lag_decl.params.get("time_constant") if lag_decl else None))
     return out
-
-
-def declared_wrench(library: list[Candidate], env: Environment, samples: Samples) -> np.ndarray:
-    """(N, 6) wrench of the effects the environment file declares, at their declared parameters."""
-    total = np.zeros((len(samples), 6))
-    idx = np.arange(len(samples))
-    for effect in env.effects:
-        cand = _match(library, effect)
-        if cand is None or cand.reference is None:
-            continue
-        theta = cand.reference
-        saved = cand.reference
-        cand.reference = None  # the declared term itself, not relative to itself
-        try:
-            total += cand.evaluate(samples, idx, theta, smooth=False)[0]  # the residual smooths the whole model
-        finally:
-            cand.reference = saved
-    return total
-
-
-def _match(library: list[Candidate], effect: DeclaredEffect) -> Candidate | None:
-    for c in library:
-        if c.name != effect.name or (effect.rotor is not None and c.rotor != effect.rotor):
-            continue
-        if effect.surface is not None and c.surface is not None and c.surface != effect.surface:
-            continue
-        return c
-    return None

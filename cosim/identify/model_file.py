@@ -85,7 +85,7 @@ def _same(a: DeclaredEffect, name: str, rotor: int | None, surface: str | None) 
 
 
 def _effect_entry(e: FittedEffect) -> DeclaredEffect:
-    params = {**e.candidate.fixed, **e.params}
+    params = e.model_params if e.model_params is not None else {**e.candidate.fixed, **e.params}
     return DeclaredEffect(name=e.name, params=params, rotor=e.candidate.rotor, surface=e.candidate.surface)
 
 

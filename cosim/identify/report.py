@@ -122,8 +122,10 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
     out_dir.mkdir(parents=True, exist_ok=True)
     r = ident.residual
     s = r.samples
-    lines = [f"# Identification: {inputs.title}", "",
-             f"- log: `{inputs.log}` ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s)",
+    lines = [f"# Identification: {inputs.title}", ""]
+    if ident.warnings:
+        lines += ["## Warnings", "", *(f"- **{w}**" for w in ident.warnings), ""]
+    lines += [f"- log: `{inputs.log}` ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s)",
              f"- declared vehicle: `{inputs.vehicle}`; declared environment: `{inputs.environment}`",
              f"- free flight: {int(r.valid.sum())} samples (excluded: "
              + ", ".join(f"{k} {v}" for k, v in r.excluded.items()) + ")",
@@ -136,12 +138,16 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
         lines += ["No candidate effect is significant: none explains ≥ the threshold share of the held-out residual "
                   "(see the selection rounds below). The declared model stands; the residual is left to the GP.", ""]
     else:
-        lines += ["| effect | rotor / surface | parameters (± standard error) | share of held-out residual |",
-                  "|---|---|---|---|"]
+        lines += ["| effect | rotor / surface | parameters (± standard error) | share of held-out residual | "
+                  "drop-one gain | named law (R² to the shape) |", "|---|---|---|---|---|---|"]
         for e in ident.effects:
             where = e.candidate.surface or (f"rotor {e.candidate.rotor}" if e.candidate.rotor else "")
             params = ", ".join(f"{k} = {_fmt(v)} ± {_fmt(se, 2)}" for (k, v), se in zip(e.params.items(), e.stderr))
-            lines.append(f"| {e.name} | {where} | {params} | {e.explained_fraction:.1%} |")
+            law = e.evidence.get("named_law") or {}
+            law_text = (f"{law['law']}: " + ", ".join(f"{k} = {_fmt(v, 3)}" for k, v in law["params"].items())
+                        + f" ({law['r2']:.3f})") if law else "–"
+            lines.append(f"| {e.name} | {where} | {params} | {e.explained_fraction:.1%} | {e.drop_one_gain:.3g} | "
+                         f"{law_text} |")
         lines.append("")
     lines += ["## Residual before and after (held-out RMS)", "",
               "| axis | declared model | augmented model | reduction |", "|---|---|---|---|"]
@@ -171,14 +177,13 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
             lines += [f"### {e.candidate.key}", "",
                       f"Residual {info['axis']} against {info['variable']} (other chosen effects removed): "
                       "points are samples, lines binned means.", "", f"![{e.candidate.key}]({name})", ""]
-    lines += ["## Selection rounds", "",
-              "Greedy forward selection on the held-out part: a term is kept if it explains ≥ the threshold share of "
-              "the held-out residual and lowers the fit part's BIC (N_eff = samples × axes / window).", ""]
+    lines += ["## Selection moves", "",
+              "Stepwise add / remove / swap over effect sets, scored by 5-fold blocked cross-validation; a move is "
+              "taken when it beats one standard error of the per-fold differences (docs/identify.md).", ""]
     for k, rd in enumerate(ident.rounds, start=1):
-        top = ", ".join(f"{key} {share:.1%} (ΔBIC {dbic:.0f})" for key, share, dbic in rd.scores[:5])
-        verdict = f"**{rd.chosen}** chosen" if rd.chosen else "nothing significant: stop"
-        dropped = f"; dropped {', '.join(rd.dropped)}" if rd.dropped else ""
-        lines.append(f"{k}. {verdict}{dropped} — best candidates: {top}")
+        lines += [f"{k}. {rd.chosen}: CV error {-share:+.1%}, z = {z:.1f}" for _, share, z in rd.scores]
+    if not ident.rounds:
+        lines.append("No move beat the declared model.")
     lines.append("")
     if inputs.gp is not None:
         gp, units = inputs.gp, inputs.gp.get("units", {})

@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import binary_dilation
 
-from cosim.config.environment import Environment
+from cosim.config.environment import DeclaredEffect, Environment
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
-from cosim.identify.library import Candidate, build_library, declared_wrench
+from cosim.identify.library import Candidate, build_library
 from cosim.identify.logs import FlightLog
 from cosim.identify.samples import Derivative, Samples, build_samples
 
@@ -122,7 +122,7 @@ def compute_residual(log: FlightLog, vehicle: Vehicle, env: Environment,
     lag = next((e for e in env.effects if e.name == "motor_lag"), None)
     tau = lag.params.get("time_constant") if lag is not None else None
     samples = build_samples(log, vehicle, options.window_s, options.polyorder, options.derivative, tau)
-    library = build_library(vehicle, env)
+    library = build_library(vehicle, env, samples)
     G = vehicle.allocation_matrix
     model = samples.gamma @ G.T + declared_wrench([c for c in library if c.name != "motor_lag"], env, samples)
     force_world = samples.smooth_force(np.einsum("nij,nj->ni", samples.R, model[:, 0:3]))
@@ -149,3 +149,31 @@ def rms(x: np.ndarray) -> dict[str, float]:
     """Per-axis RMS of an (M, 6) wrench array."""
     values = np.sqrt(np.mean(x**2, axis=0)) if len(x) else np.zeros(6)
     return {a: float(v) for a, v in zip(AXES, values)}
+
+
+def declared_wrench(library: list[Candidate], env: Environment, samples: Samples) -> np.ndarray:
+    """(N, 6) wrench of the effects the environment file declares, at their declared parameters."""
+    total = np.zeros((len(samples), 6))
+    idx = np.arange(len(samples))
+    for effect in env.effects:
+        cand = _match(library, effect)
+        if cand is None or cand.reference is None:
+            continue
+        theta = cand.reference
+        saved = cand.reference
+        cand.reference = None  # the declared term itself, not relative to itself
+        try:
+            total += cand.evaluate(samples, idx, theta, smooth=False)[0]  # the residual smooths the whole model
+        finally:
+            cand.reference = saved
+    return total
+
+
+def _match(library: list[Candidate], effect: DeclaredEffect) -> Candidate | None:
+    for c in library:
+        if c.variant == "shape" or c.name != effect.name or (effect.rotor is not None and c.rotor != effect.rotor):
+            continue
+        if effect.surface is not None and c.surface is not None and c.surface != effect.surface:
+            continue
+        return c
+    return None

@@ -7,17 +7,10 @@ optimum, ``cov = s² (JᵀJ)⁻¹``, inflated by the residual's correlation leng
 fitted samples): neighbouring residual samples are not independent, and pretending they were would make every
 parameter look significant.
 
-Selection: greedy forward selection judged on the *held-out* part. Each round fits every remaining candidate to
-what is still unexplained and takes the one that lowers the held-out weighted sum of squares most; it is kept if
-
-1. it explains at least ``min_explained`` (default 5 %) of the held-out residual before identification — the
-   penalty per added term: a term must buy a sizeable share of the error, not just fit noise; and
-2. it lowers the fit part's BIC, ``N_eff ln(SS/N_eff) + k ln N_eff`` with N_eff the effective number of
-   independent samples (samples × axes / window).
-
-After each addition all chosen terms are refitted jointly, and a term whose own held-out contribution then falls
-below ``min_explained`` is dropped (backward check: a bias picked first is dropped once the mass error that
-caused it is in). When the best candidate fails the test nothing more is added — on a clean log, nothing at all.
+Selection (:func:`identify`): the stepwise cross-validated search of :mod:`cosim.identify.search`, then one joint
+fit of the chosen set on the fit part (parameters, standard errors; the held-out part gives before / after), the
+physical-range check of :mod:`cosim.identify.ranges` (an effect out of range is dropped with a warning and the
+search rerun without it), shares, ``drop_one_gain`` and evidence.
 """
 
 from __future__ import annotations
@@ -27,25 +20,37 @@ from typing import Any
 
 import numpy as np
 
+from cosim.identify import shapes
 from cosim.identify.library import Candidate
+from cosim.identify.ranges import violations
 from cosim.identify.residual import Residual, rms
+from cosim.identify.search import CrossValidation, Search, SearchResult, describe, resemblance_function
 
 
 @dataclass(frozen=True)
 class SelectOptions:
-    min_explained: float = 0.05
+    """Search settings (:mod:`cosim.identify.search`)."""
+
+    min_explained: float = 0.01
+    min_relative: float = 0.05
+    z: float = 1.0
+    folds: int = 5
     max_terms: int = 6
     max_nfev: int = 30
 
 
 @dataclass
 class FittedEffect:
-    """A chosen effect: parameters, standard errors and its share of the held-out residual."""
+    """A chosen effect: parameters, standard errors, its share of the held-out residual, drop-one gain."""
 
     candidate: Candidate
     theta: np.ndarray
     stderr: np.ndarray
     explained_fraction: float = 0.0
+    drop_one_gain: float = 0.0
+    evidence: dict[str, Any] = field(default_factory=dict)
+    #: Parameters written to the model file when they differ from ``params`` (a shape: the plant law's fit).
+    model_params: dict[str, float] | None = None
 
     @property
     def name(self) -> str:
@@ -77,6 +82,9 @@ class Identification:
     rmse_after: dict[str, float]
     unexplained_fraction: float
     rounds: list[Round]
+    warnings: list[str] = field(default_factory=list)
+    indistinguishable: list[dict[str, str]] = field(default_factory=list)
+    settings: dict[str, Any] = field(default_factory=dict)
 
     def prediction(self, idx: np.ndarray, effects: list[FittedEffect] | None = None) -> np.ndarray:
         """(M, 6) summed prediction of the chosen effects (or of ``effects``) at samples ``idx``."""
@@ -90,15 +98,21 @@ class Identification:
         r = self.residual
         return {
             "effects": [
-                {"name": e.name, "params": e.params, "stderr": e.stderrs,
-                 "explained_fraction": float(e.explained_fraction), "rotor": e.candidate.rotor,
-                 "surface": e.candidate.surface}
+                {"name": e.name, "key": e.candidate.key, "params": e.params, "uncertainty": e.stderrs,
+                 "share": float(e.explained_fraction), "drop_one_gain": float(e.drop_one_gain),
+                 "evidence": e.evidence, "rotor": e.candidate.rotor, "surface": e.candidate.surface,
+                 "stderr": e.stderrs, "explained_fraction": float(e.explained_fraction)}
                 for e in self.effects
             ],
+            "warnings": list(self.warnings),
+            "indistinguishable": list(self.indistinguishable),
+            "before": {"heldout_rmse": self.rmse_before},
+            "after": {"heldout_rmse": self.rmse_after, "unexplained_fraction": float(self.unexplained_fraction)},
             "rmse_before": self.rmse_before,
             "rmse_after": self.rmse_after,
             "heldout": {"t_start": r.t_heldout_start, "t_end": r.t_end},
             "unexplained_fraction": float(self.unexplained_fraction),
+            "settings": self.settings,
         }
 
 
@@ -112,7 +126,7 @@ class _Evaluator:
     def __call__(self, cand: Candidate, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if not cand.linear:
             return cand.evaluate(self.residual.samples, idx, theta)
-        key = (cand.key, id(idx))
+        key = (cand.key, hash(idx.tobytes()))
         hit = self._linear.get(key)
         if hit is None:
             theta0 = cand.initial.copy()
@@ -204,97 +218,106 @@ def _stride(idx: np.ndarray) -> float:
     return float(np.median(np.diff(idx))) if len(idx) > 1 else 1.0
 
 
-def _bic_change(ss_old: float, ss_new: float, k: int, n_eff: float) -> float:
-    return n_eff * float(np.log(max(ss_new, 1e-300) / max(ss_old, 1e-300))) + k * float(np.log(n_eff))
-
-
 def identify(residual: Residual, options: SelectOptions | None = None) -> Identification:
-    """Greedy forward selection of candidate effects (module docstring); nothing when nothing is significant."""
+    """Stepwise CV search (:mod:`cosim.identify.search`), final fit, plausibility; nothing when nothing is
+    significant. An effect fitted outside its physical range is dropped and the search rerun without it."""
     options = options or SelectOptions()
     evaluate = _Evaluator(residual)
-    w = residual.weights
-    r0 = residual.residual
-    idx_fit = residual.strided(residual.fit)
-    idx_held = residual.strided(residual.held)
-    target_fit, target_held = r0[idx_fit], r0[idx_held]
-    ss_before = _weighted_ss(target_held, w)
-    n_eff = max(2.0, 6.0 * residual.fit.sum() / residual.correlation_length)
-    chosen: list[FittedEffect] = []
-    rounds: list[Round] = []
-    warm: dict[str, np.ndarray] = {}  # each candidate's last fit: the next round starts there
-
-    def predict(effects: list[FittedEffect], idx: np.ndarray) -> np.ndarray:
-        total = np.zeros((len(idx), 6))
-        for e in effects:
-            total += evaluate(e.candidate, idx, e.theta)[0]
-        return total
-
-    while len(chosen) < options.max_terms:
-        now_fit = target_fit - predict(chosen, idx_fit)
-        now_held = target_held - predict(chosen, idx_held)
-        ss_fit, ss_held = _weighted_ss(now_fit, w), _weighted_ss(now_held, w)
-        keys = {e.candidate.key for e in chosen}
-        scores: list[tuple[str, float, float]] = []
-        best: tuple[float, float, FittedEffect] | None = None
-        for cand in residual.library:
-            if cand.key in keys:
-                continue
-            start = warm.get(cand.key, cand.initial)
-            thetas, errs, ss_new = fit(evaluate, [cand], [start], idx_fit, now_fit, options)
-            warm[cand.key] = thetas[0]
-            gain = ss_held - _weighted_ss(now_held - evaluate(cand, idx_held, thetas[0])[0], w)
-            share = gain / ss_before if ss_before > 0 else 0.0
-            dbic = _bic_change(ss_fit, ss_new, cand.k, n_eff)
-            scores.append((cand.key, share, dbic))
-            if best is None or share > best[0]:
-                best = (share, dbic, FittedEffect(cand, thetas[0], errs[0]))
-        if best is None or best[0] < options.min_explained or best[1] >= 0:
-            rounds.append(Round(sorted(scores, key=lambda s: -s[1]), None))
+    pool = [c for c in residual.library if c.searched]
+    warnings: list[str] = []
+    for _ in range(4):
+        result = _search(residual, evaluate, pool, options)
+        chosen = _final_fit(residual, evaluate, [c for c in pool if c.key in result.keys], options)
+        bad = {e.candidate.key: v for e in chosen
+               if (v := violations(e.candidate, e.theta, e.stderr, residual.vehicle))}
+        if not bad:
             break
-        chosen.append(best[2])
-        dropped = _refit(evaluate, chosen, idx_fit, target_fit, idx_held, target_held, ss_before, options)
-        rounds.append(Round(sorted(scores, key=lambda s: -s[1]), best[2].candidate.key, dropped))
-        if best[2].candidate.key in dropped:
-            break  # it displaced an earlier term but is not significant itself: stop rather than cycle
-    ident = Identification(residual, chosen, {}, {}, 1.0, rounds)
-    _summarise(ident, w)
+        for lines in bad.values():
+            warnings += [f"{line}: effect dropped" for line in lines]
+        pool = [c for c in pool if c.key not in bad]
+    else:
+        chosen = []
+    ident = Identification(residual, chosen, {}, {}, 1.0, [], warnings)
+    for m in result.moves:
+        ident.rounds.append(Round([(m.detail, -m.relative_change, m.z)], f"{m.kind} {m.detail}"))
+    for e in chosen:
+        e.drop_one_gain = result.drop_one.get(e.candidate.key, 0.0)
+    for a, b, why in result.indistinguishable:
+        ident.indistinguishable.append({"chosen": a, "alternative": b, "hint": why})
+        ident.warnings.append(f"indistinguishable on this log: {a} vs {b}; {why}")
+    ident.settings = {"selection": "stepwise add/remove/swap, blocked cross-validation, one-standard-error rule",
+                      "folds": options.folds, "z": options.z, "min_relative": options.min_relative,
+                      "min_explained": options.min_explained, **describe(result)}
+    _summarise(ident, residual.weights)
+    _evidence(ident, evaluate)
     return ident
 
 
-def _refit(evaluate: _Evaluator, chosen: list[FittedEffect], idx_fit: np.ndarray, target_fit: np.ndarray,
-           idx_held: np.ndarray, target_held: np.ndarray, ss_before: float, options: SelectOptions) -> list[str]:
-    """Jointly refit ``chosen`` in place; drop terms whose own held-out contribution fell below the threshold."""
-    w = evaluate.residual.weights
-    dropped: list[str] = []
-    while chosen:
-        thetas, errs, _ = fit(evaluate, [e.candidate for e in chosen], [e.theta for e in chosen], idx_fit,
-                              target_fit, options)
-        for e, th, se in zip(chosen, thetas, errs):
-            e.theta, e.stderr = th, se
-        if len(chosen) == 1:
-            break
-        preds = [evaluate(e.candidate, idx_held, e.theta)[0] for e in chosen]
-        total = sum(preds)
-        ss_all = _weighted_ss(target_held - total, w)
-        contribution = [(_weighted_ss(target_held - total + p, w) - ss_all) / ss_before for p in preds]
-        worst = int(np.argmin(contribution))
-        if contribution[worst] >= options.min_explained:
-            break
-        dropped.append(chosen.pop(worst).candidate.key)
-    return dropped
+def _search(residual: Residual, evaluate: _Evaluator, pool: list[Candidate], options: SelectOptions
+            ) -> SearchResult:
+    def fit_fn(cands: list[Candidate], thetas: list[np.ndarray], idx: np.ndarray, target: np.ndarray
+               ) -> list[np.ndarray]:
+        return fit(evaluate, cands, thetas, idx, target, options)[0]
+
+    cv = CrossValidation(residual, fit_fn, lambda c, idx, th: evaluate(c, idx, th)[0], options.folds)
+    idx = residual.strided(residual.valid)
+    preds, spans = {}, {}
+    for c in pool:  # each candidate alone: its prediction and the span of its Jacobian (look-alikes)
+        theta = fit_fn([c], [c.initial], idx, residual.residual[idx])[0]
+        preds[c.key], spans[c.key] = evaluate(c, idx, theta)
+    resemblance = resemblance_function(pool, preds, spans, residual.weights)
+    return Search(pool, cv, resemblance, options.z, options.min_relative, options.min_explained,
+                  options.max_terms).run()
+
+
+def _final_fit(residual: Residual, evaluate: _Evaluator, cands: list[Candidate], options: SelectOptions
+               ) -> list[FittedEffect]:
+    """Joint fit of the chosen set on the fit part (the held-out part judges it)."""
+    if not cands:
+        return []
+    idx = residual.strided(residual.fit)
+    thetas, errs, _ = fit(evaluate, cands, [c.initial for c in cands], idx, residual.residual[idx], options)
+    return [FittedEffect(c, th, se) for c, th, se in zip(cands, thetas, errs)]
 
 
 def _summarise(ident: Identification, w: np.ndarray) -> None:
-    """Held-out RMS before/after (all held-out samples), explained shares in selection order."""
+    """Held-out RMS before/after; each effect's share: its projection on the residual, Σ_w pred·r / Σ_w r²
+    (the shares add up to the explained fraction; a negative one means effects cancel each other)."""
     r = ident.residual
     idx = np.flatnonzero(r.held)
     before = r.residual[idx]
     ss_before = _weighted_ss(before, w)
     current = before.copy()
     for e in ident.effects:
-        prev = _weighted_ss(current, w)
-        current = current - e.candidate.evaluate(r.samples, idx, e.theta)[0]
-        e.explained_fraction = (prev - _weighted_ss(current, w)) / ss_before if ss_before > 0 else 0.0
+        pred = e.candidate.evaluate(r.samples, idx, e.theta)[0]
+        current = current - pred
+        e.explained_fraction = float(np.sum(pred * before * w**2) / ss_before) if ss_before > 0 else 0.0
+        if not -0.02 <= e.explained_fraction <= 1.02:
+            ident.warnings.append(f"{e.candidate.key}: share {e.explained_fraction:.0%} of the held-out residual "
+                                  "is outside [0, 100 %] (effects cancelling each other)")
     ident.rmse_before = rms(before)
     ident.rmse_after = rms(current)
     ident.unexplained_fraction = _weighted_ss(current, w) / ss_before if ss_before > 0 else 0.0
+
+
+def _evidence(ident: Identification, evaluate: _Evaluator) -> None:
+    """Traced variable; for a shape its named law and the plant-law parameters it maps onto (model file)."""
+    r = ident.residual
+    idx = r.strided(r.valid)
+    for e in ident.effects:
+        c = e.candidate
+        e.evidence = {"traced": c.traced[0], "rotor": c.rotor, "surface": c.surface,
+                      "form": "monotone spline (shape-free)" if c.variant == "shape" else "fixed law"}
+        if c.variant != "shape":
+            continue
+        d = c.traced[1](r.samples)[r.valid]
+        weights = e.theta[: shapes.n_bases()]
+        assert c.knots is not None
+        e.evidence["knots_m"] = [float(x) for x in c.knots]
+        e.evidence["named_law"] = shapes.named_law(d, weights, c.knots, r.vehicle.rotor_radius)
+        law = next((x for x in r.library if x.variant == "law" and x.name == c.name and x.surface == c.surface),
+                   None)
+        if law is not None:  # the plant's law fitted to the shape's wrench: what the plant and NMPC can fly
+            target = evaluate(c, idx, e.theta)[0]
+            theta = fit(evaluate, [law], [law.initial], idx, target, SelectOptions())[0][0]
+            e.model_params = {**law.fixed, **{n: float(v) for n, v in zip(law.params, theta)}}

@@ -1,0 +1,63 @@
+"""Fast numpy evaluation of the candidates' CasADi functions, and the model-side smoothing of their wrenches."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cosim.identify.samples import Samples
+
+
+class Buffered:
+    """A mapped CasADi Function evaluated through its FunctionBuffer: numpy in, numpy out, no DM conversions
+    (which cost more than the evaluation itself at thousands of samples)."""
+
+    def __init__(self, fn: ca.Function, m: int, k: int) -> None:
+        self.fn, self.m, self.k = fn, m, k
+        ns = fn.size1_in(0)
+        self._flat = [np.zeros(ns * m), np.zeros(k), np.zeros(6 * m), np.zeros(6 * k * m)]  # CasADi: column-major
+        self.s = self._flat[0].reshape((ns, m), order="F")
+        self.theta = self._flat[1]
+        self.pred = self._flat[2].reshape((6, m), order="F")
+        self.jac = self._flat[3].reshape((6, k * m), order="F")
+        buffer: Any  # CasADi's stubs want a size argument the Python binding does not take
+        buffer, self.call = fn.buffer()
+        buffer.set_arg(0, self._flat[0].data)
+        buffer.set_arg(1, self._flat[1].data)
+        buffer.set_res(0, self._flat[2].data)
+        buffer.set_res(1, self._flat[3].data)
+        self.buffer = buffer
+
+    def __call__(self, matrix: np.ndarray, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        np.take(matrix, idx, axis=1, out=self.s)
+        self.theta[:] = theta
+        self.call()
+        jac = self.jac.T.reshape(self.m, self.k, 6).transpose(0, 2, 1)
+        return self.pred.T.copy(), jac.copy()
+
+
+def smooth_wrench(samples: Samples, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Body wrenches (N, 6[, k]) smoothed like the residual's model side (forces in the world frame), at ``idx``."""
+    flat = w.reshape(len(w), 6, -1)
+    force_world = samples.smooth_at(np.einsum("nij,njk->nik", samples.R, flat[:, 0:3]), idx, samples.force_passes)
+    torque = samples.smooth_at(flat[:, 3:6], idx)
+    out = np.concatenate([np.einsum("nji,njk->nik", samples.R[idx], force_world), torque], axis=1)
+    return out.reshape((len(idx), *w.shape[1:]))
+
+
+_MATRIX_CACHE: dict[int, tuple[Samples, np.ndarray]] = {}
+
+
+def samples_matrix(samples: Samples) -> np.ndarray:
+    """:meth:`Samples.matrix`, computed once per Samples object."""
+    hit = _MATRIX_CACHE.get(id(samples))
+    if hit is None or hit[0] is not samples:
+        if len(_MATRIX_CACHE) > 8:
+            _MATRIX_CACHE.clear()
+        hit = (samples, samples.matrix())
+        _MATRIX_CACHE[id(samples)] = hit
+    return hit[1]
+
+

@@ -1,0 +1,240 @@
+"""Which effects: a stepwise search over effect sets scored by blocked cross-validation.
+
+Score of a set S: the weighted squared error of the residual left by S on each of ``folds`` contiguous time
+blocks of the free-flight samples, S fitted jointly on the other blocks (blocked K-fold cross-validation:
+contiguous blocks keep the filter-correlated neighbours of a test sample out of its training data, so the score
+is an honest out-of-sample error; an information criterion would need the effective number of independent
+samples, which a closed-loop log does not tell).
+
+Complexity penalty — the one-standard-error rule on paired fold differences: a move from S to S' is taken only
+if S' lowers the error on average by more than one standard error of the per-fold improvements, *and* by at
+least ``min_relative`` of what S leaves and ``min_explained`` of the residual before identification. Ties go to
+the simpler set (removals first) and to physical effects over constant biases.
+
+Moves: remove (a term whose loss is not significant goes), swap (a term for a look-alike candidate), add.
+Physical candidates are offered first; a constant force or torque bias only when no physical move is taken, and a
+bias is swapped for a physical effect whenever the swap is not significantly worse. Visited sets are not revisited.
+After the search: ``drop_one_gain`` per term (relative increase of the CV error without it) and the pairs the
+log cannot tell apart (a look-alike whose swap is within one standard error either way).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cosim.identify.library import Candidate
+from cosim.identify.residual import Residual
+
+BIASES = frozenset({"force_bias", "torque_bias"})
+
+#: Which excitation separates two look-alike effects (by name, order-free).
+HINTS = {
+    frozenset({"mass_error", "force_bias"}): "fly a climb and a descent (the specific force must change)",
+    frozenset({"mass_error", "ground"}): "fly level at several heights, and a climb away from the floor",
+    frozenset({"rotor_loss", "torque_bias"}): "vary the thrust (climb / descend): a rotor loss scales with its "
+                                              "own command",
+    frozenset({"rotor_loss", "com_offset"}): "fly yaw turns and thrust changes",
+    frozenset({"com_offset", "torque_bias"}): "vary the thrust (climb / descend): a CoM offset scales with it",
+    frozenset({"drag_wind", "force_bias"}): "fly at several speeds in several directions",
+    frozenset({"ground", "force_bias"}): "vary the height near the floor",
+    frozenset({"ceiling", "force_bias"}): "vary the distance to the ceiling",
+    frozenset({"wall", "force_bias"}): "vary the distance to the wall",
+}
+
+
+def hint(a: str, b: str) -> str:
+    return HINTS.get(frozenset({a, b}), "fly a manoeuvre that excites them differently")
+
+
+@dataclass
+class Move:
+    """One accepted step of the search (for the report)."""
+
+    kind: str  # add / remove / swap
+    detail: str
+    relative_change: float  # CV error after / before − 1
+    z: float  # mean improvement / its standard error
+
+
+@dataclass
+class SearchResult:
+    keys: list[str]
+    moves: list[Move]
+    score: np.ndarray  # (folds,) CV error of the final set
+    base: np.ndarray  # (folds,) CV error with no effect
+    drop_one: dict[str, float] = field(default_factory=dict)
+    indistinguishable: list[tuple[str, str, str]] = field(default_factory=list)
+
+
+FitFn = Callable[[list[Candidate], list[np.ndarray], np.ndarray, np.ndarray], list[np.ndarray]]
+EvalFn = Callable[[Candidate, np.ndarray, np.ndarray], np.ndarray]
+
+
+class CrossValidation:
+    """CV error of effect sets (memoised); blocks are contiguous runs of the strided free-flight samples."""
+
+    def __init__(self, residual: Residual, fit: FitFn, evaluate: EvalFn, folds: int) -> None:
+        idx = residual.strided(residual.valid)
+        blocks = np.array_split(idx, folds)
+        self.train = [np.concatenate(blocks[:k] + blocks[k + 1:]) for k in range(folds)]
+        self.test = blocks
+        self.r0 = residual.residual
+        self.w = residual.weights
+        self.fit, self.evaluate = fit, evaluate
+        self.base = np.array([self._ss(self.r0[b]) for b in blocks])
+        self.memo: dict[frozenset[str], np.ndarray] = {frozenset(): self.base}
+        self.warm: dict[str, np.ndarray] = {}
+
+    def _ss(self, x: np.ndarray) -> float:
+        return float(np.sum((x * self.w) ** 2))
+
+    def __call__(self, cands: list[Candidate]) -> np.ndarray:
+        key = frozenset(c.key for c in cands)
+        hit = self.memo.get(key)
+        if hit is not None:
+            return hit
+        out = np.zeros(len(self.test))
+        for k, (tr, te) in enumerate(zip(self.train, self.test)):
+            start = [self.warm.get(c.key, c.initial) for c in cands]
+            thetas = self.fit(cands, start, tr, self.r0[tr])
+            if len(cands) == 1 and k == 0:
+                self.warm[cands[0].key] = thetas[0]
+            pred = sum(self.evaluate(c, te, th) for c, th in zip(cands, thetas))
+            out[k] = self._ss(self.r0[te] - pred)
+        self.memo[key] = out
+        return out
+
+
+def _gain(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
+    """(total improvement, z = mean / standard error of the per-fold improvements)."""
+    d = before - after
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    return float(d.sum()), float(d.mean() / se) if se > 0 else (np.inf if d.mean() > 0 else -np.inf)
+
+
+class Search:
+    """The stepwise search (module docstring) over ``pool`` with the CV scorer ``cv``."""
+
+    def __init__(self, pool: list[Candidate], cv: CrossValidation, resemblance: Callable[[Candidate, Candidate],
+                 float], z: float = 1.0, min_relative: float = 0.05, min_explained: float = 0.01,
+                 max_terms: int = 6) -> None:
+        self.pool, self.cv, self.resemblance = pool, cv, resemblance
+        self.z, self.min_relative, self.min_explained, self.max_terms = z, min_relative, min_explained, max_terms
+        self.base_total = float(cv.base.sum())
+
+    def _significant(self, before: np.ndarray, after: np.ndarray) -> tuple[bool, float]:
+        total, z = _gain(before, after)
+        ok = (z > self.z and total >= self.min_relative * float(before.sum())
+              and total >= self.min_explained * self.base_total)
+        return ok, z
+
+    def _tie(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Two sets the log cannot tell apart: within one standard error, or within ``min_relative``."""
+        total, z = _gain(a, b)
+        return abs(z) <= self.z or abs(total) < self.min_relative * float(min(a.sum(), b.sum()))
+
+    def run(self) -> SearchResult:
+        S: list[Candidate] = []
+        score = self.cv([])
+        moves: list[Move] = []
+        visited: set[frozenset[str]] = {frozenset()}
+        for _ in range(4 * self.max_terms):
+            step = self._step(S, score, visited)
+            if step is None:
+                break
+            S, new, move = step
+            visited.add(frozenset(c.key for c in S))
+            moves.append(Move(move[0], move[1], float(new.sum() / score.sum() - 1.0), move[2]))
+            score = new
+        result = SearchResult([c.key for c in S], moves, score, self.cv.base)
+        self._diagnose(S, score, result)
+        return result
+
+    def _try(self, sets: list[tuple[str, str, list[Candidate]]], visited: set[frozenset[str]]
+             ) -> list[tuple[str, str, list[Candidate], np.ndarray]]:
+        out = []
+        for kind, detail, cands in sets:
+            if frozenset(c.key for c in cands) not in visited:
+                out.append((kind, detail, cands, self.cv(cands)))
+        return out
+
+    def _step(self, S: list[Candidate], score: np.ndarray, visited: set[frozenset[str]]
+              ) -> tuple[list[Candidate], np.ndarray, tuple[str, str, float]] | None:
+        keys = {c.key for c in S}
+        # 1. remove a term that is not significant any more (the simplest set wins ties)
+        removals = self._try([("remove", a.key, [c for c in S if c is not a]) for a in S], visited)
+        for kind, detail, cands, sc in sorted(removals, key=lambda m: float(m[3].sum())):
+            ok, z = self._significant(sc, score)
+            if not ok:
+                return cands, sc, (kind, detail, -z)
+        free = [c for c in self.pool if c.key not in keys]
+        physical = [c for c in free if c.name not in BIASES]
+        # 2. a bias gives way to a physical look-alike that is not significantly worse
+        for a in (a for a in S if a.name in BIASES):
+            for b in sorted(physical, key=lambda b: -self.resemblance(a, b)):
+                if self.resemblance(a, b) < 0.5:
+                    break
+                swapped = [c for c in S if c is not a] + [b]
+                if frozenset(c.key for c in swapped) in visited:
+                    continue
+                sc = self.cv(swapped)
+                if not self._significant(sc, score)[0] and not self._significant(score, sc)[0]:
+                    return swapped, sc, ("swap", f"{a.key} -> {b.key} (physical first)", _gain(score, sc)[1])
+        # 3. the best significant add or swap among physical candidates; biases only when none
+        for group in (physical, [c for c in free if c.name in BIASES]):
+            sets = [("add", b.key, [*S, b]) for b in group] if len(S) < self.max_terms else []
+            sets += [("swap", f"{a.key} -> {b.key}", [c for c in S if c is not a] + [b]) for a in S for b in group
+                     if (a.name in BIASES) == (b.name in BIASES) and self.resemblance(a, b) >= 0.3]
+            best = None
+            for kind, detail, cands, sc in self._try(sets, visited):
+                ok, z = self._significant(score, sc)
+                if ok and (best is None or sc.sum() < best[3].sum()):
+                    best = (kind, detail, cands, sc, z)
+            if best is not None:
+                return best[2], best[3], (best[0], best[1], best[4])
+        return None
+
+    def _diagnose(self, S: list[Candidate], score: np.ndarray, result: SearchResult) -> None:
+        total = float(score.sum()) or 1e-300
+        for a in S:
+            result.drop_one[a.key] = float(self.cv([c for c in S if c is not a]).sum()) / total - 1.0
+        keys = {c.key for c in S}
+        for a in S:
+            for b in self.pool:
+                if b.key in keys or b.name == a.name or self.resemblance(a, b) < 0.8:
+                    continue
+                sc = self.cv([c for c in S if c is not a] + [b])
+                if self._tie(score, sc):
+                    result.indistinguishable.append((a.key, b.key, hint(a.name, b.name)))
+
+
+def resemblance_function(pool: list[Candidate], predictions: dict[str, np.ndarray], spans: dict[str, np.ndarray],
+                         w: np.ndarray) -> Callable[[Candidate, Candidate], float]:
+    """cos² between a's fitted prediction and the span of b's Jacobian (how much of a b can mimic), memoised."""
+    memo: dict[tuple[str, str], float] = {}
+
+    def resemblance(a: Candidate, b: Candidate) -> float:
+        key = (a.key, b.key)
+        if key not in memo:
+            y = (predictions[a.key] * w).ravel()
+            X = (spans[b.key] * w[None, :, None]).reshape(-1, spans[b.key].shape[-1])
+            ny = float(y @ y)
+            if ny <= 0 or not np.any(X):
+                memo[key] = 0.0
+            else:
+                coef = np.linalg.lstsq(X, y, rcond=None)[0]
+                memo[key] = float(np.clip((X @ coef) @ y / ny, 0.0, 1.0))
+        return memo[key]
+
+    return resemblance
+
+
+def describe(result: SearchResult) -> dict[str, Any]:
+    """JSON summary of the search for the settings / report."""
+    return {"moves": [{"move": m.kind, "detail": m.detail, "relative_change": m.relative_change, "z": m.z}
+                      for m in result.moves],
+            "cv_error_before": float(result.base.sum()), "cv_error_after": float(result.score.sum())}

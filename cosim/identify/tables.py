@@ -1,0 +1,46 @@
+"""``DIR/residual.parquet``: the residual and what the identified model explains, per sample, with units.
+
+One row per free-flight sample: ``t``; the measured body-frame residual ``fx fy fz tx ty tz`` (declared model);
+``model_fx … model_tz`` the identified effects' sum; ``<effect>_<axis>`` each chosen effect's own part
+(``<effect>`` its key with ``[]@~`` replaced by ``_``). Every column carries its unit in the Arrow field metadata
+(``unit``), and the table a ``cosim.identify`` schema tag.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from cosim.identify.residual import AXES
+from cosim.identify.select import Identification
+
+UNITS = {"fx": "N", "fy": "N", "fz": "N", "tx": "N.m", "ty": "N.m", "tz": "N.m"}
+
+
+def column_name(key: str) -> str:
+    return re.sub(r"[\[\]@~]+", "_", key).strip("_")
+
+
+def write_residual_table(ident: Identification, path: Path) -> Path:
+    r = ident.residual
+    idx = np.flatnonzero(r.valid)
+    columns: dict[str, tuple[np.ndarray, str, str]] = {"t": (r.samples.t[idx], "s", "time")}
+    for j, a in enumerate(AXES):
+        columns[a] = (r.residual[idx, j], UNITS[a], "measured residual of the declared model, body frame")
+    parts = {e.candidate.key: e.candidate.evaluate(r.samples, idx, e.theta)[0] for e in ident.effects}
+    total = sum(parts.values()) if parts else np.zeros((len(idx), 6))
+    for j, a in enumerate(AXES):
+        columns[f"model_{a}"] = (np.asarray(total)[:, j], UNITS[a], "identified effects, sum, body frame")
+    for key, part in parts.items():
+        for j, a in enumerate(AXES):
+            columns[f"{column_name(key)}_{a}"] = (part[:, j], UNITS[a], f"effect {key}, body frame")
+    fields = [pa.field(name, pa.float64(), metadata={"unit": unit, "description": desc})
+              for name, (_, unit, desc) in columns.items()]
+    table = pa.table([pa.array(np.asarray(v, dtype=float)) for v, _, _ in columns.values()],
+                     schema=pa.schema(fields, metadata={"schema": "cosim.identify.residual/1"}))
+    pq.write_table(table, path)
+    return path
