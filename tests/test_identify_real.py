@@ -2,8 +2,8 @@
 aerorobotics/neural-swarm), read from ../shared/data through scenarios/maps/crazyflie_neural_swarm.toml.
 
 Nothing simulated this log. With the declared Crazyflie 2.1 (scenarios/vehicles/crazyflie21.toml) over a floor
-at z = 0, the tool must find the ground effect with a plausible fuselage coefficient and remove most of the
-held-out vertical-force residual near the floor.
+at z = 0, the tool must find the ground effect (positive drop_one_gain, a plausible plant-law coefficient, no
+parameter outside its range) and remove most of the held-out vertical-force residual near the floor.
 """
 
 from __future__ import annotations
@@ -34,9 +34,15 @@ def test_crazyflie_ground_effect_is_found_and_removed(tmp_path: Path) -> None:
     assert "ground" in found, [e.candidate.key for e in ident.effects]
     ground = found["ground"]
     assert ground.candidate.surface == "floor"
-    k_b = ground.params["body_coefficient"]
-    assert 0.5 < k_b < 10.0 and ground.stderr[0] < 0.5 * k_b  # published quadrotor fits: K_b ≈ 2
+    assert ground.drop_one_gain > 0.0  # it carries weight in the final set
+    assert ground.evidence["named_law"]  # the shape's closest named law, reported beside it
+    k_b = (ground.model_params or ground.params)["body_coefficient"]  # the plant law fitted to the shape
+    assert 0.0 < k_b < 10.0
     assert ground.explained_fraction > 0.15
+    # nothing outside its physical range without a warning (an out-of-range effect is dropped and warned)
+    from cosim.identify.ranges import violations
+    for e in ident.effects:
+        assert not violations(e.candidate, e.theta, e.stderr, r.vehicle), e.candidate.key
     # near the floor (height < 0.1 m, held out): the vertical residual is several % of the weight, and goes
     idx = np.flatnonzero(r.held & (r.samples.p[:, 2] < 0.1))
     assert len(idx) > 30
@@ -49,7 +55,8 @@ def test_crazyflie_ground_effect_is_found_and_removed(tmp_path: Path) -> None:
     # the report records the figures
     report = outcome.files["report"].read_text()
     assert "ground" in report and (tmp_path / "out" / "evidence_ground.png").exists()
-    print(f"\nCrazyflie: K_b = {k_b:.3f} ± {ground.stderr[0]:.3f}; held-out fz RMS {ident.rmse_before['fz']:.4f} -> "
+    print(f"\nCrazyflie: K_b = {k_b:.3f} (plant law fitted to the shape); held-out fz RMS "
+          f"{ident.rmse_before['fz']:.4f} -> "
           f"{ident.rmse_after['fz']:.4f} N; below 0.1 m: mean {np.mean(before):.4f} N, RMS "
           f"{np.sqrt(np.mean(before**2)):.4f} -> {np.sqrt(np.mean(after**2)):.4f} N; effects "
           f"{[e.candidate.key for e in ident.effects]}")

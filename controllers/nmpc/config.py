@@ -34,6 +34,24 @@ class NmpcParams(BaseModel):
     qp_warm_start: int = Field(2, ge=0, le=2, description="HPIPM warm start: 0 none, 1 primal, 2 primal-dual")
     qp_backend: str = Field("hpipm_direct", pattern="^(hpipm_direct|casadi_conic)$",
                             description="HPIPM driven directly, or through CasADi's conic plugin")
+    model_file: str | None = Field(None, description="augmented model written by `cosim identify` (model.toml): "
+                                   "its effects and vehicle corrections join the prediction model")
+
+
+def prediction_from_model_file(path: str, vehicle: Any) -> Any:
+    """The registry's prediction model with an identified model's effects (the plant's own terms, fitted
+    parameters) and its vehicle corrections; ConfigError naming the file when it cannot be read."""
+    from cosim.identify.model_file import augmented_vehicle, load_model_file, model_effects
+    from cosim.physics.prediction import PredictionModel
+    from cosim.physics.registry import deterministic
+
+    model = load_model_file(path)
+    corrected = augmented_vehicle(model, vehicle)
+    sections = model_effects(model, corrected).model_dump()
+    allowed = {e.name for e in deterministic()}
+    effects = {name: {k: v for k, v in sec.items() if k != "enabled"} for name, sec in sections.items()
+               if name in allowed and isinstance(sec, dict) and sec.get("enabled")}
+    return PredictionModel(corrected).with_effects(effects, model.environment)
 
 
 def parse(model: type[BaseModel], params: dict[str, Any]) -> Any:

@@ -12,7 +12,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from controllers.nmpc.config import NmpcParams, parse
+from controllers.nmpc.config import NmpcParams, parse, prediction_from_model_file
 from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
 from controllers.nmpc.output import state_output, thesis_output
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
@@ -99,12 +99,15 @@ class NMPCController(Controller):
     def cache_key(self) -> dict[str, Any]:
         """What determines the compiled code: the nominal and DO-NMPC share one build (same model, same d)."""
         return {"model": "nominal", "vehicle": self.vehicle.model_dump(), "shape": self.shape.__dict__,
-                "n_params": self.n_model_params, "output": self.cfg.output}
+                "n_params": self.n_model_params, "output": self.cfg.output,
+                **({"identified": self.prediction().digest()} if self.cfg.model_file else {})}
 
     # --- internals -----------------------------------------------------------------------------------------
     def prediction(self) -> PredictionModel:
         """The model object φ and y are built from: the nominal rigid body; a subclass may include identified
-        effects with ``PredictionModel(vehicle).with_effects({...}, environment)``."""
+        effects with ``PredictionModel(vehicle).with_effects({...}, environment)``; ``model_file`` does."""
+        if self.cfg.model_file is not None:
+            return prediction_from_model_file(self.cfg.model_file, self.vehicle)  # type: ignore[no-any-return]
         return PredictionModel(self.vehicle)
 
     def prediction_model(self) -> ca.Function:
