@@ -106,7 +106,7 @@ def test_effect_is_traced_fitted_and_removed(name: str, identified: dict[str, tu
             assert effect.candidate.rotor == truth["rotor"]
         if truth:  # plant-form data: the library's own law, so its parameters must come back (for a shape-free
             # proximity law: the plant law fitted to the identified shape, what the model file carries)
-            _check_params(effect.model_params or effect.params, truth, effect_name)
+            _check_params(effect.model_params or {**effect.candidate.fixed, **effect.params}, truth, effect_name)
             assert np.all(np.isfinite(effect.stderr)) and np.all(effect.stderr >= 0)
         assert effect.explained_fraction > 0.1
     if "wall" in found:

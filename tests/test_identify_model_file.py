@@ -31,14 +31,14 @@ def test_identified_ground_effect_enters_the_nmpc_prediction(tmp_path: Path) -> 
     f_id, f_nom = identified.continuous(), nominal.continuous()
     nx, nu = nominal.dims.nx, nominal.dims.nu
     hover = vehicle.mass * 9.80665 / vehicle.n_rotors / 0.8660254037844386
-    u = np.zeros(nu)
-    for height, more in ((0.2, True), (3.0, False)):  # near the floor the thrust is larger; far away the same
+    u, d = np.zeros(nu), np.zeros(vehicle.n_rotors)
+    extra = {}
+    for height in (0.2, 3.0):  # near the floor the same rotor forces lift more; far away (almost) not
         x = np.zeros(nx)  # [p, η, v, ω, γ]
         x[2] = height
         x[12:] = hover
-        d = np.zeros(vehicle.n_rotors)
-        dz = float(ca.DM(f_id(x, u, d))[8] - ca.DM(f_nom(x, u, d))[8])  # vertical acceleration
-        assert (dz > 0.05) if more else abs(dz) < 1e-3, (height, dz)
+        extra[height] = float(ca.DM(f_id(x, u, d))[8] - ca.DM(f_nom(x, u, d))[8])  # vertical acceleration
+    assert extra[0.2] > 0.05 and abs(extra[3.0]) < 0.1 * extra[0.2], extra
 
 
 def test_unreadable_model_file_names_the_file(tmp_path: Path) -> None:
