@@ -108,3 +108,30 @@ def test_careless_log_is_refused_naming_the_column(how: str, field: str, tmp_pat
     with pytest.raises(ConfigError) as info:
         check_log(read_log(path, None, vehicle), vehicle)
     assert info.value.field == field and info.value.path == path, str(info.value)
+
+
+def test_outputs_residual_table_units_and_a_new_directory_per_run(tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    import pyarrow.parquet as pq
+
+    from cosim.identify.commands import run_identification
+
+    case = CASES["hex_mass"]
+    monkeypatch.chdir(tmp_path)
+    args = (log_path("hex_mass"), VEHICLES / case.vehicle, ENVIRONMENTS / case.environment)
+    first = run_identification(*args, gp=False, report=False)
+    second = run_identification(*args, gp=False, report=False)
+    assert first.out_dir != second.out_dir and first.out_dir.parent == second.out_dir.parent == Path("identify")
+    table = pq.read_table(first.out_dir / "residual.parquet")
+    names = set(table.column_names)
+    assert {"t", *AXES, *(f"model_{a}" for a in AXES), *(f"mass_error_{a}" for a in AXES)} <= names
+    assert all(table.schema.field(n).metadata[b"unit"] for n in names)
+    assert table.schema.field("tx").metadata[b"unit"] == b"N.m"
+    doc = json.loads((first.out_dir / "result.json").read_text())
+    effect = doc["effects"][0]
+    assert effect["name"] == "mass_error" and effect["drop_one_gain"] > 0
+    assert {"params", "uncertainty", "share", "evidence"} <= set(effect)
+    assert doc["warnings"] == [] and doc["before"]["heldout_rmse"]["fz"] > doc["after"]["heldout_rmse"]["fz"]
+    assert doc["settings"]["folds"] == 5
