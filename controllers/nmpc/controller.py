@@ -107,7 +107,7 @@ class NMPCController(Controller):
         """The model object φ and y are built from: the nominal rigid body; a subclass may include identified
         effects with ``PredictionModel(vehicle).with_effects({...}, environment)``; ``model_file`` does."""
         if self.cfg.model_file is not None:
-            return prediction_from_model_file(self.cfg.model_file, self.vehicle)  # type: ignore[no-any-return]
+            return prediction_from_model_file(self.cfg.model_file, self.vehicle)
         return PredictionModel(self.vehicle)
 
     def prediction_model(self) -> ca.Function:
