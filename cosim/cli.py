@@ -201,7 +201,8 @@ def run(
         console.print(f"report: {path / 'index.html'} (open in a browser; {path / 'report.md'} beside it)",
                       highlight=False, soft_wrap=True)
     if manifest["status"] not in ("completed", "stopped"):
-        console.print(f"[bold red]run ended {manifest['status']}[/]: {manifest['stop_reason']} (recorded up to there)")
+        console.print(f"[bold red]run ended early[/] ({manifest['status']}): {manifest['stop_reason']} "
+                      "(recorded up to there)")
         raise typer.Exit(exit_code(manifest["status"]))
 
 
