@@ -36,7 +36,7 @@ import pandas as pd
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.gp.feature_sets import feature_set
-from cosim.master.recorder import load_ticks
+from cosim.log import tick_table
 from cosim.physics.prediction import continuous_model, discrete_model, quaternion_to_euler
 from cosim.physics.rigid_body import euler_to_rotation
 
@@ -131,7 +131,7 @@ def build_dataset(runs: list[Path], vehicle: Vehicle, set_name: str = "position"
     if beyond:
         raise ConfigError(f"feature(s) {beyond}: the vehicle {vehicle.name!r} has {n} rotors", path=sets_file)
     for run in runs:
-        df = load_ticks(run)
+        df = tick_table(run).to_pandas()
         period = float(np.median(np.diff(df["t"].to_numpy())))
         X, U = nmpc_states(df, n, period)
         if len(df) <= stride + 1:

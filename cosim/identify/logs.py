@@ -157,9 +157,9 @@ def _read_table(path: Path) -> pd.DataFrame:
     try:
         if path.is_dir():
             if (path / "ticks.parquet").exists() or (path / "ticks.parts").is_dir():
-                from cosim.master.recorder import load_ticks
+                from cosim.log import tick_table
 
-                return load_ticks(path)
+                return tick_table(path).to_pandas()
             raise ConfigError("is a directory without ticks.parquet (not a run directory)", path=path)
         if not path.exists():
             raise ConfigError("file not found", path=path)
