@@ -132,3 +132,34 @@ def test_the_gp_nmpc_process_refuses_a_crafted_file_exit_2(tmp_path: Path) -> No
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and str(path) in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr and not marker.exists()
+
+
+def test_cosim_run_refuses_a_crafted_model_file_before_anything_starts(tmp_path: Path) -> None:
+    """Through `cosim run`: the scenario's GP-NMPC names a torch.save file with a live payload; one line naming
+    the scenario field and the file, exit 2, the payload never runs and no run directory is created."""
+    marker = tmp_path / "pwned"
+    model = _torch_file(tmp_path / "evil.safetensors", marker)
+    scenario = tmp_path / "evil.toml"
+    scenario.write_text(f'''name = "evil"
+duration = 1.0
+seed = 1
+vehicle = "{REPO}/scenarios/vehicles/fiberthex.toml"
+environment = "{REPO}/scenarios/environments/small_room.toml"
+
+[reference]
+kind = "hover"
+position = [0.0, 0.0, 1.0]
+
+[[controllers]]
+name = "gp"
+module = "controllers.gp_nmpc"
+active = true
+params = {{ model = "{model}" }}
+''')
+    out = tmp_path / "runs"
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out)],
+                          capture_output=True, text=True, timeout=180, cwd=REPO)
+    lines = (proc.stdout + proc.stderr).strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stdout + proc.stderr
+    assert "controllers[0].params.model" in lines[0] and "old GP model file" in lines[0] and "Traceback" not in lines[0]
+    assert not marker.exists() and not (out.exists() and any(out.iterdir()))
