@@ -10,14 +10,11 @@ import pytest
 
 from controllers.do_nmpc import DONMPCController
 from controllers.nmpc.controller import NMPCController
-from cosim.config.effects import Effects
-from cosim.config.environment import Environment
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.parameters import plant_parameters
-from cosim.fmu.plant_fmu import PlantFMU
+from cosim.master.closed_loop import external_wrench, fly
+from cosim.master.summary import position_error_mm
 from cosim.physics.prediction import quaternion_to_euler
-from cosim.sdk import Measurement
 from tests.master_helpers import run, scenario, ticks
 
 OFFSET = {"force_offset": {"enabled": True, "offsets": [0, 0, 2.6, 0, 0, 2.6]}, "noise": {"enabled": True}}
@@ -32,8 +29,7 @@ def _thesis_run(tmp: Path, module: str, duration: float = 4.0, params: dict | No
 
 
 def _median_error_mm(df, since: float) -> np.ndarray:  # type: ignore[no-untyped-def]
-    late = df[df["t"] >= since]
-    return np.array([np.median(late[f"true_p{a}"] - late[f"ref_p{a}"]) * 1e3 for a in "xyz"])
+    return np.median(position_error_mm(df, since), axis=0)
 
 
 def test_nominal_nmpc_holds_hover_with_the_thesis_offset_and_shows_its_steady_error(tmp_path: Path) -> None:
@@ -71,38 +67,27 @@ def test_nmpc_respects_force_and_rate_bounds(tmp_path: Path) -> None:
     assert df["true_pz"].iloc[-1] > 1.2  # and it still climbs toward the reference
 
 
-def _hover_measurement(plant: PlantFMU, k: int, period: float) -> Measurement:
-    y = plant.outputs
-    i = plant.output_index["meas_px"]
-    m = y[i : i + 13]
-    return Measurement(tick=k, t=k * period, p=m[0:3].copy(), q=m[3:7].copy(), v=m[7:10].copy(), w=m[10:13].copy(),
-                       ref_p=np.array([0.0, 0.0, 1.0]), ref_v=np.zeros(3), ref_a=np.zeros(3), ref_yaw=0.0,
-                       budget_s=period, active=True)
-
-
-def test_observer_recovers_an_injected_constant_wrench(fmu_path: Path, fiberthex: Vehicle) -> None:
-    """A known external wrench through the FMU's external input; the observer must find it within 5 %."""
-    period = 0.004
+def test_observer_recovers_an_injected_constant_wrench(tmp_path: Path) -> None:
+    """A known external wrench through the FMU's external input from t0; the observer must find it within 5 %."""
     injected = np.array([0.6, -0.4, 1.2, 0.03, -0.02, 0.01])
-    controller = DONMPCController(fiberthex, period, {"hold_time": 0.5})
-    with PlantFMU(fmu_path) as plant:
-        plant.configure(plant_parameters(fiberthex, Environment(), Effects(), initial_position=(0, 0, 1.0)))
-        plant.initialize()
-        plant.set_external_wrench(injected)
-        for k in range(1000):  # 4 s
-            m = _hover_measurement(plant, k, period)
-            plant.step(controller.step(m), period)
-        m = _hover_measurement(plant, 1000, period)
-        R = np.asarray(controller_rotation(m))
-        estimate = controller.observer.body_wrench(R)
+    ctrl = [{"name": "c", "module": "controllers.do_nmpc", "active": True, "params": {"hold_time": 0.5}}]
+    sc = scenario(ctrl, duration=4.0, environment="environments/big_room.toml", effects={},
+                  reference={"kind": "hover", "position": [0.0, 0.0, 1.0]}, initial={"position": [0.0, 0.0, 1.0]})
+    flight = fly(sc, tmp_path, manipulators=(external_wrench(injected),))
+    assert flight.manifest["status"] == "completed"
+    last = flight.ticks.iloc[-1]  # the pose the controller saw at its last step
+    q = np.array([last[c] for c in ("qw", "qx", "qy", "qz")], dtype=float)
+    controller = flight.controllers["c"]
+    assert isinstance(controller, DONMPCController)
+    estimate = controller.observer.body_wrench(np.asarray(controller_rotation(q)))
     np.testing.assert_allclose(estimate, injected, rtol=0.05, atol=0.01)
-    assert np.linalg.norm(m.p - [0, 0, 1.0]) < 0.01  # and the DO-NMPC held position despite it
+    assert np.linalg.norm(flight.position_error_mm()[-1]) < 10.0  # and the DO-NMPC held position despite it
 
 
-def controller_rotation(m: Measurement) -> np.ndarray:
+def controller_rotation(q: np.ndarray) -> np.ndarray:
     from controllers.nmpc.controller import euler_to_rotation_np
 
-    return euler_to_rotation_np(quaternion_to_euler(m.q))
+    return euler_to_rotation_np(quaternion_to_euler(q))
 
 
 def test_compiled_rti_is_cached_not_rebuilt(fiberthex: Vehicle) -> None:

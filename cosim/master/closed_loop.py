@@ -11,9 +11,12 @@ from typing import Any
 import pandas as pd
 
 from cosim.master.loop import Master, RunOptions
+from cosim.master.manipulators import HoldInputs, external_wrench
 from cosim.master.recorder import load_ticks
 from cosim.master.summary import position_error_mm, tracking_error
 from cosim.scenario.schema import Scenario
+
+__all__ = ["Flight", "HoldInputs", "external_wrench", "fly"]
 
 
 @dataclass
@@ -31,7 +34,8 @@ class Flight:
 
 
 def fly(scenario: Scenario, runs_dir: Path | None = None, **options: Any) -> Flight:
-    """Fly ``scenario`` in lockstep in this process; ``options`` are RunOptions fields (duration, fmu, plant...).
+    """Fly ``scenario`` in lockstep in this process; ``options`` are RunOptions fields (duration, fmu, plant,
+    ``manipulators=(external_wrench(w),)`` for a disturbance held from t0...).
     Without ``runs_dir`` the run is written to a temporary directory that the ticks outlive."""
     tmp = None
     if runs_dir is None:

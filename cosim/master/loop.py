@@ -67,6 +67,7 @@ class RunOptions:
     instances: dict[str, Any] | None = None  # in-process fleet: prebuilt controller objects by name
     fmu: Path | None = None  # another plant FMU (with its mapping file beside it); default the multirotor's
     plant: str = "fmu"  # "fmu" | "casadi" (the in-process reference model)
+    manipulators: tuple[Any, ...] = ()  # more in-process manipulators after the scenario's events (HoldInputs)
 
 
 def new_run_id(scenario_name: str) -> str:
@@ -193,7 +194,8 @@ class Master:
             ticks = max(1, round(self.scenario.duration / self.period))
             observers, log, trace = self._observers(run, plant, accounting, fleet, ticks)
             execution = Execution(run, plant, fleet, self._clock(), accounting,
-                                  [FleetRequests(fleet), ScenarioEvents(list(self.scenario.events), effects)],
+                                  [FleetRequests(fleet), ScenarioEvents(list(self.scenario.events), effects),
+                                   *self.options.manipulators],
                                   [*observers, Collector(collector)], self.vehicle.hover_forces())
             run.status = "running"
             run.event("start", tick=0, t=0.0, mode=self.mode, active=run.roles.active, endpoint=self.endpoint)

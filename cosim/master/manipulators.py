@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from cosim.master.fleet import ControllerFleet
+from cosim.master.fleet import ControllerFleet, RunError
 from cosim.master.state import RunState
 from cosim.plant.build import PlantEffects
 from cosim.plant.protocol import Plant
@@ -64,6 +64,33 @@ class ScenarioEvents:
         while self.pending and self.pending[0].at <= t + 1e-9:
             ev = self.pending.pop(0)
             self.kinds[ev.action](ev, run, plant, t)
+
+
+class HoldInputs:
+    """Holds named plant inputs from ``at`` on (an external wrench ``ext.fx``... from t0 for a test or tool):
+    a disturbance that no scenario effect models, applied through the FMU's own inputs."""
+
+    def __init__(self, values: dict[str, float], at: float = 0.0) -> None:
+        self.values, self.at, self.done = dict(values), at, False
+
+    def apply(self, run: RunState, plant: Plant, t: float) -> None:
+        if self.done or t < self.at - 1e-9:
+            return
+        set_inputs = getattr(plant, "set_inputs", None)
+        if set_inputs is None:
+            raise RunError(f"{type(plant).__name__} takes no inputs besides the rotor commands", "invalid_input")
+        try:
+            set_inputs(self.values)
+        except KeyError as exc:
+            raise RunError(str(exc.args[0]), "invalid_input") from None
+        self.done = True
+        run.event("hold_inputs", tick=run.tick, t=t, inputs=self.values)
+
+
+def external_wrench(wrench: Any, at: float = 0.0) -> HoldInputs:
+    """The multirotor FMU's external [F; τ] input (N, N m; body frame, about the declared origin) from ``at``."""
+    names = ("ext.fx", "ext.fy", "ext.fz", "ext.tx", "ext.ty", "ext.tz")
+    return HoldInputs({n: float(w) for n, w in zip(names, wrench, strict=True)}, at)
 
 
 class FleetRequests:

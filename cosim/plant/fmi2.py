@@ -44,6 +44,7 @@ class FmuPlant:
         # The FMU's other inputs (an external wrench...) are driven too, at their start values.
         inputs += [n for n in variables.inputs if n not in inputs]
         self.fmu = PlantFMU(fmu, inputs=inputs, outputs=list(variables.outputs))
+        self._input_index = {name: k for k, name in enumerate(inputs)}
         for k, name in enumerate(inputs):
             self.fmu.inputs[k] = variables.start.get(name) or 0.0
         self._n_rotor_inputs = len(mapping.rotor_inputs)
@@ -61,6 +62,14 @@ class FmuPlant:
 
     def initialize(self) -> None:
         self.fmu.initialize()
+
+    def set_inputs(self, values: Mapping[str, float]) -> None:
+        """Holds named non-command inputs (``ext.fx``...) at these values from the next step on."""
+        unknown = sorted(set(values) - set(self._input_index))
+        if unknown:
+            raise KeyError(f"the FMU has no input {', '.join(unknown)}")
+        for name, value in values.items():
+            self.fmu.inputs[self._input_index[name]] = float(value)
 
     def measured(self) -> np.ndarray:
         return self._measured(self.fmu.outputs)
