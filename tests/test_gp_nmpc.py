@@ -11,6 +11,7 @@ import torch
 from safetensors import safe_open
 from safetensors.numpy import load_file, save_file
 
+from controllers.gp_nmpc import prebuild
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.gp.dataset import build_dataset
@@ -70,6 +71,9 @@ def test_model_file_refuses_missing_foreign_stale_and_mismatched(gp_file: Path, 
 
 
 def test_gp_nmpc_removes_much_of_the_nominal_offset(gp_file: Path, tmp_path: Path) -> None:
+    # Compile the GP-NMPC's step first, as a user does (python -m controllers.gp_nmpc --prebuild): a GP just
+    # trained is new code, and gcc on a loaded machine can take longer than the master's 30 s start-up wait.
+    prebuild([str(gp_file)])
     hover = {"kind": "hover", "position": [0.0, 0.0, 1.0]}
     results = {}
     for name, module, params in [("nmpc", "controllers.nmpc", {}),
