@@ -42,23 +42,13 @@ browser:
 test: fmu lint browser
 	$(VENV)/bin/pytest
 
-# The thesis's comparison (DESIGN.md §4, issue #5 deliverable 3): collect data with the nominal NMPC, train the
+# The thesis's comparison (thesis tables A.3/A.4, 6.1/6.2, fig. 6.1): collect data with the nominal NMPC, train the
 # GP twice — the thesis's "minimized" ([p, u] -> Δp) and "extended" ([p, γ, u] -> [Δp, Δγ]) feature sets —, fly
-# the thesis case under the nominal NMPC, GP-minimized, GP-extended and DO-NMPC, and write one report with
-# tables A.3/A.4, 6.1/6.2, fig. 6.1 (runs/thesis/report/report.md).
-THESIS_RUNS := runs/thesis
+# the thesis case under the nominal NMPC, GP-minimized, GP-extended and DO-NMPC, and write one report
+# (runs/thesis/report/index.html and report.md). cosim/pipeline.py: the collection run and the GP models are
+# cached under build/thesis/ by a hash of their inputs, the trainings run concurrently, the runs two at a time.
 thesis: fmu
-	rm -rf $(THESIS_RUNS)
-	$(VENV)/bin/cosim run scenarios/thesis_collect.toml --out $(THESIS_RUNS) --run-id collect
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_minimized.safetensors --feature-set minimized --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
-	$(VENV)/bin/cosim train-gp $(THESIS_RUNS)/collect -o build/gp/thesis_extended.safetensors --feature-set extended --stride 100 --min-lengthscale 0.3 --hyper-spacing 0 --iters 150
-	$(PY) -m controllers.gp_nmpc --prebuild build/gp/thesis_minimized.safetensors build/gp/thesis_extended.safetensors
-	$(VENV)/bin/cosim run scenarios/thesis_nmpc.toml --out $(THESIS_RUNS) --run-id nmpc
-	$(VENV)/bin/cosim run scenarios/thesis_gp_minimized.toml --out $(THESIS_RUNS) --run-id gp_minimized
-	$(VENV)/bin/cosim run scenarios/thesis_gp_extended.toml --out $(THESIS_RUNS) --run-id gp_extended
-	$(VENV)/bin/cosim run scenarios/thesis_do_nmpc.toml --out $(THESIS_RUNS) --run-id do_nmpc
-	$(VENV)/bin/cosim report $(THESIS_RUNS)/nmpc $(THESIS_RUNS)/gp_minimized $(THESIS_RUNS)/gp_extended \
-		$(THESIS_RUNS)/do_nmpc --out $(THESIS_RUNS)/report
+	$(PY) -m cosim.pipeline
 
 # Past the thesis's limits (issue #5 deliverable 4): erratic proximity disturbances, moving references, the GP's
 # variance, the extended model at full rate — collection, training, evaluation runs and a summary table
