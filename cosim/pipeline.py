@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 from cosim.config.loading import repo_root
 from cosim.console import console
@@ -59,7 +60,8 @@ def key(*parts: str) -> str:
 
 def run_steps(steps: Sequence[Step], logs: Path, parallel: int) -> None:
     """Run ``steps`` at most ``parallel`` at a time; exit with the first failure's code, naming its log."""
-    pending, running = list(steps), []
+    pending = list(steps)
+    running: list[tuple[Step, subprocess.Popen[bytes], float, IO[bytes]]] = []
     while pending or running:
         while pending and len(running) < parallel:
             step = pending.pop(0)
