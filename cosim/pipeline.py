@@ -65,10 +65,10 @@ def run_steps(steps: Sequence[Step], logs: Path, parallel: int) -> None:
     while pending or running:
         while pending and len(running) < parallel:
             step = pending.pop(0)
-            log = (logs / f"{step.name}.log").open("wb")
+            out: IO[bytes] = (logs / f"{step.name}.log").open("wb")
             env = dict(os.environ, **(step.env or {}))
-            proc = subprocess.Popen(step.cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
-            running.append((step, proc, time.monotonic(), log))
+            proc = subprocess.Popen(step.cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+            running.append((step, proc, time.monotonic(), out))
         time.sleep(0.2)
         for item in list(running):
             step, proc, start, log = item
