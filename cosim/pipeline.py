@@ -107,8 +107,8 @@ def train(src: str, collect_dir: Path, logs: Path) -> None:
     threads = str(max(1, (os.cpu_count() or 2) // len(FEATURE_SETS)))
     steps, installs = [], []
     for fs in FEATURE_SETS:
-        cached = CACHE / f"gp_{fs}-{key(src, collect_dir.name, fs, *TRAIN)}.pt"
-        installs.append((cached, Path("build/gp") / f"thesis_{fs}.pt"))
+        cached = CACHE / f"gp_{fs}-{key(src, collect_dir.name, fs, *TRAIN)}.safetensors"
+        installs.append((cached, Path("build/gp") / f"thesis_{fs}.safetensors"))
         if cached.exists():
             console.print(f"  cached GP {fs}: {cached}", highlight=False)
             continue
@@ -137,7 +137,7 @@ def main(argv: Sequence[str] = ()) -> int:
     train(src, collect_dir, logs)
     console.print("3/5 GP-NMPC builds (cached by hash)", highlight=False)
     run_steps([Step("prebuild", [sys.executable, "-m", "controllers.gp_nmpc", "--prebuild",
-                                 *(f"build/gp/thesis_{fs}.pt" for fs in FEATURE_SETS)])], logs, 1)
+                                 *(f"build/gp/thesis_{fs}.safetensors" for fs in FEATURE_SETS)])], logs, 1)
     console.print(f"4/5 the four thesis runs (30 s lockstep each, {parallel} at a time)", highlight=False)
     run_steps([Step(name, cosim("run", f"scenarios/thesis_{name}.toml", "--mode", "lockstep", "--out", str(OUT),
                                 "--run-id", name)) for name in EVALUATION], logs, parallel)

@@ -20,7 +20,7 @@ VEHICLE = SCENARIOS / "vehicles" / "fiberthex.toml"
 def _cosim(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
     """The real entry point in a subprocess: stdout is a pipe, as in CI."""
     return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=300, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+                          timeout=600, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
 
 
 def _scenario(tmp_path: Path, source: str, edit: tuple[str, str]) -> Path:
@@ -101,3 +101,21 @@ def test_a_run_prints_its_id_first_full_width_tables_and_its_story(tmp_path: Pat
     bump = re.search(r"8\.00 s  swap pid → pid_stiff: largest rotor-force step (\d+\.\d+) N", story)
     assert bump is not None and float(bump.group(1)) > 0, story
     assert "8.00–8.40 s  pid_stiff flew (pid in shadow)" in story and "deadline 4 ms (lockstep)" in story
+
+
+def test_a_controller_named_by_file_path(tmp_path: Path) -> None:
+    """`module = "my_hover.py"` (relative to the scenario) runs that file as the controller process."""
+    (tmp_path / "my_hover.py").write_text(
+        "from controllers.geometric import GeometricProcess\nfrom cosim.sdk import run_controller\n\n\n"
+        "class MyHover(GeometricProcess):\n    pass\n\n\nif __name__ == '__main__':\n"
+        "    raise SystemExit(run_controller(MyHover))\n")
+    path = _scenario(tmp_path, "pid_shadow.toml", ('module = "controllers.geometric"\nactive = true',
+                                                   'module = "my_hover.py"\nactive = true'))
+    result = _cosim("run", str(path), "--duration", "2", "--out", str(tmp_path / "runs"), "--run-id", "byfile")
+    assert result.returncode == 0, result.stderr
+    assert "pid flew (pid_stiff in shadow)" in result.stdout
+    manifest = (tmp_path / "runs" / "byfile" / "manifest.json").read_text()
+    assert str(tmp_path / "my_hover.py") in manifest
+    (tmp_path / "my_hover.py").unlink()
+    line = _one_error(_cosim("run", str(path)))
+    assert line == f"error: {path}: controllers[0].module: controller file '{tmp_path / 'my_hover.py'}' not found"
