@@ -88,7 +88,7 @@ def hover(
 
     try:
         veh = load_vehicle(vehicle)
-        env = load_environment(environment)
+        load_environment(environment)  # bad files: one line, exit 2, before anything starts
     except ConfigError as exc:
         raise _fail(str(exc)) from None
     effects = _effects_from(effect or ["all"])
@@ -102,7 +102,9 @@ def hover(
     console.print(f"[bold]{veh.name}[/] hovering at {point} in {environment.name}; effects: {', '.join(enabled)}")
     try:
         with console.status(f"flying {duration:.1f} s…"):
-            result = fly_hover(fmu_path, veh, env, effects, point, duration, seed=seed)
+            result = fly_hover(fmu_path, vehicle, environment, effects, point, duration, seed=seed)
+    except ConfigError as exc:  # e.g. a hover point outside the room
+        raise _fail(str(exc)) from None
     except FmuError as exc:
         raise _fail(f"plant FMU: {exc}", 1) from None
     table = Table(show_header=False, box=None)

@@ -1,25 +1,20 @@
-"""A short in-process hover flight: the plant FMU stepped by our own loop under the baseline controller.
+"""A short hover under the baseline controller, flown by the one closed loop (cosim.master.closed_loop.fly).
 
-This is the quick-start demo and a smoke test of the whole plant; scenario files, separate controller
-processes and deadlines belong to the co-simulation master.
+This is the quick-start demo and a smoke test of the whole plant: one scenario built from a vehicle file, an
+environment file and the effects, flown in lockstep in this process, summarised for the console.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from cosim.config.effects import Effects
-from cosim.config.environment import Environment
-from cosim.config.vehicle import Vehicle
-from cosim.fmu.parameters import plant_parameters
-from cosim.fmu.plant_fmu import PlantFMU
-from cosim.physics.plant import EFFECTS, POSE_NAMES
-from cosim.sdk import Measurement
-from cosim.sdk.loading import controller_class
+from cosim.master.closed_loop import fly
+from cosim.physics.plant import EFFECTS, POSE_NAMES, WRENCH_NAMES
+from cosim.scenario.schema import scenario_from_dict
 
 #: The baseline controller, named by module (nothing in cosim/ imports controllers/).
 CONTROLLER = "controllers.geometric"
@@ -29,60 +24,47 @@ CONTROLLER = "controllers.geometric"
 class HoverResult:
     """What a hover flight produced: true and measured trajectories, commands, effect wrenches, tick cost."""
 
-    t: np.ndarray
+    t: np.ndarray  # tick start times k·h
+    duration_s: float
     true_pose: np.ndarray  # (k, 13) true px..wz
     measured_pose: np.ndarray  # (k, 13)
     commands: np.ndarray  # (k, n)
     effect_wrenches: dict[str, np.ndarray]  # name -> (k, 6)
-    tick_us: np.ndarray  # FMU set + doStep + get, µs
+    master_us: np.ndarray  # the master's own work per tick (events, FMU step, recording), µs
     reference: np.ndarray
-
-    def position_error(self) -> np.ndarray:
-        return self.true_pose[:, 0:3] - self.reference
+    position_error_mm: np.ndarray  # (k, 3), cosim.master.summary.position_error_mm
 
 
 def fly_hover(
-    fmu_path: Path, vehicle: Vehicle, environment: Environment, effects: Effects, position: tuple[float, float, float],
+    fmu_path: Path, vehicle: Path, environment: Path, effects: Effects, position: tuple[float, float, float],
     duration: float, period: float = 0.004, seed: int = 0, controller: str = CONTROLLER,
 ) -> HoverResult:
-    ticks = round(duration / period)
-    reference = np.array(position, dtype=float)
-    law = controller_class(controller)(vehicle, period, {})
-    zero = np.zeros(3)
-    idx_true = slice(0, 13)
-    with PlantFMU(fmu_path) as plant:
-        plant.configure(plant_parameters(vehicle, environment, effects, initial_position=position, seed=seed))
-        plant.initialize()
-        meas0 = plant.output_index["meas_px"]
-        effect_idx = {e: plant.output_index[f"{e}.fx"] for e in EFFECTS}
-        true_pose = np.empty((ticks, 13))
-        measured = np.empty((ticks, 13))
-        commands = np.empty((ticks, vehicle.n_rotors))
-        wrenches = {e: np.empty((ticks, 6)) for e in EFFECTS}
-        tick_us = np.empty(ticks)
-        y = plant.outputs
-        for k in range(ticks):
-            m = y[meas0 : meas0 + 13]
-            cmd = law.step(Measurement(k, k * period, m[0:3], m[3:7], m[7:10], m[10:13], reference, zero, zero,
-                                       0.0, period, True))
-            t0 = time.perf_counter_ns()
-            y = plant.step(cmd, period)
-            tick_us[k] = (time.perf_counter_ns() - t0) / 1000.0
-            true_pose[k] = y[idx_true]
-            measured[k] = y[meas0 : meas0 + 13]
-            commands[k] = cmd
-            for e, i in effect_idx.items():
-                wrenches[e][k] = y[i : i + 6]
-    t = (np.arange(ticks) + 1) * period
-    return HoverResult(t, true_pose, measured, commands, wrenches, tick_us, reference)
+    """Hover at ``position`` (also the start) for ``duration`` s; ``vehicle`` / ``environment`` are files."""
+    sc = scenario_from_dict({
+        "name": "hover", "duration": duration, "seed": seed, "vehicle": str(Path(vehicle).resolve()),
+        "environment": str(Path(environment).resolve()), "effects": effects.model_dump(),
+        "timing": {"period": period}, "initial": {"position": list(position)},
+        "reference": {"kind": "hover", "position": list(position)},
+        "controllers": [{"name": "baseline", "module": controller, "active": True}],
+    }, base_dir=Path.cwd())
+    flight = fly(sc, fmu=fmu_path)
+    df = flight.ticks
+    measured = df[POSE_NAMES].to_numpy(dtype=float)  # as the controller got it
+    true_pose = df[[f"true_{n}" for n in POSE_NAMES]].to_numpy(dtype=float)
+    commands = df[[f"f{i}" for i in range(1, sc.vehicle_model.n_rotors + 1)]].to_numpy(dtype=float)
+    wrenches = {e: df[[f"{e}_{w}" for w in WRENCH_NAMES]].to_numpy(dtype=float)
+                for e in EFFECTS}
+    return HoverResult(df["t"].to_numpy(dtype=float), len(df) * period, true_pose, measured, commands, wrenches,
+                       df["master_us"].to_numpy(dtype=float), np.array(position, dtype=float),
+                       flight.position_error_mm())
 
 
 def summary_rows(result: HoverResult) -> list[tuple[str, str]]:
     """Human-readable summary lines (label, value) of a hover flight."""
     half = len(result.t) // 2
-    err = result.position_error()[half:] * 1000.0
+    err = result.position_error_mm[half:]
     rows = [
-        ("duration", f"{result.t[-1]:.2f} s, {len(result.t)} ticks"),
+        ("duration", f"{result.duration_s:.2f} s, {len(result.t)} ticks"),
         ("final position", " ".join(f"{v:+.4f}" for v in result.true_pose[-1, 0:3]) + " m"),
     ]
     for a, axis in enumerate("xyz"):
@@ -96,8 +78,8 @@ def summary_rows(result: HoverResult) -> list[tuple[str, str]]:
         tq = np.linalg.norm(w[half:, 3:6], axis=1)
         if np.max(mag) > 0 or np.max(tq) > 0:
             rows.append((f"effect {name}", f"|F| median {np.median(mag):.3f} N, |τ| median {np.median(tq):.4f} N m"))
-    rows.append(("FMU tick (set+doStep+get)",
-                 f"p50 {np.median(result.tick_us):.1f} µs, p99 {np.percentile(result.tick_us, 99):.1f} µs"))
+    rows.append(("master tick (FMU step, events, recording)",
+                 f"p50 {np.median(result.master_us):.1f} µs, p99 {np.percentile(result.master_us, 99):.1f} µs"))
     return rows
 
 
