@@ -1,10 +1,11 @@
 """Master memory: peak RSS of ``cosim run`` for a 60 s and a 600 s lockstep run, side by side (issue 16.6).
 
 Each run is a fresh ``cosim run`` process (the demo scenario: two cheap geometric controllers, so 600 s stays
-affordable); its own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``, the kernel's high-water mark, so the
-final conversion of the tick log and the end-of-run summary count) is written by the process itself as it
-exits. Target: the 600 s peak within 10 % of the 60 s peak, i.e. the run log is written by streaming and
-nothing else in the master grows with the run's length beyond a few bytes per tick.
+affordable); its own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``, the kernel's high-water mark) is taken
+when ``Master.run`` returns (the master: the loop, the recorder and the final conversion of the tick log) and
+at exit (the whole process, with the CLI's end-of-run summary and story, which read the log back). Target: the
+master's 600 s peak within 10 % of its 60 s peak, i.e. the run log is written by streaming and nothing else in
+the master grows with the run's length beyond a few bytes per tick.
 """
 
 from __future__ import annotations
@@ -28,11 +29,23 @@ TARGET_RATIO = 1.10
 
 
 def _child(duration: float, out: Path, result: Path) -> None:
-    """Run ``cosim run`` in this process and report its own peak RSS (kB) and exit code to ``result``."""
+    """Run ``cosim run`` in this process and report its own peak RSS (kB) when the master's run returned and
+    at exit (after the CLI's end-of-run summary and story), and the exit code, to ``result``."""
     import resource
 
     from cosim.cli import app
+    from cosim.master.loop import Master
 
+    at_run_end: dict[str, int] = {}
+    run = Master.run
+
+    def measured_run(self: Master) -> dict[str, Any]:
+        try:
+            return run(self)
+        finally:
+            at_run_end["kb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    Master.run = measured_run  # type: ignore[method-assign]
     code: Any = 0
     try:
         app(["run", str(SCENARIO), "--mode", "lockstep", "--duration", str(duration), "--out", str(out),
@@ -41,7 +54,8 @@ def _child(duration: float, out: Path, result: Path) -> None:
         code = exc.code
     finally:
         peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        result.write_text(json.dumps({"peak_rss_kb": peak_kb, "exit_code": code}))
+        result.write_text(json.dumps({"peak_rss_kb": peak_kb, "master_peak_rss_kb": at_run_end.get("kb"),
+                                      "exit_code": code}))
 
 
 def measure(duration: float, tmp: Path) -> dict[str, Any]:
@@ -56,7 +70,8 @@ def measure(duration: float, tmp: Path) -> dict[str, Any]:
     run_dir = out / "memory"
     manifest = json.loads((run_dir / "manifest.json").read_text())
     return {"duration_s": duration, "ticks": manifest["ticks"], "status": manifest["status"],
-            "peak_rss_mb": child["peak_rss_kb"] / 1024, "wall_s": wall,
+            "peak_rss_mb": child["peak_rss_kb"] / 1024, "master_peak_rss_mb": child["master_peak_rss_kb"] / 1024,
+            "wall_s": wall,
             "ticks_parquet_mb": (run_dir / "ticks.parquet").stat().st_size / 2**20}
 
 
@@ -64,15 +79,18 @@ def main(durations: tuple[float, ...] = DURATIONS) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="cosim-memory-") as tmp:
         runs = [measure(d, Path(tmp)) for d in durations]
     short, long = runs[0], runs[-1]
-    ratio = long["peak_rss_mb"] / short["peak_rss_mb"]
-    growth = (long["peak_rss_mb"] - short["peak_rss_mb"]) / (long["duration_s"] - short["duration_s"])
+    ratio = long["master_peak_rss_mb"] / short["master_peak_rss_mb"]
+    growth = (long["master_peak_rss_mb"] - short["master_peak_rss_mb"]) / (long["duration_s"] - short["duration_s"])
+    process_ratio = long["peak_rss_mb"] / short["peak_rss_mb"]
     result = {"description": __doc__.strip().splitlines()[0], "scenario": SCENARIO.name, "mode": "lockstep",
               "runs": runs, "peak_ratio": ratio, "growth_mb_per_sim_s": growth, "target_ratio": TARGET_RATIO,
-              "within_target": ratio <= TARGET_RATIO}
+              "within_target": ratio <= TARGET_RATIO, "process_peak_ratio": process_ratio}
     path = write_result("memory", result)
-    print(f"memory: peak RSS {short['peak_rss_mb']:.0f} MB ({short['duration_s']:g} s) vs "
-          f"{long['peak_rss_mb']:.0f} MB ({long['duration_s']:g} s): ×{ratio:.3f} "
-          f"({growth * 1e3:+.0f} kB per simulated second; target ≤ ×{TARGET_RATIO}) -> {path}")
+    print(f"memory: master peak RSS {short['master_peak_rss_mb']:.0f} MB ({short['duration_s']:g} s) vs "
+          f"{long['master_peak_rss_mb']:.0f} MB ({long['duration_s']:g} s): ×{ratio:.3f} "
+          f"({growth * 1e3:+.0f} kB per simulated second; target ≤ ×{TARGET_RATIO}); whole cosim run process with "
+          f"its end-of-run story {short['peak_rss_mb']:.0f} vs {long['peak_rss_mb']:.0f} MB (×{process_ratio:.3f})"
+          f" -> {path}")
     return result
 
 

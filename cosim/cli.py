@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Annotated
@@ -304,7 +305,8 @@ def status(
         console.print(f"{run}: {manifest['status']}, {manifest.get('ticks', 0)} ticks, "
                       f"active at end {manifest['controllers'].get('active_at_end')}")
         for name, t in manifest.get("timing", {}).items():
-            console.print(f"  {name}: p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, overruns {t['overruns']}")
+            p50, p99 = (math.nan if t[k] is None else t[k] for k in ("p50_ms", "p99_ms"))  # null: no proposal
+            console.print(f"  {name}: p50 {p50:.3f} ms, p99 {p99:.3f} ms, overruns {t['overruns']}")
         return
     live = _query_status(manifest, tls=tls, auth=auth)
     if live is None:

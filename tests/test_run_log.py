@@ -176,3 +176,12 @@ def test_a_plant_s_own_columns_are_described_by_the_caller(tmp_path: Path) -> No
     rec.close()
     log = read_run(tmp_path)
     assert log.units["tank_level"] == "m" and "tank" in log.descriptions["tank_level"] and len(log.ticks) == 25
+
+
+def test_readers_of_a_strict_manifest_take_null_timing(tmp_path: Path) -> None:
+    """A controller without a single proposal has null (was NaN) solve times in manifest.json."""
+    from cosim.analysis.story import overrun_lines
+
+    (line,) = overrun_lines({"timing": {"c": {"p99_ms": None, "overruns": 0}}, "mode": "lockstep",
+                             "period_s": 0.004}, [])
+    assert "solve p99 nan ms" in line

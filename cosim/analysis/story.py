@@ -173,7 +173,7 @@ def overrun_lines(manifest: dict[str, Any], events: list[dict[str, Any]]) -> lis
         return []
     deadline = 1e3 * float(manifest.get("deadline_s") or manifest.get("period_s") or 0.0)
     parts = [f"{name} {t.get('overruns', 0)} (missed cycles {t.get('missed_cycles', 0)}, solve p99 "
-             f"{t.get('p99_ms', float('nan')):.2f} ms)" for name, t in timing.items()]
+             f"{float('nan') if t.get('p99_ms') is None else t['p99_ms']:.2f} ms)" for name, t in timing.items()]
     lag = sum(1 for ev in events if ev.get("event") == "master_lag")
     what = "overruns" if manifest.get("mode") == "realtime" else "late (would have overrun in realtime)"
     return [f"deadline {deadline:g} ms ({manifest.get('mode')}): {what} {', '.join(parts)}"
