@@ -354,6 +354,40 @@ def swap(
                 "(is that controller connected? see events.jsonl)", 1)
 
 
+@app.command()
+def stop(
+    run: Annotated[str, typer.Argument(help="run id")],
+    runs_dir: Annotated[Path, typer.Option(help="where the runs are")] = Path("runs"),
+    tls_config: Annotated[Path | None, typer.Option(help="Zenoh TLS settings (JSON) for a tls/ run")] = None,
+    timeout: Annotated[float, typer.Option(help="seconds to wait for the run to end")] = 10.0,
+) -> None:
+    """End a running run at its next tick (recorded as "stopped"; children stopped, log kept)."""
+    from cosim.bus.keys import control_key
+    from cosim.bus.messages import ControlMsg, encode
+    from cosim.bus.session import open_session
+
+    manifest = _running_manifest(run, runs_dir)
+    if manifest["status"] != "running":
+        raise _fail(f"{run}: not running (status {manifest['status']})")
+    try:
+        tls, auth = _tls(tls_config), cli_entries(runs_dir / run)
+    except ConfigError as exc:
+        raise _fail(str(exc)) from None
+    session = open_session(connect=[manifest["endpoint"]], tls=tls, auth=auth)
+    try:
+        pub = session.declare_publisher(control_key(run))
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            pub.put(encode(ControlMsg(run, 0, 0.0, 1, "stop_run", {})))
+            time.sleep(0.2)
+            if _running_manifest(run, runs_dir)["status"] != "running":
+                console.print(f"{run}: stopped")
+                return
+    finally:
+        session.close()
+    raise _fail(f"{run}: the master did not stop within {timeout:.0f} s (see events.jsonl)", 1)
+
+
 def _register_optional() -> None:
     """Commands whose modules import heavy libraries (torch) load them only when invoked."""
     from cosim.analysis.commands import compare_cmd, report_cmd

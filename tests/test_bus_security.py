@@ -148,3 +148,17 @@ def test_a_hostile_peer_does_not_steer_a_lockstep_thesis_run(tmp_path: Path) -> 
     _, clean_dir = run(sc, tmp_path / "clean", run_id="clean")
     attacked, clean = deterministic_columns(df), deterministic_columns(ticks(clean_dir))
     assert attacked.equals(clean)
+
+
+def test_cosim_stop_of_the_runs_owner_is_obeyed(tmp_path: Path) -> None:
+    """The owner's CLI (credentials from the run's private directory) may stop the run; a stranger may not."""
+    sc = load_scenario(SCENARIOS / "big_room_hover.toml").with_overrides(duration=300.0, mode="lockstep")
+    master, thread, result = run_in_thread(sc, tmp_path, run_id="to-stop")
+    deadline = time.monotonic() + 60
+    while master.status != "running" and time.monotonic() < deadline and thread.is_alive():
+        time.sleep(0.05)
+    stop = subprocess.run([sys.executable, "-m", "cosim.cli", "stop", "to-stop", "--runs-dir", str(tmp_path)],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    thread.join(60)
+    assert stop.returncode == 0, stop.stderr
+    assert result["manifest"]["status"] == "stopped" and result["manifest"]["sim_time_s"] < 300
