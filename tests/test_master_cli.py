@@ -75,14 +75,17 @@ def _relaxed_demo(tmp_path: Path) -> Path:
     text = DEMO.read_text().replace('"vehicles/', f'"{REPO}/scenarios/vehicles/')
     text = text.replace('"environments/', f'"{REPO}/scenarios/environments/')
     text = text.replace("period = 0.004", "period = 0.01")
+    # Its scheduled swap out of the way of the command's (the file's duration must still cover it).
+    text = text.replace("at = 8.0 ", "at = 100.0 ").replace("duration = 12.0", "duration = 120.0")
     path = tmp_path / "demo_10ms.toml"
     path.write_text(text)
     return path
 
 
 def test_swap_and_status_from_the_command_line(tmp_path: Path) -> None:
-    run = cosim("run", str(_relaxed_demo(tmp_path)), "--mode", "realtime", "--duration", "10", "--out", str(tmp_path),
-                "--run-id", "cli-swap")
+    # Long enough for three CLI processes on a loaded machine; `cosim stop` ends it once swapped.
+    run = cosim("run", str(_relaxed_demo(tmp_path)), "--mode", "realtime", "--duration", "120", "--out",
+                str(tmp_path), "--run-id", "cli-swap")
     try:
         _wait_running(tmp_path, "cli-swap")
         status = subprocess.run([sys.executable, "-m", "cosim.cli", "status", "cli-swap", "--runs-dir", str(tmp_path)],
@@ -93,6 +96,9 @@ def test_swap_and_status_from_the_command_line(tmp_path: Path) -> None:
                                str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=30)
         assert swap.returncode == 0, swap.stderr
         assert "now pid_stiff" in swap.stdout
+        stop = subprocess.run([sys.executable, "-m", "cosim.cli", "stop", "cli-swap", "--runs-dir", str(tmp_path)],
+                              cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert stop.returncode == 0, stop.stderr
         _out, err = run.communicate(timeout=60)
     finally:
         run.kill()
