@@ -19,6 +19,7 @@ import numpy as np
 
 from cosim.analysis.stats import quat_to_euler_zyx, rotor_columns, wrap_angle
 from cosim.analysis.story import Mark, headline, marks, story
+from cosim.master.summary import position_error_mm
 
 MAX_POINTS = 3000  # per trace: a 30 s run at 250 Hz is shown at every 3rd tick (the tables use every tick)
 MARK_COLORS = {"effect": "#7b3294", "reference": "#008837", "swap": "#0571b0", "failover": "#ca0020",
@@ -34,7 +35,8 @@ def _series(run: Any, figure: str) -> tuple[str, dict[str, np.ndarray]]:
     """(y-axis label, name → samples) of one figure for one run."""
     tk = run.ticks
     if figure == "position_error":
-        return "error [mm]", {a: (tk[f"true_p{a}"] - tk[f"ref_p{a}"]).to_numpy(dtype=float) * 1e3 for a in "xyz"}
+        err = position_error_mm(tk)
+        return "error [mm]", {a: err[:, i] for i, a in enumerate("xyz")}
     if figure == "attitude":
         roll, pitch, yaw = quat_to_euler_zyx(tk["true_qw"], tk["true_qx"], tk["true_qy"], tk["true_qz"])
         yaw_err = wrap_angle(yaw - tk["ref_yaw"].to_numpy(dtype=float))

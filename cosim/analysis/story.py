@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from cosim.analysis.stats import rotor_columns
+from cosim.master.summary import position_error_mm
 
 #: Events that cut the run into phases and that the time-series figures mark, with their label.
 MARKED = {"set_effect": "effect", "set_reference": "reference", "swap": "swap", "failover": "failover",
@@ -84,10 +85,10 @@ def marks(events: list[dict[str, Any]]) -> list[Mark]:
 
 def _axis_stats(rows: Any) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
     settled, rms, peak = {}, {}, {}
-    half = rows.iloc[len(rows) // 2:]
-    for a in "xyz":
-        e = (rows[f"true_p{a}"] - rows[f"ref_p{a}"]).to_numpy(dtype=float) * 1e3
-        eh = (half[f"true_p{a}"] - half[f"ref_p{a}"]).to_numpy(dtype=float) * 1e3
+    err = position_error_mm(rows)
+    for i, a in enumerate("xyz"):
+        e = err[:, i]
+        eh = err[len(rows) // 2:, i]
         settled[a] = float(np.median(eh))
         rms[a] = float(np.sqrt(np.mean(e**2)))
         peak[a] = float(np.max(np.abs(e)))
@@ -190,8 +191,9 @@ def headline(ticks: Any, skip_s: float) -> dict[str, dict[str, dict[str, float]]
     for name in dict.fromkeys(active):
         sel = rows[active == name]
         out[name] = {}
-        for a in "xyz":
-            e = (sel[f"true_p{a}"] - sel[f"ref_p{a}"]).to_numpy(dtype=float) * 1e3
+        err = position_error_mm(sel)
+        for i, a in enumerate("xyz"):
+            e = err[:, i]
             p25, p50, p75 = np.percentile(e, [25, 50, 75])
             out[name][a] = {"median": float(p50), "iqr": float(p75 - p25), "rms": float(np.sqrt(np.mean(e**2))),
                             "max": float(np.max(np.abs(e))), "n": int(e.size)}
