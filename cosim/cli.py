@@ -212,10 +212,10 @@ def run(
 def _print_story(run_dir: Path) -> None:
     """What the user just saw: who flew when, what switched and how the error answered, swaps, overruns."""
     from cosim.analysis.report import AnalysisError, load_run
-    from cosim.analysis.story import story
+    from cosim.analysis.story import story, story_column
 
     try:
-        run = load_run(run_dir)
+        run = load_run(run_dir, only=story_column)
     except AnalysisError as exc:
         console.print(f"(no story: {exc})", highlight=False, soft_wrap=True)
         return

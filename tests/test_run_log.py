@@ -185,3 +185,17 @@ def test_readers_of_a_strict_manifest_take_null_timing(tmp_path: Path) -> None:
     (line,) = overrun_lines({"timing": {"c": {"p99_ms": None, "overruns": 0}}, "mode": "lockstep",
                              "period_s": 0.004}, [])
     assert "solve p99 nan ms" in line
+
+
+def test_the_story_reads_only_its_columns_and_tells_the_same(two_controller_run: tuple[dict, Path]) -> None:
+    from cosim.analysis.report import load_run
+    from cosim.analysis.story import story, story_column
+    from cosim.log import column_names
+
+    _, run_dir = two_controller_run
+    names = column_names(run_dir)
+    assert names == pq.read_schema(run_dir / "ticks.parquet").names
+    full, lean = load_run(run_dir), load_run(run_dir, only=story_column)
+    assert set(lean.ticks.columns) < set(full.ticks.columns) and "f6" in lean.ticks.columns
+    assert len(lean.ticks.columns) <= 26
+    assert story(lean.ticks, lean.events, lean.manifest) == story(full.ticks, full.events, full.manifest)

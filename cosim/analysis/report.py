@@ -82,8 +82,10 @@ class Run:
         return [n for n in listed if n in logged] + [n for n in logged if n not in listed]
 
 
-def load_run(path: Path | str) -> Run:
-    """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise."""
+def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run:
+    """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise.
+    ``only``: read just the tick columns it accepts (a long run's whole table is large)."""
+    from cosim.log import column_names
     from cosim.master.recorder import load_ticks
 
     path = Path(path)
@@ -101,7 +103,7 @@ def load_run(path: Path | str) -> Run:
     if not isinstance(manifest, dict):
         raise AnalysisError(mpath, "unreadable manifest (not a JSON object)")
     try:
-        ticks = load_ticks(path)
+        ticks = load_ticks(path, None if only is None else [c for c in column_names(path) if only(c)])
     except FileNotFoundError:
         raise AnalysisError(path, "not a run directory (no ticks.parquet and no ticks.parts/)") from None
     except Exception as exc:  # pyarrow raises its own types for corrupt files

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.analysis.stats import rotor_columns
+from cosim.analysis.stats import REQUIRED_COLUMNS, rotor_columns
 from cosim.master.summary import position_error_mm
 
 #: Events that cut the run into phases and that the time-series figures mark, with their label.
@@ -93,6 +93,11 @@ def _axis_stats(rows: Any) -> tuple[dict[str, float], dict[str, float], dict[str
         rms[a] = float(np.sqrt(np.mean(e**2)))
         peak[a] = float(np.max(np.abs(e)))
     return settled, rms, peak
+
+
+def story_column(name: str) -> bool:
+    """The tick columns the story reads (the rest of a long run's table is not loaded for it)."""
+    return name in REQUIRED_COLUMNS or name in ("active", "overrun") or bool(rotor_columns([name], "f"))
 
 
 def phases(ticks: Any, events: list[dict[str, Any]], skip_s: float = 1.0) -> list[Phase]:

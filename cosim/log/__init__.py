@@ -6,6 +6,7 @@ ticks.parquet (``parts``), strict JSON (``strict_json``) and the reader (``read_
 """
 
 from cosim.log.columns import SCHEMA_VERSION, UndescribedColumnError, column
-from cosim.log.reader import Run, read_events, read_run, tick_table
+from cosim.log.reader import Run, column_names, read_events, read_run, tick_table
 
-__all__ = ["SCHEMA_VERSION", "Run", "UndescribedColumnError", "column", "read_events", "read_run", "tick_table"]
+__all__ = ["SCHEMA_VERSION", "Run", "UndescribedColumnError", "column", "column_names", "read_events", "read_run",
+           "tick_table"]

@@ -48,6 +48,23 @@ def tick_table(run_dir: str | Path, columns: list[str] | None = None) -> pa.Tabl
     return table.select(columns) if columns is not None else table
 
 
+def column_names(run_dir: str | Path) -> list[str]:
+    """The run's tick columns, from ticks.parquet's footer or the parts' schema, without reading any ticks."""
+    run_dir = Path(run_dir)
+    merged = run_dir / "ticks.parquet"
+    if merged.exists():
+        return list(pq.read_schema(merged).names)
+    return _part_names(run_dir)
+
+
+def _part_names(run_dir: Path) -> list[str]:
+    schema = run_dir / parts.PARTS_DIR / "schema.json"
+    if not schema.exists():
+        return []
+    names = json.loads(schema.read_text())
+    return [*names["int"], *names["float"], *names["bool"], *names["str"]]
+
+
 def read_events(run_dir: str | Path) -> list[dict[str, Any]]:
     """events.jsonl as a list of dicts (a torn last line after a hard kill is skipped)."""
     path = Path(run_dir) / "events.jsonl"
