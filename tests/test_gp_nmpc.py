@@ -114,34 +114,32 @@ def test_identify_hands_its_residual_gp_to_the_gp_nmpc(collected: Path, fiberthe
     GPNMPCController(fiberthex, 0.004, {"model": str(outcome.files["gp"])})  # builds with it
 
 
-def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: Path, fmu_path: Path,
-                                                                       fiberthex: Vehicle) -> None:
+def test_gp_do_nmpc_feeds_the_observer_only_what_the_gp_does_not_know(gp_file: Path, tmp_path: Path) -> None:
     """The GP knows the 2.6 N on rotors 3 and 6; 1 N more on rotor 1 is new. The observer sees both, and only the
     new part may reach the prediction as a per-rotor disturbance (nothing counted twice)."""
     from controllers.gp_do_nmpc import GPDONMPCController
-    from cosim.config.effects import Effects
-    from cosim.config.environment import Environment
-    from cosim.fmu.parameters import plant_parameters
-    from cosim.fmu.plant_fmu import PlantFMU
+    from cosim.master.closed_loop import fly
     from cosim.physics.prediction import quaternion_to_euler
     from cosim.sdk import Measurement
 
-    period = 0.004
-    ctrl = GPDONMPCController(fiberthex, period, {"model": str(gp_file), "hold_time": 0.5})
-    effects = Effects(**{"force_offset": {"enabled": True, "offsets": [1.0, 0, 2.6, 0, 0, 2.6]}})
-    with PlantFMU(fmu_path) as plant:
-        plant.configure(plant_parameters(fiberthex, Environment(), effects, initial_position=(0, 0, 1.0)))
-        plant.initialize()
-        i = plant.output_index["meas_px"]
-        for k in range(1000):  # 4 s
-            y = plant.outputs[i : i + 13]
-            m = Measurement(k, k * period, y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy(),
-                            np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, period, True)
-            plant.step(ctrl.step(m), period)
-        d = ctrl.model_params(m, quaternion_to_euler(m.q))[:6]
+    ctrl = [{"name": "c", "module": "controllers.gp_do_nmpc", "active": True,
+             "params": {"model": str(gp_file), "hold_time": 0.5}}]
+    sc = scenario(ctrl, duration=4.0, environment="environments/big_room.toml",
+                  effects={"force_offset": {"enabled": True, "offsets": [1.0, 0, 2.6, 0, 0, 2.6]}},
+                  reference={"kind": "hover", "position": [0.0, 0.0, 1.0]}, initial={"position": [0.0, 0.0, 1.0]})
+    flight = fly(sc, tmp_path)
+    assert flight.manifest["status"] == "completed"
+    controller = flight.controllers["c"]
+    assert isinstance(controller, GPDONMPCController)
+    last = flight.ticks.iloc[-1]  # the measurement of the controller's last step
+    pose = [np.array([last[c] for c in cols], dtype=float) for cols in
+            (("px", "py", "pz"), ("qw", "qx", "qy", "qz"), ("vx", "vy", "vz"), ("wx", "wy", "wz"))]
+    m = Measurement(int(last["tick"]), float(last["t"]), *pose, np.array([0.0, 0.0, 1.0]), np.zeros(3),
+                    np.zeros(3), 0.0, sc.timing.period, True)
+    d = controller.model_params(m, quaternion_to_euler(m.q))[:6]
     assert abs(d[0] - 1.0) < 0.35, d  # the new 1 N on rotor 1, from the observer
     assert abs(d[2]) < 0.8 and abs(d[5]) < 0.8, d  # the GP's 2.6 N on rotors 3 and 6 is not fed again
-    assert np.linalg.norm(m.p - [0, 0, 1.0]) < 0.01  # and it holds position
+    assert np.linalg.norm(flight.position_error_mm()[-1]) < 10.0  # and it holds position
 
 
 def test_train_gp_command_writes_the_model_and_prints_the_heldout_error(collected: Path, fiberthex: Vehicle,
