@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,16 +19,14 @@ from benchmarks.common import stats_us, write_result
 from controllers.do_nmpc import DONMPCController
 from controllers.nmpc.controller import NMPCController
 from cosim.config.effects import Effects
-from cosim.config.environment import Environment
-from cosim.config.vehicle import Vehicle
-from cosim.fmu.build import ensure_fmu
-from cosim.fmu.parameters import plant_parameters
+from cosim.config.vehicle import Vehicle, default_vehicle_path
+from cosim.master.closed_loop import fly
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.master.summary import position_error_mm
 from cosim.master.timing import format_causes
-from cosim.scenario.schema import load_scenario
-from cosim.sdk import Controller, Measurement, trace
+from cosim.scenario.schema import load_scenario, scenario_from_dict
+from cosim.sdk import Controller, trace
 from cosim.timing.jitter import PlatformProbes
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -38,24 +35,17 @@ THESIS_NOMINAL = {"median_mm": [31.8, 22.8, -88.6], "range_mm": [7.4, 8.3, 13.3]
 
 
 def step_samples(ctrl: Controller, vehicle: Vehicle, effects: Effects, ticks: int, period: float) -> np.ndarray:
-    """ns per controller step in an in-process closed loop (plant FMU + controller, no bus), hover at (0, 0, 1),
-    timed exactly as the controller runtime times ``step()``."""
-    from cosim.fmu.plant_fmu import PlantFMU
-
-    samples = np.empty(ticks, dtype=np.int64)
-    with PlantFMU(ensure_fmu()[0]) as plant:
-        plant.configure(plant_parameters(vehicle, Environment(), effects, initial_position=(0, 0, 1.0), seed=1))
-        plant.initialize()
-        i = plant.output_index["meas_px"]
-        for k in range(ticks):
-            y = plant.outputs[i : i + 13]
-            m = Measurement(k, k * period, y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy(),
-                            np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, period, True)
-            t0 = time.perf_counter_ns()
-            cmd = ctrl.step(m)
-            samples[k] = time.perf_counter_ns() - t0
-            plant.step(cmd, period)
-    return samples
+    """ns per controller step in the one in-process closed loop (closed_loop.fly: plant FMU + controller, no
+    bus), hover at (0, 0, 1), timed as the controller runtime times ``step()``; ``vehicle`` is the default file's."""
+    sc = scenario_from_dict({
+        "name": "step_samples", "duration": ticks * period, "seed": 1, "vehicle": str(default_vehicle_path()),
+        "environment": "environments/big_room.toml", "effects": effects.model_dump(), "timing": {"period": period},
+        "initial": {"position": [0.0, 0.0, 1.0]}, "reference": {"kind": "hover", "position": [0.0, 0.0, 1.0]},
+        "controllers": [{"name": "c", "module": f"{type(ctrl).__module__}", "active": True}]}, base_dir=SCENARIOS)
+    if sc.vehicle_model != vehicle:
+        raise ValueError("step_samples flies the default vehicle file; the controller was built for another")
+    flight = fly(sc, instances={"c": ctrl})
+    return np.rint(flight.ticks["c__solve_ms"].to_numpy(dtype=float) * 1e6).astype(np.int64)
 
 
 def solve_times(cls: type[NMPCController], ticks: int = 5000, params: dict | None = None) -> dict:
