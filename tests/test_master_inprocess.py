@@ -52,3 +52,19 @@ def test_controller_classes_are_found_by_module_without_running_it() -> None:
     assert controller_class("controllers.faulty").__name__ == "FaultyController"
     with pytest.raises(ConfigError, match="not found"):
         controller_class("controllers.nope")
+
+
+def test_held_inputs_reach_the_fmu_and_a_plant_without_them_is_refused(tmp_path: Path) -> None:
+    """external_wrench holds the FMU's ext.* inputs from t0 (the plant's external effect reports it back); the
+    CasADi reference plant has no such inputs and an unknown input name is refused, both as invalid_input."""
+    from cosim.master.closed_loop import HoldInputs, external_wrench, fly
+
+    sc = scenario(duration=0.2, effects={})
+    flight = fly(sc, tmp_path / "a", manipulators=(external_wrench([0.0, 0.0, 1.5, 0.0, 0.0, 0.0]),))
+    assert flight.manifest["status"] == "completed"
+    assert (flight.ticks["external_fz"].iloc[1:] == 1.5).all()  # recorded from the first step on
+    assert events(flight.run_dir, "hold_inputs")[0]["tick"] == 0
+    for plant, manipulator in (("casadi", external_wrench([0.0] * 6)), ("fmu", HoldInputs({"ext.nope": 1.0}))):
+        with pytest.raises(RunError) as err:
+            fly(sc, tmp_path / plant, plant=plant, manipulators=(manipulator,))
+        assert err.value.status == "invalid_input"
