@@ -17,6 +17,7 @@ from cosim.config.vehicle import Vehicle
 from cosim.gp.dataset import build_dataset
 from cosim.gp.model_file import load_gp, save_gp
 from cosim.gp.train import train_gp
+from cosim.master.summary import position_error_mm
 from tests.master_helpers import run, scenario, ticks
 
 OFFSET = {"force_offset": {"enabled": True, "offsets": [0, 0, 2.6, 0, 0, 2.6]}, "noise": {"enabled": True}}
@@ -82,9 +83,7 @@ def test_gp_nmpc_removes_much_of_the_nominal_offset(gp_file: Path, tmp_path: Pat
         sc = scenario(ctrl, duration=3.0, environment="environments/big_room.toml", effects=OFFSET, reference=hover)
         manifest, run_dir = run(sc, tmp_path / name)
         assert manifest["status"] == "completed"
-        df = ticks(run_dir)
-        late = df[df["t"] >= 2.0]
-        results[name] = np.linalg.norm([np.median(late[f"true_p{a}"] - late[f"ref_p{a}"]) for a in "xyz"])
+        results[name] = np.linalg.norm(np.median(position_error_mm(ticks(run_dir), 2.0), axis=0))  # mm
     assert results["gp_nmpc"] < 0.5 * results["nmpc"], results  # a small GP on 5 s of data: a first step
 
 
