@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cosim.master.summary import position_error_mm
 from tests.master_helpers import deterministic_columns, events, run, scenario, ticks
 
 TWO = [
@@ -108,6 +109,6 @@ def test_a_run_that_loses_the_vehicle_ends_diverged_with_its_log_kept(tmp_path: 
     assert len(df) == manifest["ticks"] and df["t"].iloc[-1] == pytest.approx(0.5)
     (ev,) = events(run_dir, "diverged")
     assert ev["tick"] == len(df) - 1 and ev["error_m"] > 0.2 and ev["controller"] == "pid"
-    assert np.hypot(df["true_px"].iloc[-2] - df["ref_px"].iloc[-2], 0) <= 0.2  # the tick before was inside
+    assert np.linalg.norm(position_error_mm(df)[-2]) <= 200.0  # the tick before was inside (as the check: 3-D)
     unbounded = scenario(duration=1.0, events=jump, safety={"max_position_error": None})
     assert run(unbounded, tmp_path / "b")[0]["status"] == "completed"

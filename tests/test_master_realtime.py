@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.master.summary import position_error_mm
 from tests.master_helpers import events, run, run_in_thread, scenario, ticks
 
 SLOW_TICKS = [60, 120, 121, 250]
@@ -47,8 +48,7 @@ def test_slow_ticks_are_exactly_the_overruns_and_the_run_keeps_flying(tmp_path: 
     df = ticks(run_dir)
     assert list(df.index[df["overrun"]]) == sorted(SLOW_TICKS + others)
     assert manifest["status"] == "completed" and len(df) == 300
-    err = np.hypot(df["true_px"] - df["ref_px"], df["true_pz"] - df["ref_pz"])
-    assert err.iloc[-50:].max() < 0.05  # still hovering
+    assert np.linalg.norm(position_error_mm(df)[-50:], axis=1).max() < 50.0  # still hovering (mm)
     assert 0.85 < manifest["real_time_factor"] < 1.1
 
 
