@@ -1,6 +1,6 @@
 """Master memory: peak RSS of ``cosim run`` for a 60 s and a 600 s lockstep run, side by side (issue 16.6).
 
-Each run is a fresh ``cosim run`` process (the demo scenario: two cheap geometric controllers, so 600 s stays
+Each run is a fresh ``cosim run`` process (scenarios/pid_shadow.toml: two cheap geometric controllers, so 600 s stays
 affordable); its own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``, the kernel's high-water mark) is taken
 when ``Master.run`` returns (the master: the loop, the recorder and the final conversion of the tick log) and
 at exit (the whole process, with the CLI's end-of-run summary and story, which read the log back). Target: the
@@ -23,7 +23,7 @@ from typing import Any
 from benchmarks.common import write_result
 
 REPO = Path(__file__).resolve().parents[1]
-SCENARIO = REPO / "scenarios" / "demo.toml"
+SCENARIO = REPO / "scenarios" / "pid_shadow.toml"  # the PID shadow demo: two cheap geometric controllers
 DURATIONS = (60.0, 600.0)
 TARGET_RATIO = 1.10
 
