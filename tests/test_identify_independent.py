@@ -61,7 +61,7 @@ SHORT = {"quad_com": "the CoM offset's lateral inertial force m(ω̇ × c)_xy on
 def test_exact_effect_set_and_90_percent_of_the_true_residual(name: str) -> None:
     ident, df, warnings = _identify(name)
     case = CASES[name]
-    keys = {e.candidate.key for e in ident.effects}
+    keys = {e.candidate.key.replace("~law", "") for e in ident.effects}  # either form of a proximity effect
     assert keys == set(case.expected), (keys, ident.warnings, [r.chosen for r in ident.rounds])
     assert not warnings and not ident.warnings, (warnings, ident.warnings)
     if not case.expected:

@@ -273,8 +273,7 @@ def build_library(vehicle: Vehicle, env: Environment, samples: Samples | None = 
         ref = _param_vector(declared, params, d0)
         out.append(Candidate(name, params, d0 if ref is None else ref.copy(), np.array([b[0] for b in bounds]),
                              np.array([b[1] for b in bounds]), builder, n, rotor, surface, kind, linear,
-                             fixed or {}, ref, traced, smooth, searched=variant != "law" or ref is not None,
-                             variant=None if ref is not None else variant))
+                             fixed or {}, ref, traced, smooth, variant=None if ref is not None else variant))
 
     # --- proximity -------------------------------------------------------------------------------------------
     g_decl = _declared(env, "ground")

@@ -3,7 +3,7 @@
 A careless log identifies beautifully — as nonsense (a 1 s motor lag, a 68 m/s wind). Each check compares two
 things the log must agree on by physics alone, so it works without the model being right:
 
-- quaternion order and rate units: the body rates from the attitude's derivative, ω = 2 vec(q* ⊗ q̇), must be
+- quaternion order and rate units: the mean body rate from the attitude increment over 0.2 s, 2 vec(q_k* ⊗ q_k+L)/Δt, must be
   the logged ω (another component order fits much better: refuse; ω_q ≈ ω_log · π/180: deg/s);
 - position vs velocity units: d p / d t must be v (× 1000: mm; / 1000: time in ms read as s);
 - sample interval: a flight log is sampled faster than 5 Hz (slower: a time unit is wrong);
@@ -28,28 +28,31 @@ from cosim.identify.samples import rotation_matrices
 MIN_RATE = 0.02
 
 
-def _rates_from_quaternion(t: np.ndarray, q: np.ndarray) -> np.ndarray:
-    qd = np.gradient(q, t, axis=0)
-    w, v = q[:, 0], q[:, 1:]
-    wd, vd = qd[:, 0], qd[:, 1:]
-    return np.asarray(2.0 * (w[:, None] * vd - wd[:, None] * v - np.cross(v, vd)))
+def _rates_from_quaternion(q: np.ndarray, t: np.ndarray, lag: int) -> np.ndarray:
+    """Mean body rate over ``lag`` samples from the attitude increment, 2 vec(q_k* ⊗ q_{k+lag}) / Δt (robust to
+    attitude noise, unlike q̇)."""
+    a, b = q[:-lag], q[lag:]
+    w1, v1, w2, v2 = a[:, 0], a[:, 1:], b[:, 0], b[:, 1:]
+    w = w1 * w2 + np.einsum("ij,ij->i", v1, v2)
+    vec = w1[:, None] * v2 - w2[:, None] * v1 - np.cross(v1, v2)
+    return np.asarray(2.0 * np.sign(w)[:, None] * vec / (t[lag:] - t[:-lag])[:, None])
 
 
 def _mismatch(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b)) / max(float(np.linalg.norm(b)), 1e-12)
 
 
-def _check_attitude(log: FlightLog) -> None:
-    smooth = max(1, round(0.05 / float(np.median(np.diff(log.t)))))
-    w_log = uniform_filter1d(log.w, smooth, axis=0)
+def _check_attitude(log: FlightLog) -> list[str]:
+    lag = max(1, round(0.2 / float(np.median(np.diff(log.t)))))
+    kernel = np.ones(lag) / lag
+    w_log = np.column_stack([np.convolve(log.w[:, j], kernel, mode="valid")[:-1] for j in range(3)])
+    w_q = _rates_from_quaternion(log.q, log.t, lag)
     if np.sqrt(np.mean(w_log**2)) < MIN_RATE:
-        return
-    w_q = uniform_filter1d(_rates_from_quaternion(log.t, log.q), smooth, axis=0)
+        return []
     here = _mismatch(w_q, w_log)
     if here < 0.5:
-        return
-    other = log.q[:, [3, 0, 1, 2]]  # the columns hold x, y, z, w
-    alt = uniform_filter1d(_rates_from_quaternion(log.t, other), smooth, axis=0)
+        return []
+    alt = _rates_from_quaternion(log.q[:, [3, 0, 1, 2]], log.t, lag)  # the columns hold x, y, z, w
     if _mismatch(alt, w_log) < 0.5 * here:
         raise ConfigError("quaternion component order: the attitude's rate matches wx..wz only when the columns are "
                           "read as x, y, z, w (expected w, x, y, z; set quaternion_order in a mapping file)",
@@ -58,8 +61,8 @@ def _check_attitude(log: FlightLog) -> None:
     if 0.5 * np.pi / 180 < scale < 2 * np.pi / 180:
         raise ConfigError(f"body rates look like deg/s: they are {1 / scale:.0f} × the rate of the logged attitude "
                           "(expected rad/s)", path=log.path, field="wx")
-    raise ConfigError(f"body rates disagree with the attitude: |ω(q̇) − ω| / |ω| = {here:.2f} (wrong frame, sign or "
-                      "columns? expected body-frame rad/s)", path=log.path, field="wx")
+    return [f"body rates disagree with the attitude: |ω(q) − ω| / |ω| = {here:.2f} over 0.2 s (frame, sign or "
+            "columns? expected body-frame rad/s)"]
 
 
 def _check_kinematics(log: FlightLog) -> None:
@@ -121,5 +124,4 @@ def _check_forces(log: FlightLog, vehicle: Vehicle, valid: np.ndarray | None) ->
 def check_log(log: FlightLog, vehicle: Vehicle) -> list[str]:
     """Raise ConfigError on a gross mismatch of the log with itself or the declared vehicle; else the warnings."""
     _check_kinematics(log)
-    _check_attitude(log)
-    return _check_forces(log, vehicle, None)
+    return _check_attitude(log) + _check_forces(log, vehicle, None)

@@ -171,7 +171,10 @@ class Search:
             ok, z = self._significant(sc, score)
             if not ok:
                 return cands, sc, (kind, detail, -z)
-        free = [c for c in self.pool if c.key not in keys]
+        effects = {(c.name, c.surface) for c in S}  # one form per effect: the plant's law or the shape
+        free = [c for c in self.pool if c.key not in keys and (c.name, c.surface) not in effects]
+        forms = [(a, b) for a in S for b in self.pool if b.key not in keys and (b.name, b.surface) == (a.name,
+                                                                                                     a.surface)]
         physical = [c for c in free if c.name not in BIASES]
         # 2. a bias gives way to a physical look-alike that is not significantly worse
         for a in (a for a in S if a.name in BIASES):
@@ -189,6 +192,8 @@ class Search:
             sets = [("add", b.key, [*S, b]) for b in group] if len(S) < self.max_terms else []
             sets += [("swap", f"{a.key} -> {b.key}", [c for c in S if c is not a] + [b]) for a in S for b in group
                      if (a.name in BIASES) == (b.name in BIASES) and self.resemblance(a, b) >= 0.3]
+            if group is physical:  # the other form of a chosen effect
+                sets += [("swap", f"{a.key} -> {b.key}", [c for c in S if c is not a] + [b]) for a, b in forms]
             best = None
             for kind, detail, cands, sc in self._try(sets, visited):
                 ok, z = self._significant(score, sc)
