@@ -3,8 +3,9 @@
 A careless log identifies beautifully — as nonsense (a 1 s motor lag, a 68 m/s wind). Each check compares two
 things the log must agree on by physics alone, so it works without the model being right:
 
-- quaternion order and rate units: the mean body rate from the attitude increment over 0.2 s, 2 vec(q_k* ⊗ q_k+L)/Δt, must be
-  the logged ω (another component order fits much better: refuse; ω_q ≈ ω_log · π/180: deg/s);
+- quaternion order and rate units: the mean body rate from the attitude increment over 0.2 s,
+  2 vec(q_k* ⊗ q_k+L) / Δt, must be the mean logged ω (another component order fits much better: refuse;
+  ω_q ≈ ω_log · π/180: deg/s);
 - position vs velocity units: d p / d t must be v (× 1000: mm; / 1000: time in ms read as s);
 - sample interval: a flight log is sampled faster than 5 Hz (slower: a time unit is wrong);
 - thrust vs weight: the mean vertical rotor force over free flight must be the declared weight within a factor
