@@ -30,7 +30,7 @@ SPEC = Spec("bench_ground_com", "ceiling.toml", "low",
 
 def _cold(log: Path, out: Path) -> float:
     """Wall time of the command in a fresh interpreter (imports of CasADi, torch, matplotlib included)."""
-    cmd = [sys.executable, "-m", "cosim.identify.commands", str(log), "--vehicle", str(VEHICLES / SPEC.vehicle),
+    cmd = [sys.executable, "-m", "cosim.closure.commands", str(log), "--vehicle", str(VEHICLES / SPEC.vehicle),
            "--env", str(ENVIRONMENTS / SPEC.environment), "--out", str(out), "--json", "--no-gp"]
     start = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])

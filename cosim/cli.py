@@ -391,8 +391,8 @@ def stop(
 def _register_optional() -> None:
     """Commands whose modules import heavy libraries (torch) load them only when invoked."""
     from cosim.analysis.commands import compare_cmd, report_cmd
+    from cosim.closure.commands import identify_cmd
     from cosim.gp.commands import train_gp_cmd
-    from cosim.identify.commands import identify_cmd
     from cosim.sweep.commands import sweep_cmd
     from cosim.timing.commands import bench_app
 

@@ -12,8 +12,8 @@ import typer
 from typer.testing import CliRunner
 
 from benchmarks.identify_data import ENVIRONMENTS, VEHICLES, dataset_dir, make
+from cosim.closure.commands import identify_cmd
 from cosim.config.errors import ConfigError
-from cosim.identify.commands import identify_cmd
 from cosim.identify.logs import read_log
 
 FIBERTHEX = VEHICLES / "fiberthex.toml"

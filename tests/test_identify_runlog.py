@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from cosim.closure.commands import run_closure
 from cosim.identify.commands import run_identification
 from cosim.scenario.schema import load_scenario
 from tests.master_helpers import REPO, run
@@ -51,8 +52,8 @@ def test_run_log_is_identified_as_it_is_and_closed_loop_replays_it(flown: tuple[
     scenario, run_dir = flown
     vehicle = REPO / "scenarios" / "vehicles" / "fiberthex.toml"
     env = REPO / "scenarios" / "environments" / "ceiling.toml"
-    outcome = run_identification(run_dir, vehicle, env, out_dir=tmp_path / "out", gp=False, report=False,
-                                 closed_loop=scenario)
+    outcome = run_closure(run_dir, vehicle, env, out_dir=tmp_path / "out", gp=False, report=False,
+                          closed_loop=scenario)
     effects = outcome.identification.effects
     assert [e.candidate.key for e in effects] == ["rotor_loss[3]"]
     assert 1.0 - effects[0].params["efficiency"] == pytest.approx(0.15, rel=0.15)

@@ -13,8 +13,8 @@
    :mod:`~cosim.identify.report` writes the markdown report and figures.
 5. :mod:`~cosim.identify.gp` fits a sparse GP to what no effect explains and saves it for the GP-NMPC.
 
-:func:`~cosim.identify.commands.run_identification` runs it all; :func:`~cosim.identify.commands.identify_cmd`
-is the ``cosim identify`` command.
+:func:`~cosim.identify.commands.run_identification` runs it all; the ``cosim identify`` command and its
+closed-loop stage (which fly the master) are :mod:`cosim.closure`, a layer above the master.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 
 # Public API, imported lazily: ``import cosim.identify`` (and the CLI) must not pay for torch and matplotlib.
 _EXPORTS = {
-    "commands": ["Outcome", "identify_cmd", "run_identification"],
+    "commands": ["Outcome", "print_summary", "run_identification", "write_outcome_report"],
     "gp": ["fit_residual_gp", "residual_dataset"],
     "logs": ["FlightLog", "LogMap", "load_log_map", "read_log"],
     "model_file": ["AugmentedModel", "augmented_plant_parameters", "augmented_vehicle", "load_model_file",

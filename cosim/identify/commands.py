@@ -1,24 +1,19 @@
-"""``cosim identify LOG --vehicle V.toml --env E.toml [--map M.toml] [--json] [--out DIR]``.
-
-:func:`run_identification` is the whole pipeline as a function (read → residual → trace → add → report →
-what is left); :func:`identify_cmd` is its command line. Bad input prints one line
-``error: <file>: <column/field>: <what>`` and exits with code 2.
+"""The identification pipeline as a function: :func:`run_identification` (read → residual → trace → add → report →
+what is left). The ``cosim identify`` command line and its ``--closed-loop`` stage, which fly the master, live a
+layer above, in :mod:`cosim.closure`. Bad input raises ConfigError (one line naming file and field, exit 2).
 """
 
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import typer
 
-from cosim.config.errors import ConfigError, config_errors_exit
-from cosim.physics import registry
+from cosim.config.errors import ConfigError
 
 if TYPE_CHECKING:  # the heavy modules (CasADi models, matplotlib, torch) load when a command runs, not at import
     from cosim.config.environment import Environment
@@ -43,8 +38,9 @@ class Outcome:
     files: dict[str, Path] = field(default_factory=dict)
     prediction: dict[str, dict[str, PredictionError]] = field(default_factory=dict)
     gp_header: dict[str, Any] | None = None
-    closed_loop: dict[str, Any] | None = None
+    closed_loop: dict[str, Any] | None = None  # filled by cosim.closure (it flies the master, a layer above)
     seconds: dict[str, float] = field(default_factory=dict)
+    inputs: tuple[str, str, str] = ("", "", "")  # log, vehicle file, environment file (for the report)
 
     @property
     def result(self) -> dict[str, Any]:
@@ -73,14 +69,13 @@ def run_identification(
     out_dir: str | Path | None = None, *, residual_options: ResidualOptions | None = None,
     select_options: SelectOptions | None = None, horizon_s: float = 0.5, gp: bool = True,
     gp_iterations: int = 60, gp_points: int = 500, gp_inducing: int = 64, report: bool = True,
-    closed_loop: str | Path | None = None,
 ) -> Outcome:
-    """Identify the effects the declared model lacks in ``log`` and write model file, report and GP."""
+    """Identify the effects the declared model lacks in ``log`` and write model file, report and GP
+    (the closed-loop stage, which flies the master, is :func:`cosim.closure.commands.run_closure`)."""
     from cosim.config.environment import load_environment
     from cosim.config.vehicle import load_vehicle
     from cosim.identify.logs import read_log
     from cosim.identify.model_file import model_from_identification, write_model_file, write_plant_files
-    from cosim.identify.report import ReportInputs, write_report
     from cosim.identify.residual import compute_residual
     from cosim.identify.sanity import check_log
     from cosim.identify.select import identify
@@ -114,7 +109,8 @@ def run_identification(
     result_path = out / "result.json"
     result_path.write_text(json.dumps(ident.to_json(), indent=2) + "\n")
     files["result"] = result_path
-    outcome = Outcome(ident, model, out, files, seconds=seconds)
+    outcome = Outcome(ident, model, out, files, seconds=seconds,
+                      inputs=(str(log_path), str(vehicle_file), str(environment_file)))
     outcome.prediction = open_loop_errors(residual, vehicle, env, model, horizon_s)
     lap("prediction")
     if gp:
@@ -130,16 +126,21 @@ def run_identification(
         save_gp(residual_gp, files["gp"], vehicle, [Path(log_path)], "identify")
         outcome.gp_header = residual_gp.header
         lap("gp")
-    if closed_loop is not None:
-        outcome.closed_loop = fly_closed_loop(Path(closed_loop), vehicle, env, model, out, log_path, map_file)
-        lap("closed_loop")
     if report:
-        inputs = ReportInputs(log_path.name, str(log_path), str(vehicle_file), str(environment_file),
-                              outcome.prediction, outcome.gp_header, outcome.closed_loop,
-                              {k: v.name for k, v in files.items()})
-        files["report"] = write_report(ident, inputs, out)
+        write_outcome_report(outcome)
         lap("report")
     return outcome
+
+
+def write_outcome_report(outcome: Outcome) -> Path:
+    """(Re)write ``report.md`` (and figures) for ``outcome``, with its closed-loop figures where it has them."""
+    from cosim.identify.report import ReportInputs, write_report
+
+    log, vehicle_file, environment_file = outcome.inputs
+    inputs = ReportInputs(Path(log).name, log, vehicle_file, environment_file, outcome.prediction,
+                          outcome.gp_header, outcome.closed_loop, {k: v.name for k, v in outcome.files.items()})
+    outcome.files["report"] = write_report(outcome.identification, inputs, outcome.out_dir)
+    return outcome.files["report"]
 
 
 def open_loop_errors(residual: Residual, vehicle: Vehicle, env: Environment, model: AugmentedModel,
@@ -154,62 +155,7 @@ def open_loop_errors(residual: Residual, vehicle: Vehicle, env: Environment, mod
     return {name: predict(residual, v, e, start_idx, horizon_s) for name, (v, e) in models.items()}
 
 
-# --- closed loop: fly a scenario on the declared and on the augmented plant ----------------------------------
-
-#: The deterministic effect sections, which the closed loop takes from the model (the effect registry's).
-_MODEL_SECTIONS = tuple(e.name for e in registry.deterministic())
-
-
-def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, model: AugmentedModel, out: Path,
-                    log_path: Path, map_file: str | Path | None = None) -> dict[str, Any]:
-    """Fly ``scenario_path`` with the master twice: plant = declared model, plant = augmented model.
-
-    Both keep the scenario's stochastic sections (turbulence, noise) and events; the deterministic effect
-    sections come from the model. Reports each run's tracking error and, where the log has the same time base,
-    its RMS position difference from the log (a replay: the augmented plant should reproduce the flight).
-    """
-    from cosim.identify.logs import read_log
-    from cosim.identify.model_file import AugmentedModel, augmented_vehicle, model_effects, vehicle_toml
-    from cosim.master.loop import Master, RunOptions
-    from cosim.master.recorder import load_ticks
-    from cosim.master.summary import tracking_error
-    from cosim.scenario.schema import load_scenario, scenario_from_dict
-
-    scenario = load_scenario(scenario_path)
-    declared = AugmentedModel(format="cosim-augmented-model/1", environment=env)
-    runs_dir = out / "closed_loop"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    logged = read_log(log_path, map_file)
-    result: dict[str, Any] = {"scenario": str(scenario_path)}
-    for name, m, v in (("declared", declared, vehicle), ("augmented", model, augmented_vehicle(model, vehicle))):
-        vehicle_path = runs_dir / f"{name}_vehicle.toml"
-        vehicle_path.write_text(vehicle_toml(v))
-        effects = model_effects(m, v).model_dump()
-        data = scenario.model_dump(mode="json")
-        for section in _MODEL_SECTIONS:
-            data["effects"][section] = effects[section]
-        data["vehicle"] = str(vehicle_path.resolve())
-        data["environment"] = str(scenario.environment_path)
-        data["name"] = f"{scenario.name}-{name}"
-        variant = scenario_from_dict(data, base_dir=scenario_path.parent, path=scenario_path)
-        master = Master(variant, RunOptions(runs_dir=runs_dir, run_id=f"{name}"))
-        master.run()
-        ticks = load_ticks(master.run_dir)
-        err = tracking_error(master.run_dir)
-        entry: dict[str, Any] = {"run": str(master.run_dir),
-                                 "tracking_rms_mm": [round(err[a]["rms_mm"], 2) for a in "xyz"]}
-        t = ticks["t"].to_numpy()
-        if len(t) > 1 and abs(float(np.median(np.diff(t))) - float(np.median(np.diff(logged.t)))) < 1e-9:
-            p = ticks[["px", "py", "pz"]].to_numpy()
-            q = np.column_stack([np.interp(t, logged.t, logged.p[:, j]) for j in range(3)])
-            inside = (t >= logged.t[0]) & (t <= logged.t[-1])
-            entry["rms_difference_from_log_mm"] = [round(1000 * float(np.sqrt(np.mean((p - q)[inside, j] ** 2))), 2)
-                                                   for j in range(3)]
-        result[name] = entry
-    return result
-
-
-def _print_summary(outcome: Outcome) -> None:
+def print_summary(outcome: Outcome) -> None:
     from rich.table import Table
 
     from cosim.console import console  # full width when stdout is not a terminal
@@ -238,40 +184,3 @@ def _print_summary(outcome: Outcome) -> None:
         console.print(f"0.5 s open-loop position error, {name} model (measured attitude): "
                       + " / ".join(f"{1000 * v:.1f}" for v in err.final) + " mm")
     console.print(f"wrote {outcome.out_dir}/ (" + ", ".join(p.name for p in outcome.files.values()) + ")")
-
-
-def identify_cmd(
-    log: Annotated[Path, typer.Argument(help="measured flight log: CSV, Parquet or a run directory")],
-    vehicle: Annotated[Path, typer.Option("--vehicle", help="declared vehicle file (TOML)")],
-    env: Annotated[Path, typer.Option("--env", help="declared environment file (TOML)")],
-    map_file: Annotated[Path | None, typer.Option("--map", help="mapping file for a foreign log (TOML)")] = None,
-    json_out: Annotated[bool, typer.Option("--json", help="print the identification result as JSON only")] = False,
-    out: Annotated[Path | None, typer.Option("--out", help="output directory (model, report, GP)")] = None,
-    min_explained: Annotated[float, typer.Option(min=0.0, max=1.0, help="held-out share a term must explain")] = 0.05,
-    window: Annotated[float, typer.Option(min=0.01, max=5.0, help="differentiation window, s")] = 0.2,
-    gp: Annotated[bool, typer.Option("--gp/--no-gp", help="fit the residual GP")] = True,
-    closed_loop: Annotated[Path | None, typer.Option("--closed-loop", help="scenario to fly on both plants")] = None,
-) -> None:
-    """Find the residual, trace it to effects the declared model lacks, add them, report before/after."""
-    from cosim.identify.residual import ResidualOptions
-    from cosim.identify.select import SelectOptions
-
-    with config_errors_exit():
-        try:
-            outcome = run_identification(
-                log, vehicle, env, map_file, out, residual_options=ResidualOptions(window_s=window),
-                select_options=SelectOptions(min_explained=min_explained), gp=gp, closed_loop=closed_loop)
-        except ValueError as exc:  # e.g. an unusable combination of options
-            raise ConfigError(str(exc), path=log) from None
-    if json_out:
-        sys.stdout.write(json.dumps(outcome.result) + "\n")
-    else:
-        _print_summary(outcome)
-
-
-def main() -> None:  # pragma: no cover - `python -m cosim.identify.commands`
-    typer.run(identify_cmd)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()

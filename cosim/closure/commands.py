@@ -1,0 +1,77 @@
+"""``cosim identify LOG --vehicle V.toml --env E.toml [--map M.toml] [--json] [--out DIR] [--closed-loop S]``.
+
+:func:`run_closure` is identification (:func:`cosim.identify.run_identification`) plus, with a scenario, the
+closed-loop stage (:mod:`cosim.closure.closed_loop`); :func:`identify_cmd` is its command line. Bad input prints
+one line ``error: <file>: <column/field>: <what>`` and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from cosim.config.errors import ConfigError, config_errors_exit
+from cosim.identify.commands import Outcome, print_summary, run_identification, write_outcome_report
+
+
+def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str | Path,
+                map_file: str | Path | None = None, out_dir: str | Path | None = None, *,
+                closed_loop: str | Path | None = None, report: bool = True, **options: Any) -> Outcome:
+    """:func:`run_identification` (``options`` are its keywords), then the closed loop on ``closed_loop``."""
+    import time
+
+    from cosim.closure.closed_loop import fly_closed_loop
+    from cosim.config.environment import load_environment
+    from cosim.config.vehicle import load_vehicle
+
+    outcome = run_identification(log, vehicle_file, environment_file, map_file, out_dir, report=False, **options)
+    if closed_loop is not None:
+        start = time.perf_counter()
+        outcome.closed_loop = fly_closed_loop(Path(closed_loop), load_vehicle(vehicle_file),
+                                              load_environment(environment_file), outcome.model, outcome.out_dir,
+                                              Path(log), map_file)
+        outcome.seconds["closed_loop"] = time.perf_counter() - start
+    if report:
+        write_outcome_report(outcome)
+    return outcome
+
+
+def identify_cmd(
+    log: Annotated[Path, typer.Argument(help="measured flight log: CSV, Parquet or a run directory")],
+    vehicle: Annotated[Path, typer.Option("--vehicle", help="declared vehicle file (TOML)")],
+    env: Annotated[Path, typer.Option("--env", help="declared environment file (TOML)")],
+    map_file: Annotated[Path | None, typer.Option("--map", help="mapping file for a foreign log (TOML)")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="print the identification result as JSON only")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="output directory (model, report, GP)")] = None,
+    min_explained: Annotated[float, typer.Option(min=0.0, max=1.0, help="held-out share a term must explain")] = 0.05,
+    window: Annotated[float, typer.Option(min=0.01, max=5.0, help="differentiation window, s")] = 0.2,
+    gp: Annotated[bool, typer.Option("--gp/--no-gp", help="fit the residual GP")] = True,
+    closed_loop: Annotated[Path | None, typer.Option("--closed-loop", help="scenario to fly on both plants")] = None,
+) -> None:
+    """Find the residual, trace it to effects the declared model lacks, add them, report before/after."""
+    from cosim.identify.residual import ResidualOptions
+    from cosim.identify.select import SelectOptions
+
+    with config_errors_exit():
+        try:
+            outcome = run_closure(
+                log, vehicle, env, map_file, out, residual_options=ResidualOptions(window_s=window),
+                select_options=SelectOptions(min_explained=min_explained), gp=gp, closed_loop=closed_loop)
+        except ValueError as exc:  # e.g. an unusable combination of options
+            raise ConfigError(str(exc), path=log) from None
+    if json_out:
+        sys.stdout.write(json.dumps(outcome.result) + "\n")
+    else:
+        print_summary(outcome)
+
+
+def main() -> None:  # pragma: no cover - `python -m cosim.closure.commands`
+    typer.run(identify_cmd)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
