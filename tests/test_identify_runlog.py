@@ -1,5 +1,5 @@
-"""Our own run logs are measured flight logs as they are: identify from a real master run, then fly the scenario
-again on the declared and on the augmented plant (``--closed-loop``) and compare both with the original run."""
+"""Our own run logs are measured flight logs as they are: identify from a real master run, by directory and by
+file name (the closed loop under the NMPC is tests/test_identify_closed_loop.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 
-from cosim.closure.commands import run_closure
 from cosim.identify.commands import run_identification
 from cosim.scenario.schema import load_scenario
 from tests.master_helpers import REPO, run
@@ -47,13 +46,11 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return path, run_dir
 
 
-def test_run_log_is_identified_as_it_is_and_closed_loop_replays_it(flown: tuple[Path, Path], tmp_path: Path
-                                                                    ) -> None:
-    scenario, run_dir = flown
+def test_run_log_is_identified_as_it_is(flown: tuple[Path, Path], tmp_path: Path) -> None:
+    _, run_dir = flown
     vehicle = REPO / "scenarios" / "vehicles" / "fiberthex.toml"
     env = REPO / "scenarios" / "environments" / "ceiling.toml"
-    outcome = run_closure(run_dir, vehicle, env, out_dir=tmp_path / "out", gp=False, report=False,
-                          closed_loop=scenario)
+    outcome = run_identification(run_dir, vehicle, env, out_dir=tmp_path / "out", gp=False, report=False)
     effects = outcome.identification.effects
     assert [e.candidate.key for e in effects] == ["rotor_loss[3]"]
     assert 1.0 - effects[0].params["efficiency"] == pytest.approx(0.15, rel=0.15)
@@ -62,10 +59,3 @@ def test_run_log_is_identified_as_it_is_and_closed_loop_replays_it(flown: tuple[
     again = run_identification(run_dir / "ticks.parquet", vehicle, env, out_dir=tmp_path / "again", gp=False,
                                report=False)
     assert again.result == outcome.result
-    # closed loop: the augmented plant reproduces the flown trajectory far better than the declared one
-    loop = outcome.closed_loop
-    assert loop is not None
-    declared = max(loop["declared"]["rms_difference_from_log_mm"])
-    augmented = max(loop["augmented"]["rms_difference_from_log_mm"])
-    assert augmented < 0.3 * declared, loop
-    assert (tmp_path / "out" / "closed_loop" / "augmented" / "ticks.parquet").exists()

@@ -1,68 +1,131 @@
-"""The closed-loop stage of ``cosim identify --closed-loop SCENARIO``: the scenario flown by the master."""
+"""The closed-loop stage of ``cosim identify --closed-loop SCENARIO``: the loop actually closed.
+
+SCENARIO is flown as it is (its plant carries the effect: the FMU with the true effect switched on in its
+``[effects]``), in lockstep with the in-process fleet (:func:`cosim.master.closed_loop.fly`), under the nominal
+NMPC (``controllers.nmpc``, the scenario's own NMPC params kept) predicting with
+
+- the declared model (no ``model_file``, or the declared environment's own ``[[effects]]`` where it has some),
+- the identified model (``params.model_file`` = identify's ``model.toml``),
+- where the truth is known, the true model: the scenario's deterministic effect sections written as a model
+  file; it is "known" when :func:`cosim.identify.model_file.model_effects` gives those sections back exactly.
+
+Tracking error per axis (median, RMS, max |e|, mm, after a settling time) comes from
+:func:`cosim.master.summary.tracking_error` (the one error function, ``position_error_mm``).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from cosim.physics import registry
 
 if TYPE_CHECKING:
-    from cosim.config.environment import Environment
+    from cosim.config.environment import DeclaredEffect, Environment
     from cosim.config.vehicle import Vehicle
     from cosim.identify.model_file import AugmentedModel
+    from cosim.scenario.schema import Scenario
 
-
-#: The deterministic effect sections, which the closed loop takes from the model (the effect registry's).
+#: The NMPC every variant flies (the nominal one: only its prediction model differs between variants).
+NMPC_MODULE = "controllers.nmpc"
+#: Settling time left out of the tracking figures, s.
+SETTLE_S = 1.0
 _MODEL_SECTIONS = tuple(e.name for e in registry.deterministic())
 
 
-def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, model: AugmentedModel, out: Path,
-                    log_path: Path, map_file: str | Path | None = None) -> dict[str, Any]:
-    """Fly ``scenario_path`` with the master twice: plant = declared model, plant = augmented model.
+def _section_effects(name: str, sec: dict[str, Any], n_rotors: int) -> list[DeclaredEffect] | None:
+    """A scenario effect section as model-file ``[[effects]]`` entries (None: no such entry exists)."""
+    from cosim.config.environment import DeclaredEffect
 
-    Both keep the scenario's stochastic sections (turbulence, noise) and events; the deterministic effect
-    sections come from the model. Reports each run's tracking error and, where the log has the same time base,
-    its RMS position difference from the log (a replay: the augmented plant should reproduce the flight).
-    """
-    from cosim.identify.logs import read_log
-    from cosim.identify.model_file import AugmentedModel, augmented_vehicle, model_effects, vehicle_toml
-    from cosim.master.loop import Master, RunOptions
-    from cosim.master.recorder import load_ticks
-    from cosim.master.summary import tracking_error
-    from cosim.scenario.schema import load_scenario, scenario_from_dict
+    if name == "ground":
+        return [DeclaredEffect(name="ground", surface="floor",
+                               params={k: sec[k] for k in ("body_coefficient", "z_min_ratio")})]
+    if name == "ceiling":
+        return [DeclaredEffect(name="ceiling", surface="ceiling", params={k: sec[k] for k in ("gain", "d_min_ratio")})]
+    if name == "rotor_loss":
+        return [DeclaredEffect(name="rotor_loss", rotor=i + 1, params={"efficiency": e})
+                for i, e in enumerate(sec["efficiency"][:n_rotors]) if e != 1.0]
+    if name == "com_offset":
+        return [DeclaredEffect(name="com_offset", params=dict(zip("xyz", sec["offset"])))]
+    if name == "drag":
+        params = {f"coefficient_{c}": v for c, v in zip("xyz", sec["coefficient"])}
+        params.update({f"wind_{c}": v for c, v in zip("xyz", sec["wind"])})
+        return [DeclaredEffect(name="drag_wind", params=params)]
+    return None
+
+
+def true_model(scenario: Scenario, vehicle: Vehicle) -> tuple[AugmentedModel | None, str]:
+    """The scenario's deterministic effects as a model file, or None and why it cannot be one."""
+    from cosim.config.environment import Environment, load_environment
+    from cosim.identify.model_file import FORMAT, AugmentedModel, model_effects
+
+    truth = {name: getattr(scenario.effects, name).model_dump() for name in _MODEL_SECTIONS
+             if getattr(scenario.effects, name).enabled}
+    entries: list[Any] = []
+    for name, sec in truth.items():
+        found = _section_effects(name, sec, vehicle.n_rotors)
+        if found is None:
+            return None, f"the scenario's {name} section has no model-file form"
+        entries += found
+    env = load_environment(scenario.environment_path)
+    model = AugmentedModel(format=FORMAT, environment=Environment.model_validate(
+        {**env.model_dump(), "effects": [e.model_dump() for e in entries]}))
+    back = {k: v for k, v in model_effects(model, vehicle).model_dump().items() if k in truth}
+    if back != truth:
+        return None, "the scenario's effects do not map back onto themselves from a model file"
+    return model, ""
+
+
+def _variant(scenario: Scenario, name: str, model_file: Path | None) -> Scenario:
+    """The scenario flown by the nominal NMPC alone, predicting with ``model_file`` (None: the bare model)."""
+    from cosim.scenario.schema import scenario_from_dict
+
+    data = scenario.model_dump(mode="json")
+    nmpc = next((c for c in data["controllers"] if c["module"] == NMPC_MODULE), None)
+    params = dict(nmpc["params"]) if nmpc is not None else {}
+    params.pop("model_file", None)
+    if model_file is not None:
+        params["model_file"] = str(model_file.resolve())
+    data["controllers"] = [{"name": "nmpc", "module": NMPC_MODULE, "active": True, "params": params}]
+    data["vehicle"] = str(scenario.vehicle_path)
+    data["environment"] = str(scenario.environment_path)
+    data["name"] = f"{scenario.name}-{name}"
+    path = scenario.path or Path("scenario.toml")
+    return scenario_from_dict(data, base_dir=path.parent, path=path)
+
+
+def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, model_file: Path, out: Path,
+                    residual: dict[str, dict[str, float]] | None = None) -> dict[str, Any]:
+    """Fly ``scenario_path`` under the NMPC with the declared, the identified and (where known) the true model;
+    ``residual`` ({"before": …, "after": …}, held-out residual RMS) is reported beside the tracking figures."""
+    from cosim.identify.model_file import FORMAT, AugmentedModel, write_model_file
+    from cosim.master.closed_loop import fly
+    from cosim.scenario.schema import load_scenario
 
     scenario = load_scenario(scenario_path)
-    declared = AugmentedModel(format="cosim-augmented-model/1", environment=env)
     runs_dir = out / "closed_loop"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    logged = read_log(log_path, map_file)
-    result: dict[str, Any] = {"scenario": str(scenario_path)}
-    for name, m, v in (("declared", declared, vehicle), ("augmented", model, augmented_vehicle(model, vehicle))):
-        vehicle_path = runs_dir / f"{name}_vehicle.toml"
-        vehicle_path.write_text(vehicle_toml(v))
-        effects = model_effects(m, v).model_dump()
-        data = scenario.model_dump(mode="json")
-        for section in _MODEL_SECTIONS:
-            data["effects"][section] = effects[section]
-        data["vehicle"] = str(vehicle_path.resolve())
-        data["environment"] = str(scenario.environment_path)
-        data["name"] = f"{scenario.name}-{name}"
-        variant = scenario_from_dict(data, base_dir=scenario_path.parent, path=scenario_path)
-        master = Master(variant, RunOptions(runs_dir=runs_dir, run_id=f"{name}"))
-        master.run()
-        ticks = load_ticks(master.run_dir)
-        err = tracking_error(master.run_dir)
-        entry: dict[str, Any] = {"run": str(master.run_dir),
-                                 "tracking_rms_mm": [round(err[a]["rms_mm"], 2) for a in "xyz"]}
-        t = ticks["t"].to_numpy()
-        if len(t) > 1 and abs(float(np.median(np.diff(t))) - float(np.median(np.diff(logged.t)))) < 1e-9:
-            p = ticks[["px", "py", "pz"]].to_numpy()
-            q = np.column_stack([np.interp(t, logged.t, logged.p[:, j]) for j in range(3)])
-            inside = (t >= logged.t[0]) & (t <= logged.t[-1])
-            entry["rms_difference_from_log_mm"] = [round(1000 * float(np.sqrt(np.mean((p - q)[inside, j] ** 2))), 2)
-                                                   for j in range(3)]
-        result[name] = entry
+    declared = None
+    if env.effects:  # the declared model is the vehicle and the environment's own declared effects
+        declared = write_model_file(AugmentedModel(format=FORMAT, environment=env), runs_dir / "declared_model.toml")
+    models: dict[str, Path | None] = {"declared": declared, "identified": model_file}
+    truth, why = true_model(scenario, vehicle)
+    if truth is not None:
+        models["true"] = write_model_file(truth, runs_dir / "true_model.toml")
+    result: dict[str, Any] = {"scenario": str(scenario_path), "controller": NMPC_MODULE, "settle_s": SETTLE_S,
+                              "residual": residual or {}, "true_model": why or "scenario effects"}
+    for name, path in models.items():
+        flight = fly(_variant(scenario, name, path), runs_dir, run_id=name)
+        result[name] = {"run": str(flight.run_dir), "model_file": str(path) if path else None,
+                        "status": flight.manifest.get("status"),
+                        "tracking_mm": {a: {k: round(v, 3) for k, v in s.items() if k != "iqr_mm"}
+                                        for a, s in flight.tracking_error(SETTLE_S).items()}}
+    result["rms_reduction"] = {a: _reduction(result, a, "identified") for a in "xyz"}
+    if "true" in result:
+        result["bound_reduction"] = {a: _reduction(result, a, "true") for a in "xyz"}
     return result
+
+
+def _reduction(result: dict[str, Any], axis: str, name: str) -> float | None:
+    before = result["declared"]["tracking_mm"][axis]["rms_mm"]
+    return round(1.0 - result[name]["tracking_mm"][axis]["rms_mm"] / before, 4) if before > 0 else None

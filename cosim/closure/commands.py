@@ -31,10 +31,13 @@ def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str
     outcome = run_identification(log, vehicle_file, environment_file, map_file, out_dir, report=False, **options)
     if closed_loop is not None:
         start = time.perf_counter()
+        ident = outcome.identification
         outcome.closed_loop = fly_closed_loop(Path(closed_loop), load_vehicle(vehicle_file),
-                                              load_environment(environment_file), outcome.model, outcome.out_dir,
-                                              Path(log), map_file)
+                                              load_environment(environment_file), outcome.files["model"],
+                                              outcome.out_dir, {"before": ident.rmse_before, "after": ident.rmse_after})
         outcome.seconds["closed_loop"] = time.perf_counter() - start
+        result = outcome.files["result"]
+        result.write_text(json.dumps(outcome.result | {"closed_loop": outcome.closed_loop}, indent=2) + "\n")
     if report:
         write_outcome_report(outcome)
     return outcome
@@ -50,7 +53,9 @@ def identify_cmd(
     min_explained: Annotated[float, typer.Option(min=0.0, max=1.0, help="held-out share a term must explain")] = 0.05,
     window: Annotated[float, typer.Option(min=0.01, max=5.0, help="differentiation window, s")] = 0.2,
     gp: Annotated[bool, typer.Option("--gp/--no-gp", help="fit the residual GP")] = True,
-    closed_loop: Annotated[Path | None, typer.Option("--closed-loop", help="scenario to fly on both plants")] = None,
+    closed_loop: Annotated[Path | None, typer.Option(
+        "--closed-loop", help="scenario (its plant carrying the effect) flown under the NMPC with the declared, "
+        "the identified and the true model")] = None,
 ) -> None:
     """Find the residual, trace it to effects the declared model lacks, add them, report before/after."""
     from cosim.identify.residual import ResidualOptions
@@ -64,7 +69,8 @@ def identify_cmd(
         except ValueError as exc:  # e.g. an unusable combination of options
             raise ConfigError(str(exc), path=log) from None
     if json_out:
-        sys.stdout.write(json.dumps(outcome.result) + "\n")
+        doc = outcome.result | ({"closed_loop": outcome.closed_loop} if outcome.closed_loop else {})
+        sys.stdout.write(json.dumps(doc) + "\n")
     else:
         print_summary(outcome)
 

@@ -197,20 +197,35 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
                          f"{'yes' if name in gp['used'] else 'no (no gain)'} |")
         lines.append("")
     if inputs.closed_loop is not None:
-        loop = inputs.closed_loop
-        lines += ["## Closed loop", "", f"`{loop['scenario']}` flown by the master on the declared and on the "
-                  "augmented plant (the scenario's turbulence, noise and events kept).", "",
-                  "| plant | tracking RMS x / y / z [mm] | RMS difference from the log x / y / z [mm] | run |",
-                  "|---|---|---|---|"]
-        for name in ("declared", "augmented"):
-            entry = loop[name]
-            diff = entry.get("rms_difference_from_log_mm")
-            diff_text = " / ".join(f"{v:.2f}" for v in diff) if diff else "– (other time base)"
-            lines.append(f"| {name} | {' / '.join(f'{v:.1f}' for v in entry['tracking_rms_mm'])} | {diff_text} | "
-                         f"`{entry['run']}` |")
-        lines.append("")
+        lines += _closed_loop_lines(inputs.closed_loop)
     if inputs.files:
         lines += ["## Files", ""] + [f"- {k}: `{v}`" for k, v in inputs.files.items()] + [""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _closed_loop_lines(loop: dict[str, Any]) -> list[str]:
+    """Tracking error under the NMPC with each prediction model, beside the held-out residual RMS."""
+    lines = ["## Closed loop: tracking error", "",
+             f"`{loop['scenario']}` (its plant carrying the effect) flown in lockstep under `{loop['controller']}` "
+             f"predicting with each model; after {loop['settle_s']:g} s of settling. True model: "
+             f"{loop['true_model']}.", "",
+             "| NMPC model | " + " | ".join(f"{a} median / RMS / max [mm]" for a in "xyz") + " | run |",
+             "|---|---|---|---|---|"]
+    for name in ("declared", "identified", "true"):
+        if name in loop:
+            t = loop[name]["tracking_mm"]
+            cells = [f"{t[a]['median_mm']:.1f} / {t[a]['rms_mm']:.1f} / {t[a]['max_abs_mm']:.1f}" for a in "xyz"]
+            lines.append(f"| {name} | " + " | ".join(cells) + f" | `{loop[name]['run']}` |")
+    for key, label in (("rms_reduction", "identified"), ("bound_reduction", "true (bound)")):
+        if key in loop:
+            lines.append(f"\nRMS reduction with the {label} model: " + ", ".join(
+                f"{a} {v:.0%}" if v is not None else f"{a} –" for a, v in loop[key].items()))
+    residual = loop.get("residual") or {}
+    if residual:
+        lines += ["", "| held-out residual RMS [N, N m] | " + " | ".join(residual["before"]) + " |",
+                  "|---|" + "---|" * len(residual["before"]),
+                  "| declared | " + " | ".join(_fmt(v) for v in residual["before"].values()) + " |",
+                  "| identified | " + " | ".join(_fmt(v) for v in residual["after"].values()) + " |"]
+    return [*lines, ""]
