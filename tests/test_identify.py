@@ -149,8 +149,9 @@ def test_full_pipeline_writes_model_report_and_gp(fmu_path: Path, data_dir: Path
         assert outcome.files[key].exists(), key
     report = outcome.files["report"].read_text()
     assert "ground" in report and "com_offset" in report and "Open-loop prediction" in report
-    assert (tmp_path / "evidence_ground.png").stat().st_size > 10_000
-    assert (tmp_path / "evidence_com_offset.png").exists() and (tmp_path / "residual_time.png").exists()
+    ground = sorted(tmp_path.glob("evidence_ground*.png"))  # evidence_<effect key>: the plant-law form is ground_law
+    assert len(ground) == 1 and ground[0].stat().st_size > 10_000, ground
+    assert len(list(tmp_path.glob("evidence_com_offset*.png"))) == 1 and (tmp_path / "residual_time.png").exists()
     # open loop over 0.5 s: the augmented model predicts the positions better than the declared one
     for attitude in ("simulated", "measured"):
         declared, augmented = (outcome.prediction[m][attitude] for m in ("declared", "augmented"))

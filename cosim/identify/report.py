@@ -172,7 +172,8 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
     if ident.effects:
         lines += ["## Evidence", ""]
         for e in ident.effects:
-            name = f"evidence_{e.candidate.key.replace('[', '').replace(']', '').replace('@', '_')}.png"
+            key = e.candidate.key.replace("[", "").replace("]", "").replace("@", "_").replace("~", "_")
+            name = f"evidence_{key}.png"
             info = evidence_figure(ident, e, out_dir / name)
             lines += [f"### {e.candidate.key}", "",
                       f"Residual {info['axis']} against {info['variable']} (other chosen effects removed): "
