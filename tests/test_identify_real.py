@@ -54,7 +54,7 @@ def test_crazyflie_ground_effect_is_found_and_removed(tmp_path: Path) -> None:
     assert ident.rmse_after["fz"] < 0.5 * ident.rmse_before["fz"]
     # the report records the figures
     report = outcome.files["report"].read_text()
-    assert "ground" in report and (tmp_path / "out" / "evidence_ground.png").exists()
+    assert "ground" in report and any((tmp_path / "out").glob("evidence_ground*.png"))  # evidence_<effect key>
     print(f"\nCrazyflie: K_b = {k_b:.3f} (plant law fitted to the shape); held-out fz RMS "
           f"{ident.rmse_before['fz']:.4f} -> "
           f"{ident.rmse_after['fz']:.4f} N; below 0.1 m: mean {np.mean(before):.4f} N, RMS "
