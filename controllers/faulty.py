@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.geometric import GeometricProcess
+from controllers.geometric import GeometricGains, GeometricProcess
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
 from cosim.sdk import Measurement, run_controller
@@ -42,33 +42,43 @@ def _is_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
 
 
+def _faults(params: dict[str, Any]) -> dict[str, Any]:
+    """The fault-injection keys of ``params``, each checked (one-line ConfigError naming the key)."""
+    faults = {k: v for k, v in params.items() if k in (*_TICK_SETS, *_TICKS, "slow_ms")}
+    for key in _TICK_SETS:
+        value = faults.get(key, [])
+        if not isinstance(value, list) or not all(_is_int(x) for x in value):
+            raise ConfigError(f"must be a list of integers (got {value!r})", field=f"--params.{key}")
+    for key in _TICKS:
+        value = faults.get(key)
+        if value is not None and not _is_int(value):
+            raise ConfigError(f"must be an integer (got {value!r})", field=f"--params.{key}")
+    slow_ms = faults.get("slow_ms", 10.0)
+    if isinstance(slow_ms, bool) or not isinstance(slow_ms, (int, float)) or not (
+            math.isfinite(slow_ms) and slow_ms >= 0):
+        raise ConfigError(f"must be a finite number >= 0 (got {slow_ms!r})", field="--params.slow_ms")
+    return faults
+
+
 class FaultyController(GeometricProcess):
     """Geometric control with injected faults on chosen ticks (see the module doc)."""
 
     name = "faulty"
 
     def __init__(self, vehicle: Vehicle, period: float, params: dict[str, Any]) -> None:
-        faults = {k: v for k, v in params.items() if k in (*_TICK_SETS, *_TICKS, "slow_ms")}
+        faults = _faults(params)
         super().__init__(vehicle, period, {k: v for k, v in params.items() if k not in faults})
         self.params = dict(params)
-        self.ticks: dict[str, frozenset[int]] = {}
-        for key in _TICK_SETS:
-            value = faults.get(key, [])
-            if not isinstance(value, list) or not all(_is_int(x) for x in value):
-                raise ConfigError(f"must be a list of integers (got {value!r})", field=f"--params.{key}")
-            self.ticks[key] = frozenset(value)
-        self.from_tick: dict[str, int | None] = {}
-        for key in _TICKS:
-            value = faults.get(key)
-            if value is not None and not _is_int(value):
-                raise ConfigError(f"must be an integer (got {value!r})", field=f"--params.{key}")
-            self.from_tick[key] = value
-        slow_ms = faults.get("slow_ms", 10.0)
-        if isinstance(slow_ms, bool) or not isinstance(slow_ms, (int, float)) or not (
-                math.isfinite(slow_ms) and slow_ms >= 0):
-            raise ConfigError(f"must be a finite number >= 0 (got {slow_ms!r})", field="--params.slow_ms")
-        self.slow_s = float(slow_ms) / 1000.0
+        self.ticks: dict[str, frozenset[int]] = {key: frozenset(faults.get(key, [])) for key in _TICK_SETS}
+        self.from_tick: dict[str, int | None] = {key: faults.get(key) for key in _TICKS}
+        self.slow_s = float(faults.get("slow_ms", 10.0)) / 1000.0
         self._rng = np.random.default_rng()
+
+    @staticmethod
+    def check_params(params: dict[str, Any]) -> GeometricGains:
+        """The master's preflight: the fault keys here, everything else as the geometric gains."""
+        faults = _faults(params)
+        return GeometricProcess.check_params({k: v for k, v in params.items() if k not in faults})
 
     def _at(self, key: str, tick: int) -> bool:
         start = self.from_tick[key]

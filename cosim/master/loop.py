@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import os
 import secrets
 import signal
 import threading
@@ -101,12 +102,14 @@ class Master:
         self.state: RunState | None = None
         self.fleet: ControllerFleet | None = None
         self._procs: list[Any] = []
+        self._reserve = Path(self.run_dir / RESERVE_NAME)
 
     # --- public --------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         if self.run_dir.exists():
             raise RunError(f"run directory {self.run_dir} already exists (choose another --run-id)")
         self.run_dir.mkdir(parents=True)
+        self._reserve = _reserve_disk(self.run_dir)
         events = EventLog(self.run_dir / "events.jsonl")
         self.started_utc = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         self.fmu_path = self.options.fmu or ensure_fmu()[0]
@@ -129,6 +132,7 @@ class Master:
             if self.scheduling["master"] != "normal":  # a master embedded in a longer-lived process gives it back
                 restore_normal_scheduling()
             fleet.close()
+            _release(self._reserve)  # room for the last event and the manifest on a full disk
             with contextlib.suppress(OSError):  # an io_error run keeps what was written
                 events.write("end", tick=run.tick, status=run.status, reason=run.stop_reason)
                 events.close()
@@ -225,6 +229,7 @@ class Master:
         """The run log could not be written: the run ends io_error (the first failure is the cause)."""
         if run.status != "io_error":
             run.status, run.stop_reason = "io_error", f"{type(exc).__name__}: {exc}"
+            _release(self._reserve)  # a full disk: the reserve makes room for the io_error event
             with contextlib.suppress(OSError):
                 run.event("io_error", tick=run.tick, t=run.t, message=run.stop_reason, errno=exc.errno,
                           failed_at_unix=getattr(exc, "failed_at", time.time()))
@@ -289,3 +294,21 @@ class Master:
                 raise
             self._io_error(run, exc)  # manifest.json stays the one written at start; events.jsonl says why
         return manifest
+
+
+#: Written at the start of a run and deleted when the run ends or the disk fills, so that the run's last
+#: event and its final manifest still fit on a full filesystem.
+RESERVE_NAME = ".disk-reserve"
+RESERVE_BYTES = 256 * 1024
+
+
+def _reserve_disk(run_dir: Path) -> Path:
+    path = run_dir / RESERVE_NAME
+    with open(path, "wb") as f:
+        os.posix_fallocate(f.fileno(), 0, RESERVE_BYTES)
+    return path
+
+
+def _release(reserve: Path) -> None:
+    with contextlib.suppress(OSError):  # a read-only run directory keeps it: nothing more can be written there
+        reserve.unlink(missing_ok=True)
