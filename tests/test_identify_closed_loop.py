@@ -45,8 +45,12 @@ active = true
 
 
 #: log spec -> (scenario effect section, waypoints): the ground effect in a low hover (rotors 0.25-0.35 m over the
-#: floor), the weak rotor 3 (efficiency 0.8) around 1 m.
+#: floor), the ceiling's pull 0.2-0.3 m under it, the weak rotor 3 (efficiency 0.8) and a CoM offset around 1 m.
 CASES = {
+    "ceiling": ("ceiling = { enabled = true, gain = 0.2 }",
+                [[0.0, 0.0, 1.95], [0.0, 0.0, 2.0], [0.1, 0.0, 1.9], [0.0, 0.0, 1.95]]),
+    "com_offset": ("com_offset = { enabled = true, offset = [0.012, -0.008, 0.0] }",
+                   [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
     "ground": ("ground = { enabled = true, body_coefficient = 3.0 }",
                [[0.0, 0.0, 0.3], [0.0, 0.0, 0.25], [0.1, 0.0, 0.35], [0.0, 0.0, 0.3]]),
     "rotor_loss": ("rotor_loss = { enabled = true, efficiency = [1.0, 1.0, 0.8, 1.0, 1.0, 1.0] }",
