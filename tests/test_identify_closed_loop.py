@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.closed_loop import CASES, meets_target, scenario_file
 from benchmarks.identify_data import dataset_dir, make
 from cosim.closure.closed_loop import true_model
 from cosim.closure.commands import run_closure
@@ -17,51 +18,9 @@ from cosim.config.vehicle import load_vehicle
 from cosim.scenario.schema import load_scenario
 from tests.master_helpers import REPO
 
-#: Small steps, 8 s at 100 Hz, no noise (deterministic); ``{effect}`` is the log's undeclared effect, ``{points}``
-#: the waypoints.
-SCENARIO = """
-name = "closed_loop_{name}"
-duration = 8.0
-seed = 3
-vehicle = "{repo}/scenarios/vehicles/fiberthex.toml"
-environment = "{repo}/scenarios/environments/ceiling.toml"
-
-[timing]
-period = 0.01
-
-[effects]
-{effect}
-
-[reference]
-kind = "waypoints"
-points = {points}
-segment_time = 2.0
-
-[[controllers]]
-name = "nmpc"
-module = "controllers.nmpc"
-active = true
-"""
-
-
-#: log spec -> (scenario effect section, waypoints): the ground effect in a low hover (rotors 0.25-0.35 m over the
-#: floor), the ceiling's pull 0.2-0.3 m under it, the weak rotor 3 (efficiency 0.8) and a CoM offset around 1 m.
-CASES = {
-    "ceiling": ("ceiling = { enabled = true, gain = 0.2 }",
-                [[0.0, 0.0, 1.95], [0.0, 0.0, 2.0], [0.1, 0.0, 1.9], [0.0, 0.0, 1.95]]),
-    "com_offset": ("com_offset = { enabled = true, offset = [0.012, -0.008, 0.0] }",
-                   [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
-    "ground": ("ground = { enabled = true, body_coefficient = 3.0 }",
-               [[0.0, 0.0, 0.3], [0.0, 0.0, 0.25], [0.1, 0.0, 0.35], [0.0, 0.0, 0.3]]),
-    "rotor_loss": ("rotor_loss = { enabled = true, efficiency = [1.0, 1.0, 0.8, 1.0, 1.0, 1.0] }",
-                   [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
-}
-
 
 def _scenario(name: str, path: Path) -> Path:
-    effect, points = CASES[name]
-    path.write_text(SCENARIO.format(repo=REPO, name=name, effect=effect, points=points))
-    return path
+    return scenario_file(name, path)  # 8 s at 100 Hz, no noise: deterministic
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -76,11 +35,8 @@ def test_identified_effect_closes_the_loop(name: str, fmu_path: Path, tmp_path: 
     for model in ("declared", "identified", "true"):
         assert loop[model]["status"] == "completed", loop[model]
     rms = {m: {a: loop[m]["tracking_mm"][a]["rms_mm"] for a in "xyz"} for m in ("declared", "identified", "true")}
-    moved = [a for a in "xyz" if rms["declared"][a] > 5.0]  # axes where the declared model leaves an offset
-    assert moved, rms
-    for a in moved:
-        drop = 1.0 - rms["identified"][a] / rms["declared"][a]
-        assert drop >= 0.5 or rms["identified"][a] <= 1.1 * rms["true"][a], (a, rms)
+    target = meets_target(loop)  # per axis where the declared model leaves > 5 mm: −50 % or within 10 % of the bound
+    assert target and all(target.values()), (target, rms)
     # in the JSON (result.json and --json carry the same document) and the markdown report
     doc = json.loads((out / "result.json").read_text())
     assert doc["closed_loop"]["identified"]["tracking_mm"]["z"]["rms_mm"] == rms["identified"]["z"]

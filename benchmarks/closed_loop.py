@@ -1,0 +1,100 @@
+"""The loop closed (issue 14 item 4) on full runs: per effect, a log made by our FMU with the effect the declared
+files leave out (benchmarks/identify_data.py) is identified, then a scenario whose plant carries the same effect is
+flown under the nominal NMPC with the declared, the identified and the true model (``cosim identify …
+--closed-loop``). Target: tracking RMS −50 % with the identified model, or within 10 % of the true-model bound,
+on every axis where the declared model leaves more than 5 mm. tests/test_identify_closed_loop.py is the short run.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from benchmarks.common import write_result
+from benchmarks.identify_data import REPO, make
+from cosim.closure.commands import run_closure
+from cosim.fmu.build import ensure_fmu
+
+#: Small steps at 100 Hz; ``{effect}`` is the log's undeclared effect, ``{points}`` the waypoints, ``{noise}``
+#: the sensor noise switch.
+SCENARIO = """
+name = "closed_loop_{name}"
+duration = {duration}
+seed = 3
+vehicle = "{repo}/scenarios/vehicles/fiberthex.toml"
+environment = "{repo}/scenarios/environments/ceiling.toml"
+
+[timing]
+period = 0.01
+
+[effects]
+{effect}
+noise = {{ enabled = {noise} }}
+
+[reference]
+kind = "waypoints"
+points = {points}
+segment_time = {segment}
+
+[[controllers]]
+name = "nmpc"
+module = "controllers.nmpc"
+active = true
+"""
+
+#: log spec -> (scenario effect section, waypoints): the ground effect in a low hover (rotors 0.25-0.35 m over the
+#: floor), the ceiling's pull 0.2-0.3 m under it, the weak rotor 3 (efficiency 0.8) and a CoM offset around 1 m.
+CASES = {
+    "ceiling": ("ceiling = { enabled = true, gain = 0.2 }",
+                [[0.0, 0.0, 1.95], [0.0, 0.0, 2.0], [0.1, 0.0, 1.9], [0.0, 0.0, 1.95]]),
+    "com_offset": ("com_offset = { enabled = true, offset = [0.012, -0.008, 0.0] }",
+                   [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
+    "ground": ("ground = { enabled = true, body_coefficient = 3.0 }",
+               [[0.0, 0.0, 0.3], [0.0, 0.0, 0.25], [0.1, 0.0, 0.35], [0.0, 0.0, 0.3]]),
+    "rotor_loss": ("rotor_loss = { enabled = true, efficiency = [1.0, 1.0, 0.8, 1.0, 1.0, 1.0] }",
+                   [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
+}
+#: Axes whose declared tracking RMS is below this carry no offset to remove (mm).
+MOVED_MM = 5.0
+
+
+def scenario_file(name: str, path: Path, duration: float = 8.0, noise: bool = False) -> Path:
+    effect, points = CASES[name]
+    path.write_text(SCENARIO.format(repo=REPO, name=name, effect=effect, points=points, duration=duration,
+                                    segment=duration / 4, noise=str(noise).lower()))
+    return path
+
+
+def meets_target(loop: dict[str, Any]) -> dict[str, bool]:
+    """Per axis where the declared model leaves > MOVED_MM: RMS −50 % or within 10 % of the true-model bound."""
+    rms = {m: {a: loop[m]["tracking_mm"][a]["rms_mm"] for a in "xyz"} for m in ("declared", "identified", "true")
+           if m in loop}
+    return {a: (rms["identified"][a] <= 0.5 * rms["declared"][a]
+                or ("true" in rms and rms["identified"][a] <= 1.1 * rms["true"][a]))
+            for a in "xyz" if rms["declared"][a] > MOVED_MM}
+
+
+def main(duration: float = 30.0) -> None:
+    fmu_path, _ = ensure_fmu()
+    cases = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in CASES:
+            ds = make(name, fmu_path, Path(tmp))
+            scenario = scenario_file(name, Path(tmp) / f"{name}.toml", duration, noise=True)
+            outcome = run_closure(ds.log, ds.vehicle, ds.environment, out_dir=Path(tmp) / name, gp=False,
+                                  report=False, closed_loop=scenario)
+            loop = outcome.closed_loop or {}
+            cases[name] = {"effects": [{"name": e.name, "params": e.params} for e in outcome.identification.effects],
+                           "tracking_mm": {m: loop[m]["tracking_mm"] for m in ("declared", "identified", "true")
+                                           if m in loop},
+                           "rms_reduction": loop.get("rms_reduction"), "bound_reduction": loop.get("bound_reduction"),
+                           "meets_target": meets_target(loop), "closed_loop_s": outcome.seconds.get("closed_loop")}
+            print(f"{name}: RMS reduction {loop.get('rms_reduction')}, target {cases[name]['meets_target']}")
+    path = write_result("closed_loop", {"duration_s": duration, "noise": True, "settle_s": 1.0, "cases": cases,
+                                        "meets_target": all(all(c["meets_target"].values()) for c in cases.values())})
+    print(f"closed loop: {duration:g} s runs with sensor noise -> {path}")
+
+
+if __name__ == "__main__":
+    main()
