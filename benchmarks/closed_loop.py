@@ -23,7 +23,7 @@ name = "closed_loop_{name}"
 duration = {duration}
 seed = 3
 vehicle = "{repo}/scenarios/vehicles/fiberthex.toml"
-environment = "{repo}/scenarios/environments/ceiling.toml"
+environment = "{repo}/scenarios/environments/{environment}"
 
 [timing]
 period = 0.01
@@ -44,7 +44,8 @@ active = true
 """
 
 #: log spec -> (scenario effect section, waypoints): the ground effect in a low hover (rotors 0.25-0.35 m over the
-#: floor), the ceiling's pull 0.2-0.3 m under it, the weak rotor 3 (efficiency 0.8) and a CoM offset around 1 m.
+#: floor), the ceiling's pull 0.2-0.3 m under it, a wall 0.35-0.45 m away, the weak rotor 3 (efficiency 0.8) and
+#: a CoM offset around 1 m.
 CASES = {
     "ceiling": ("ceiling = { enabled = true, gain = 0.2 }",
                 [[0.0, 0.0, 1.95], [0.0, 0.0, 2.0], [0.1, 0.0, 1.9], [0.0, 0.0, 1.95]]),
@@ -52,6 +53,8 @@ CASES = {
                    [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
     "ground": ("ground = { enabled = true, body_coefficient = 3.0 }",
                [[0.0, 0.0, 0.3], [0.0, 0.0, 0.25], [0.1, 0.0, 0.35], [0.0, 0.0, 0.3]]),
+    "wall": ("wall = { enabled = true, attraction = 0.1, thrust_loss = 0.06 }",
+             [[1.1, 0.0, 1.0], [1.15, 0.0, 1.0], [1.05, 0.1, 1.1], [1.1, 0.0, 1.0]]),
     "rotor_loss": ("rotor_loss = { enabled = true, efficiency = [1.0, 1.0, 0.8, 1.0, 1.0, 1.0] }",
                    [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
 }
@@ -61,8 +64,9 @@ MOVED_MM = 5.0
 
 def scenario_file(name: str, path: Path, duration: float = 8.0, noise: bool = False) -> Path:
     effect, points = CASES[name]
-    path.write_text(SCENARIO.format(repo=REPO, name=name, effect=effect, points=points, duration=duration,
-                                    segment=duration / 4, noise=str(noise).lower()))
+    environment = "wall.toml" if name == "wall" else "ceiling.toml"  # as the log's (identify_data SPECS)
+    path.write_text(SCENARIO.format(repo=REPO, name=name, effect=effect, points=points, environment=environment,
+                                    duration=duration, segment=duration / 4, noise=str(noise).lower()))
     return path
 
 

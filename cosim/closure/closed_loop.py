@@ -42,6 +42,9 @@ def _section_effects(name: str, sec: dict[str, Any], n_rotors: int) -> list[Decl
                                params={k: sec[k] for k in ("body_coefficient", "z_min_ratio")})]
     if name == "ceiling":
         return [DeclaredEffect(name="ceiling", surface="ceiling", params={k: sec[k] for k in ("gain", "d_min_ratio")})]
+    if name == "wall":  # the plant has one wall parameter set for all walls: one entry carries it
+        return [DeclaredEffect(name="wall", surface="wall1",
+                               params={k: sec[k] for k in ("attraction", "thrust_loss", "d_min_ratio")})]
     if name == "rotor_loss":
         return [DeclaredEffect(name="rotor_loss", rotor=i + 1, params={"efficiency": e})
                 for i, e in enumerate(sec["efficiency"][:n_rotors]) if e != 1.0]
