@@ -35,6 +35,7 @@ LOGS = {
     "time_in_ms_constant.csv": "t: time must be strictly", "zero_quaternion.csv": "qw: quaternion norm 0",
     "quaternion_not_unit.csv": "qw: quaternion norm 2", "semicolons.csv": "t: missing column",
     "seven_rotors_for_six.csv": "f7:", "not_a_run_dir": "not a run directory",
+    "duplicate_column.csv": "px: duplicate column name", "duplicate_column.parquet": "f1: duplicate column name",
 }
 MAPS = {
     "bad_quaternion_order.toml": "quaternion_order", "bad_time_unit.toml": "time_unit",

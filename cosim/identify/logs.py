@@ -18,6 +18,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field, StrictStr, field_validator
 
 from cosim.config.errors import ConfigError
@@ -165,9 +166,14 @@ def _read_table(path: Path) -> pd.DataFrame:
             raise ConfigError("file not found", path=path)
         suffix = path.suffix.lower()
         if suffix in (".parquet", ".pq"):
+            _refuse_duplicates(pq.read_schema(path).names, path)
             df = pd.read_parquet(path)
         elif suffix in (".csv", ".txt", ".tsv"):
-            df = pd.read_csv(path, sep=None if suffix == ".tsv" else ",", engine="python" if suffix == ".tsv" else "c")
+            csv = {"sep": None if suffix == ".tsv" else ",", "engine": "python" if suffix == ".tsv" else "c"}
+            # pandas renames a repeated header name to "px.1": the raw header line is checked first.
+            _refuse_duplicates(pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False,
+                                           **csv).iloc[0].tolist(), path)
+            df = pd.read_csv(path, **csv)
         else:
             raise ConfigError(f"unsupported log format {suffix or '(no suffix)'!r} (expected .csv or .parquet)",
                               path=path)
@@ -179,6 +185,15 @@ def _read_table(path: Path) -> pd.DataFrame:
     # A header line written as "# time[ms],x[m],..." gives a first column "# time[ms]": strip the comment mark.
     df.columns = [str(c).lstrip("#").strip() for c in df.columns]
     return df
+
+
+def _refuse_duplicates(names: list[str], path: Path) -> None:
+    """Two columns of one name: which one a mapping or the DESIGN.md name means is a guess, so refuse the log."""
+    seen: set[str] = set()
+    for name in (str(c).lstrip("#").strip() for c in names):
+        if name in seen:
+            raise ConfigError("duplicate column name (each column must be named once)", path=path, field=name)
+        seen.add(name)
 
 
 def _column(df: pd.DataFrame, name: str, source: str, path: Path) -> np.ndarray:
