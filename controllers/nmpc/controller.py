@@ -7,6 +7,7 @@ and acceleration), one call of the compiled RTI step, and the command γ + h·γ
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import casadi as ca
@@ -19,6 +20,7 @@ from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
 from cosim.bus.messages import STATUS_FAILED, STATUS_OK
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
+from cosim.physics.numeric import NumericFunction
 from cosim.physics.prediction import ModelDims, PredictionModel, allocation, quaternion_to_euler
 from cosim.physics.rigid_body import euler_to_rotation
 from cosim.sdk import Controller, Measurement
@@ -197,8 +199,12 @@ def _rotation_function() -> ca.Function:
 
 
 _ROTATION = _rotation_function()
+_LOCAL = threading.local()
 
 
 def euler_to_rotation_np(eta: np.ndarray) -> np.ndarray:
-    """R(η) from the physics source, evaluated numerically."""
-    return np.asarray(_ROTATION(eta))
+    """R(η) from the physics source, evaluated numerically (in place: one evaluator per thread)."""
+    rotation = getattr(_LOCAL, "rotation", None)
+    if rotation is None:
+        rotation = _LOCAL.rotation = NumericFunction(_ROTATION)
+    return rotation(eta)
