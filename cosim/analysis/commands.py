@@ -1,4 +1,4 @@
-"""Typer command functions for ``cosim report`` and ``cosim compare`` (registered on the app in cosim/cli.py).
+"""Typer command functions for ``cosim report`` and ``cosim compare`` (registered on the app in cosim/cli/__init__.py).
 
 Bad input prints one line ``error: <path>: <what>`` on stderr and exits 2, without a traceback.
 """

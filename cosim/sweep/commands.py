@@ -1,4 +1,4 @@
-"""Typer command function for ``cosim sweep`` (registered on the app in cosim/cli.py).
+"""Typer command function for ``cosim sweep`` (registered on the app in cosim/cli/__init__.py).
 
 Bad input (the sweep file, the base scenario, any variant, an option) prints one line ``error: …`` naming the
 file and the variant or field, and exits 2 without a traceback. A sweep whose runs all completed exits 0; one

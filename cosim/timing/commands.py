@@ -1,6 +1,6 @@
 """``cosim bench …``: compare benchmark results, print the history, promote results to the baseline.
 
-Registered in cosim/cli.py with ``app.add_typer(bench_app, name="bench")``.
+Registered in cosim/cli/__init__.py with ``app.add_typer(bench_app, name="bench")``.
 """
 
 from __future__ import annotations
