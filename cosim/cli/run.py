@@ -14,7 +14,7 @@ from rich.table import Table
 
 from cosim.cli.common import tls_entries
 from cosim.config.errors import ConfigError
-from cosim.console import console, fail
+from cosim.console import console, fail, progress_bar
 
 if TYPE_CHECKING:
     from cosim.master.loop import Master, RunOptions
@@ -97,16 +97,15 @@ def _load(scenario: Path, tls_config: Path | None, listen: str | None, out: Path
 
 def _fly(sc: Scenario, options: RunOptions) -> tuple[Master, dict]:
     """Start the master and fly, a progress bar on a terminal (time, active controller, overruns)."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
 
     from cosim.master.loop import Master, RunError
     from cosim.master.outcome import exit_code
 
     # Redrawing holds the GIL: in realtime, 2 Hz (rich's default 10 Hz put a miss every 100 ms on a 2-core machine).
     realtime = (options.mode or sc.timing.mode) == "realtime"
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                        TimeRemainingColumn(), console=console, transient=True,
-                        refresh_per_second=2 if realtime else 10)
+    progress = progress_bar(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                            TimeRemainingColumn(), refresh_per_second=2 if realtime else 10)
     with progress:
         task = progress.add_task(f"{sc.name}", total=1.0, info="starting controllers…")
 

@@ -9,27 +9,42 @@ from __future__ import annotations
 
 import json
 import sys
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from cosim.config.errors import ConfigError, config_errors_exit
-from cosim.identify.commands import Outcome, print_summary, run_identification, write_outcome_report
+from cosim.console import StageHook, stage_progress
+from cosim.identify.commands import (
+    Outcome,
+    identify_stages,
+    print_summary,
+    run_identification,
+    write_outcome_report,
+)
+
+CLOSED_LOOP = "closed loop (declared, identified, true model)"
 
 
 def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str | Path,
                 map_file: str | Path | None = None, out_dir: str | Path | None = None, *,
-                closed_loop: str | Path | None = None, report: bool = True, **options: Any) -> Outcome:
-    """:func:`run_identification` (``options`` are its keywords), then the closed loop on ``closed_loop``."""
+                closed_loop: str | Path | None = None, report: bool = True, stage: StageHook | None = None,
+                **options: Any) -> Outcome:
+    """:func:`run_identification` (``options`` are its keywords), then the closed loop on ``closed_loop``;
+    ``stage(name)`` as each of :func:`closure_stages` begins."""
     import time
 
     from cosim.closure.closed_loop import fly_closed_loop
     from cosim.config.environment import load_environment
     from cosim.config.vehicle import load_vehicle
 
-    outcome = run_identification(log, vehicle_file, environment_file, map_file, out_dir, report=False, **options)
+    begin = stage or (lambda _name: None)
+    outcome = run_identification(log, vehicle_file, environment_file, map_file, out_dir, report=False, stage=stage,
+                                 **options)
     if closed_loop is not None:
+        begin(CLOSED_LOOP)
         start = time.perf_counter()
         ident = outcome.identification
         outcome.closed_loop = fly_closed_loop(Path(closed_loop), load_vehicle(vehicle_file),
@@ -39,8 +54,14 @@ def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str
         result = outcome.files["result"]
         result.write_text(json.dumps(outcome.result | {"closed_loop": outcome.closed_loop}, indent=2) + "\n")
     if report:
+        begin("report")
         write_outcome_report(outcome)
     return outcome
+
+
+def closure_stages(gp: bool, closed_loop: bool, report: bool = True) -> list[str]:
+    """The stage names :func:`run_closure` reports, in order: identification's, the closed loop, the report."""
+    return [*identify_stages(gp, report=False), *([CLOSED_LOOP] if closed_loop else []), *(["report"] * report)]
 
 
 def identify_cmd(
@@ -61,11 +82,14 @@ def identify_cmd(
     from cosim.identify.residual import ResidualOptions
     from cosim.identify.select import SelectOptions
 
-    with config_errors_exit():
+    bar: AbstractContextManager[StageHook | None] = (  # --json: stdout is the JSON and nothing else
+        nullcontext() if json_out else stage_progress("identify", closure_stages(gp, closed_loop is not None)))
+    with config_errors_exit(), bar as stage:
         try:
             outcome = run_closure(
                 log, vehicle, env, map_file, out, residual_options=ResidualOptions(window_s=window),
-                select_options=SelectOptions(min_explained=min_explained), gp=gp, closed_loop=closed_loop)
+                select_options=SelectOptions(min_explained=min_explained), gp=gp, closed_loop=closed_loop,
+                stage=stage)
         except ValueError as exc:  # e.g. an unusable combination of options
             raise ConfigError(str(exc), path=log) from None
     if json_out:

@@ -7,12 +7,12 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import Vehicle
-from cosim.console import console, fail
+from cosim.console import console, fail, progress_bar
 
 
 def _vehicle_of(run: Path) -> Vehicle:
@@ -59,8 +59,8 @@ def train_gp_cmd(
     except (ConfigError, FileNotFoundError, KeyError) as exc:
         raise fail(str(exc)) from None
     console.print(f"{len(data.features)} samples, features {data.feature_names}, targets {data.target_names}")
-    with Progress(TextColumn("training"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeRemainingColumn(), console=console, transient=True) as progress:
+    with progress_bar(TextColumn("training"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                      TimeRemainingColumn()) as progress:
         task = progress.add_task("train", total=1.0)
         try:
             model, report = train_gp(data, inducing, iters, min_position_lengthscale=min_lengthscale, min_gain=min_gain,

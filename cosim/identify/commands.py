@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cosim.config.errors import ConfigError
+from cosim.console import StageHook
 
 if TYPE_CHECKING:  # the heavy modules (CasADi models, matplotlib, torch) load when a command runs, not at import
     from cosim.config.environment import Environment
@@ -64,25 +65,36 @@ def default_out_dir(log: Path) -> Path:
     raise ConfigError("cannot find a new output directory name", path=parent)
 
 
+#: The stages of :func:`run_identification` as its ``stage`` hook names them (see :func:`identify_stages`).
+STAGES = ("reading the log", "residual", "search over effect sets", "model file", "open-loop prediction",
+          "residual GP", "report")
+
+
+def identify_stages(gp: bool = True, report: bool = True) -> list[str]:
+    """The stage names :func:`run_identification` reports with these options, in order."""
+    return [s for s in STAGES if (gp or s != "residual GP") and (report or s != "report")]
+
+
 def run_identification(
     log: str | Path, vehicle_file: str | Path, environment_file: str | Path, map_file: str | Path | None = None,
     out_dir: str | Path | None = None, *, residual_options: ResidualOptions | None = None,
     select_options: SelectOptions | None = None, horizon_s: float = 0.5, gp: bool = True,
     gp_iterations: int = 60, gp_points: int = 500, gp_inducing: int = 64, report: bool = True,
+    stage: StageHook | None = None,
 ) -> Outcome:
     """Identify the effects the declared model lacks in ``log`` and write model file, report and GP
-    (the closed-loop stage, which flies the master, is :func:`cosim.closure.commands.run_closure`)."""
+    (the closed-loop stage, which flies the master, is :func:`cosim.closure.commands.run_closure`).
+    ``stage(name)`` is called as each of :func:`identify_stages` begins (a progress display)."""
     from cosim.config.environment import load_environment
     from cosim.config.vehicle import load_vehicle
     from cosim.identify.logs import read_log
-    from cosim.identify.model_file import model_from_identification, write_model_file, write_plant_files
     from cosim.identify.residual import compute_residual
     from cosim.identify.sanity import check_log
     from cosim.identify.select import identify
-    from cosim.identify.tables import write_residual_table
 
     clock = time.perf_counter()
     seconds: dict[str, float] = {}
+    begin = stage or (lambda _name: None)
 
     def lap(name: str) -> None:
         nonlocal clock
@@ -91,15 +103,41 @@ def run_identification(
         clock = now
 
     log_path = Path(log)
+    begin("reading the log")
     vehicle = load_vehicle(vehicle_file)
     env = load_environment(environment_file)
     flight = read_log(log_path, map_file, vehicle)
     log_warnings = check_log(flight, vehicle)
+    begin("residual")
     residual = compute_residual(flight, vehicle, env, residual_options)
     lap("residual")
+    begin("search over effect sets")
     ident = identify(residual, select_options)
     ident.warnings[:0] = log_warnings
     lap("selection")
+    begin("model file")
+    outcome = _write_model(ident, log_path, vehicle, vehicle_file, environment_file, out_dir)
+    outcome.seconds = seconds
+    begin("open-loop prediction")
+    outcome.prediction = open_loop_errors(residual, vehicle, env, outcome.model, horizon_s)
+    lap("prediction")
+    if gp:
+        begin("residual GP")
+        _fit_gp(outcome, residual, vehicle, gp_iterations, gp_points, gp_inducing)
+        lap("gp")
+    if report:
+        begin("report")
+        write_outcome_report(outcome)
+        lap("report")
+    return outcome
+
+
+def _write_model(ident: Identification, log_path: Path, vehicle: Vehicle, vehicle_file: str | Path,
+                 environment_file: str | Path, out_dir: str | Path | None) -> Outcome:
+    """Model file, plant files, residual table and result.json under ``out_dir`` (default: a new directory)."""
+    from cosim.identify.model_file import model_from_identification, write_model_file, write_plant_files
+    from cosim.identify.tables import write_residual_table
+
     out = Path(out_dir) if out_dir is not None else default_out_dir(log_path)
     out.mkdir(parents=True, exist_ok=True)
     model = model_from_identification(ident, vehicle_file, environment_file, log_path)
@@ -109,27 +147,24 @@ def run_identification(
     result_path = out / "result.json"
     result_path.write_text(json.dumps(ident.to_json(), indent=2) + "\n")
     files["result"] = result_path
-    outcome = Outcome(ident, model, out, files, seconds=seconds,
-                      inputs=(str(log_path), str(vehicle_file), str(environment_file)))
-    outcome.prediction = open_loop_errors(residual, vehicle, env, model, horizon_s)
-    lap("prediction")
-    if gp:
-        from cosim.gp.model_file import save_gp
-        from cosim.identify.gp import fit_residual_gp
+    return Outcome(ident, model, out, files, inputs=(str(log_path), str(vehicle_file), str(environment_file)))
 
-        remaining = residual.residual - ident.prediction(np.arange(len(residual.samples)))
-        provenance = {"vehicle_file": str(vehicle_file), "source_log": str(log_path),
-                      "model_file": str(files["model"])}
-        residual_gp, _ = fit_residual_gp(residual, remaining, iterations=gp_iterations, max_points=gp_points,
-                                         inducing=gp_inducing, provenance=provenance)
-        files["gp"] = out / "residual_gp.safetensors"  # the one GP model file: the GP-NMPC flies it as it is
-        save_gp(residual_gp, files["gp"], vehicle, [Path(log_path)], "identify")
-        outcome.gp_header = residual_gp.header
-        lap("gp")
-    if report:
-        write_outcome_report(outcome)
-        lap("report")
-    return outcome
+
+def _fit_gp(outcome: Outcome, residual: Residual, vehicle: Vehicle, iterations: int, points: int,
+            inducing: int) -> None:
+    """The residual GP over what the identified effects leave, saved as the one GP model file."""
+    from cosim.gp.model_file import save_gp
+    from cosim.identify.gp import fit_residual_gp
+
+    log, vehicle_file, _ = outcome.inputs
+    ident, files = outcome.identification, outcome.files
+    remaining = residual.residual - ident.prediction(np.arange(len(residual.samples)))
+    provenance = {"vehicle_file": vehicle_file, "source_log": log, "model_file": str(files["model"])}
+    residual_gp, _ = fit_residual_gp(residual, remaining, iterations=iterations, max_points=points,
+                                     inducing=inducing, provenance=provenance)
+    files["gp"] = outcome.out_dir / "residual_gp.safetensors"  # the one GP model file: the GP-NMPC flies it as it is
+    save_gp(residual_gp, files["gp"], vehicle, [Path(log)], "identify")
+    outcome.gp_header = residual_gp.header
 
 
 def write_outcome_report(outcome: Outcome) -> Path:

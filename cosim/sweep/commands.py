@@ -16,7 +16,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cosim.console import console, err_console, fail
+from cosim.console import console, err_console, fail, progress_bar
 
 _fail = fail
 
@@ -67,14 +67,7 @@ def sweep_cmd(
 
 def _run_with_progress(loaded: Any, out_dir: Path, engine: str, workers: int | None, address: str | None,
                        run_sweep: Any) -> Any:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from cosim.sweep.results import ResultStore
 
@@ -85,9 +78,10 @@ def _run_with_progress(loaded: Any, out_dir: Path, engine: str, workers: int | N
     console.print(f"[bold]{loaded.name}[/]: {len(loaded.variants)} variants, {skipped} already completed, "
                   f"{todo} to run ({where}) → {out_dir}/"
                   + (f"  ({loaded.duplicates} duplicate variants dropped)" if loaded.duplicates else ""))
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("[red]{task.fields[failed]} failed[/]"), TextColumn("{task.fields[last]}"),
-                        TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=False)
+    # Points done/total, failures, the last run, elapsed and ETA; left on screen when done (a terminal only).
+    progress = progress_bar(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("[red]{task.fields[failed]} failed[/]"), TextColumn("{task.fields[last]}"),
+                            TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
     failed = 0
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
