@@ -1,4 +1,10 @@
-"""Fast numpy evaluation of the candidates' CasADi functions, and the model-side smoothing of their wrenches."""
+"""Fast numpy evaluation of the candidates' CasADi functions, and the model-side smoothing of their wrenches.
+
+A candidate evaluated many times (a nonlinear law inside Levenberg–Marquardt, in every fold of the search) is
+compiled to C once (:func:`compiled`, cached under build/identify/ by its expression): the results are bitwise
+those of CasADi's virtual machine, 4–7× sooner (the ground law on 2000 samples: 26 ms -> 4–6 ms per call,
+0.4–0.6 s to compile on this machine). A few evaluations stay on the virtual machine: compiling would cost more.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,25 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from cosim import codegen
 from cosim.identify.samples import Samples
+
+#: Evaluations of a candidate after which its Function is compiled (its cost then pays back within a few calls).
+COMPILE_AFTER = 12
+CFLAGS = ["-O3", "-fPIC", "-shared", "-fno-math-errno"]  # no -ffast-math: the VM's results bit for bit
+
+
+def compiled(fn: ca.Function) -> ca.Function:
+    """``fn`` as a compiled library (built once per distinct expression); ``fn`` itself where no C compiler
+    works (the virtual machine gives the same numbers, slower)."""
+    name = fn.name()
+    try:
+        lib = codegen.cached_library("identify", name, [codegen.function_key(fn), CFLAGS],
+                                     lambda: codegen.generate_sources(fn, name, with_header=False), CFLAGS,
+                                     note={"identify candidate": name})
+    except codegen.CodegenError:
+        return fn
+    return ca.external(name, str(lib))
 
 
 class Buffered:

@@ -44,7 +44,7 @@ import numpy as np
 from cosim.config.environment import DeclaredEffect, Environment
 from cosim.config.vehicle import Vehicle
 from cosim.identify import shapes
-from cosim.identify.evaluation import Buffered, samples_matrix, smooth_wrench
+from cosim.identify.evaluation import COMPILE_AFTER, Buffered, compiled, samples_matrix, smooth_wrench
 from cosim.identify.samples import Samples, lagged_forces
 from cosim.physics.effects import RotorContext
 from cosim.physics.effects.ceiling import ceiling_wrench
@@ -127,6 +127,8 @@ class Candidate:
     #: A shape's knots (m).
     knots: np.ndarray | None = None
     _maps: dict[int, Buffered] = field(default_factory=dict, repr=False)
+    _evaluations: int = field(default=0, repr=False)
+    _native: ca.Function | None = field(default=None, repr=False)
 
     @property
     def key(self) -> str:
@@ -151,9 +153,12 @@ class Candidate:
                            [ca.densify(wrench), ca.densify(ca.jacobian(wrench, th))])  # dense: buffers
 
     def _mapped(self, m: int) -> Buffered:
+        self._evaluations += 1
+        if self._evaluations == COMPILE_AFTER:
+            self._native, self._maps = compiled(self.function), {}
         fn = self._maps.get(m)
         if fn is None:
-            fn = Buffered(self.function.map(f"map{m}", "serial", m, [1], []), m, self.k)
+            fn = Buffered((self._native or self.function).map(f"map{m}", "serial", m, [1], []), m, self.k)
             self._maps[m] = fn
         return fn
 
