@@ -3,9 +3,11 @@
 Each run is a fresh ``cosim run`` process (scenarios/pid_shadow.toml: two cheap geometric controllers, so 600 s stays
 affordable); its own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``, the kernel's high-water mark) is taken
 when ``Master.run`` returns (the master: the loop, the recorder and the final conversion of the tick log) and
-at exit (the whole process, with the CLI's end-of-run summary and story, which read the log back). Target: the
-master's 600 s peak within 10 % of its 60 s peak, i.e. the run log is written by streaming and nothing else in
-the master grows with the run's length beyond a few bytes per tick.
+at exit (the whole process, with the CLI's end-of-run summary and story, which read the log back; no --report).
+Target, for both: the 600 s peak within 10 % of the 60 s peak, i.e. the run log is written and read back by
+streaming and nothing else grows with the run's length beyond a few bytes per tick. The events each run logged
+are reported too: a lockstep run on a busy machine logs an overrun event per late tick, tens of thousands in
+600 s, which a reader that loads events.jsonl whole pays for.
 """
 
 from __future__ import annotations
@@ -69,10 +71,13 @@ def measure(duration: float, tmp: Path) -> dict[str, Any]:
     child = json.loads(result.read_text())
     run_dir = out / "memory"
     manifest = json.loads((run_dir / "manifest.json").read_text())
+    events = run_dir / "events.jsonl"
+    with events.open("rb") as f:
+        n_events = sum(1 for _ in f)
     return {"duration_s": duration, "ticks": manifest["ticks"], "status": manifest["status"],
             "peak_rss_mb": child["peak_rss_kb"] / 1024, "master_peak_rss_mb": child["master_peak_rss_kb"] / 1024,
-            "wall_s": wall,
-            "ticks_parquet_mb": (run_dir / "ticks.parquet").stat().st_size / 2**20}
+            "wall_s": wall, "ticks_parquet_mb": (run_dir / "ticks.parquet").stat().st_size / 2**20,
+            "events": n_events, "events_jsonl_mb": events.stat().st_size / 2**20}
 
 
 def main(durations: tuple[float, ...] = DURATIONS) -> dict[str, Any]:
@@ -84,13 +89,14 @@ def main(durations: tuple[float, ...] = DURATIONS) -> dict[str, Any]:
     process_ratio = long["peak_rss_mb"] / short["peak_rss_mb"]
     result = {"description": __doc__.strip().splitlines()[0], "scenario": SCENARIO.name, "mode": "lockstep",
               "runs": runs, "peak_ratio": ratio, "growth_mb_per_sim_s": growth, "target_ratio": TARGET_RATIO,
-              "within_target": ratio <= TARGET_RATIO, "process_peak_ratio": process_ratio}
+              "within_target": ratio <= TARGET_RATIO, "process_peak_ratio": process_ratio,
+              "process_within_target": process_ratio <= TARGET_RATIO}
     path = write_result("memory", result)
     print(f"memory: master peak RSS {short['master_peak_rss_mb']:.0f} MB ({short['duration_s']:g} s) vs "
           f"{long['master_peak_rss_mb']:.0f} MB ({long['duration_s']:g} s): ×{ratio:.3f} "
           f"({growth * 1e3:+.0f} kB per simulated second; target ≤ ×{TARGET_RATIO}); whole cosim run process with "
-          f"its end-of-run story {short['peak_rss_mb']:.0f} vs {long['peak_rss_mb']:.0f} MB (×{process_ratio:.3f})"
-          f" -> {path}")
+          f"its end-of-run story {short['peak_rss_mb']:.0f} vs {long['peak_rss_mb']:.0f} MB (×{process_ratio:.3f}; "
+          f"{short['events']} vs {long['events']} events logged) -> {path}")
     return result
 
 

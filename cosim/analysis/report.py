@@ -31,7 +31,8 @@ from cosim.analysis.stats import (
     sampling_rate,
     solve_time_stats,
 )
-from cosim.analysis.story import story
+from cosim.analysis.story import story, story_event
+from cosim.log.streaming import TickSource
 
 Progress = Callable[[str], None]
 
@@ -48,7 +49,7 @@ class AnalysisError(Exception):
 class Run:
     path: Path
     manifest: dict[str, Any]
-    ticks: Any  # pandas DataFrame, the whole run
+    ticks: Any  # pandas DataFrame, the whole run (a TickSource from load_run(only=...))
     events: list[dict[str, Any]]
 
     @property
@@ -84,7 +85,9 @@ class Run:
 
 def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run:
     """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise.
-    ``only``: read just the tick columns it accepts (a long run's whole table is large)."""
+    ``only``: for the end-of-run story, which must not hold a long run's log (issue 16): just the tick columns
+    it accepts, streamed (``ticks`` is a :class:`~cosim.log.streaming.TickSource` read batch by batch),
+    and just the events the story reads (:func:`~cosim.analysis.story.story_event`)."""
     from cosim.log import column_names
     from cosim.master.recorder import load_ticks
 
@@ -103,7 +106,8 @@ def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run
     if not isinstance(manifest, dict):
         raise AnalysisError(mpath, "unreadable manifest (not a JSON object)")
     try:
-        ticks = load_ticks(path, None if only is None else [c for c in column_names(path) if only(c)])
+        ticks = (load_ticks(path) if only is None
+                 else TickSource(path, columns=[c for c in column_names(path) if only(c)]))
     except FileNotFoundError:
         raise AnalysisError(path, "not a run directory (no ticks.parquet and no ticks.parts/)") from None
     except Exception as exc:  # pyarrow raises its own types for corrupt files
@@ -113,29 +117,32 @@ def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run
         raise AnalysisError(path / "ticks.parquet", f"not a run log: missing columns {', '.join(missing)}")
     if len(ticks) == 0:
         raise AnalysisError(path / "ticks.parquet", "no ticks")
-    return Run(path, manifest, ticks, _load_events(path / "events.jsonl"))
+    return Run(path, manifest, ticks, _load_events(path / "events.jsonl", None if only is None else story_event))
 
 
-def _load_events(path: Path) -> list[dict[str, Any]]:
-    """events.jsonl; a torn last line (hard kill mid-write) is dropped, any other bad line is an error."""
+def _load_events(path: Path, keep: Callable[[dict[str, Any]], bool] | None = None) -> list[dict[str, Any]]:
+    """events.jsonl, line by line (a long run's per-tick overrun events are megabytes), those ``keep`` accepts;
+    a torn last line (hard kill mid-write) is dropped, any other bad line is an error."""
     if not path.exists():
         return []
+    events: list[dict[str, Any]] = []
+    bad: int | None = None
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        with path.open(encoding="utf-8") as f:
+            for k, line in enumerate(f, 1):
+                if bad is not None:  # a bad line with another after it: not a torn end
+                    raise AnalysisError(path, f"line {bad}: not JSON")
+                if not line.strip():
+                    continue
+                try:
+                    ev = json.loads(line)
+                except ValueError:
+                    bad = k
+                    continue
+                if isinstance(ev, dict) and (keep is None or keep(ev)):
+                    events.append(ev)
     except (OSError, UnicodeDecodeError) as exc:
         raise AnalysisError(path, f"unreadable events ({_short(exc)})") from None
-    events = []
-    for k, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            ev = json.loads(line)
-        except ValueError:
-            if k == len(lines) - 1:
-                break
-            raise AnalysisError(path, f"line {k + 1}: not JSON") from None
-        if isinstance(ev, dict):
-            events.append(ev)
     return events
 
 
