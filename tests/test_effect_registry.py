@@ -163,13 +163,14 @@ def test_candidate_terms_are_the_effect_laws(fiberthex: Vehicle) -> None:
 
     e = registry.effect("drag")
     (c,) = e.candidates
-    assert [b[1:] for b in registry.candidate_bounds(e, c)] == [(0.0, 100.0)] * 3 + [(-100.0, 100.0)] * 3
-    theta = [0.2, 0.25, 0.05, 1.0, -0.5, 0.1]
-    values = registry.candidate_values(e, c, theta, fiberthex.n_rotors, vec3=lambda v: ca.DM(v))
+    assert [b[1:] for b in registry.candidate_bounds(e, c)] == [(0.0, 100.0)] * 3 + [(-100.0, 100.0)] * 2
+    assert c.fixed == ("wind_z",)  # a vertical wind would be a force bias in disguise: held, not fitted
+    theta = [0.2, 0.25, 0.05, 1.0, -0.5]
+    values = registry.candidate_values(e, c, theta, fiberthex.n_rotors, vec3=lambda v: ca.DM(v), fixed={"wind_z": 0.1})
     R, v = ca.DM(np.eye(3)), ca.DM([1.0, 0.5, -0.2])
     ctx = EffectContext(RotorContext(R, [], [], [], [], [], 0.1), surfaces_of(None), ca.DM.zeros(3), v, [], [])
     assert e.term is not None
-    np.testing.assert_allclose(np.asarray(e.term(ctx, values)), np.asarray(drag_wrench(R, v, ca.DM(theta[3:]),
+    np.testing.assert_allclose(np.asarray(e.term(ctx, values)), np.asarray(drag_wrench(R, v, ca.DM([1.0, -0.5, 0.1]),
                                                                                          ca.DM(theta[:3]))))
     loss = registry.effect("rotor_loss")
     values = registry.candidate_values(loss, loss.candidates[0], [0.7], 6, rotor=2)

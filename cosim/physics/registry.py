@@ -95,6 +95,52 @@ def vocabulary() -> tuple[str, ...]:
     return tuple(c.name for _, c in candidates())
 
 
+@functools.cache
+def _by_name() -> dict[str, tuple[Effect, Candidate]]:
+    return {c.name: (e, c) for e, c in candidates()}
+
+
+def candidate(name: str) -> tuple[Effect, Candidate]:
+    """The candidate called ``name`` with the effect declaring it."""
+    try:
+        return _by_name()[name]
+    except KeyError:
+        raise KeyError(f"unknown candidate {name!r}; known: {', '.join(vocabulary())}") from None
+
+
+def search_order() -> tuple[tuple[Effect, Candidate], ...]:
+    """The candidates in the order identification lists them (``Candidate.order``, else the effect's)."""
+    return tuple(sorted(candidates(), key=lambda ec: ec[0].order if ec[1].order is None else ec[1].order))
+
+
+def corrections() -> tuple[Candidate, ...]:
+    """The candidates that correct a vehicle field (mass, inertia, rotor lag) instead of adding a wrench."""
+    return tuple(c for _, c in candidates() if c.vehicle_field)
+
+
+def correcting(vehicle_field: str) -> Candidate:
+    """The candidate correcting ``vehicle_field``."""
+    for c in corrections():
+        if c.vehicle_field == vehicle_field:
+            return c
+    raise KeyError(f"no candidate corrects the vehicle's {vehicle_field!r}")
+
+
+def bias_carrier() -> Effect:
+    """The plant effect that carries the constant biases in a model file (``Candidate.via``)."""
+    (name,) = {c.via for _, c in candidates() if c.bias is not None}
+    return effect(name)
+
+
+def hint(a: str, b: str) -> str:
+    """Which excitation separates candidates ``a`` and ``b`` (declared on either of the two)."""
+    for x, y in ((a, b), (b, a)):
+        found = dict(candidate(x)[1].hints).get(y)
+        if found:
+            return found
+    return "fly a manoeuvre that excites them differently"
+
+
 def source_param(e: Effect, source: str) -> tuple[Param, int]:
     """The Param (and vec3 component, else 0) a candidate's ``sources`` entry ``key`` or ``key.c`` refers to."""
     key, _, c = source.partition(".")
@@ -113,11 +159,13 @@ def candidate_bounds(e: Effect, c: Candidate) -> list[tuple[float, float, float]
 
 
 def candidate_values(e: Effect, c: Candidate, theta: Sequence[Any], n_rotors: int, rotor: int | None = None,
-                     given: Mapping[str, Any] | None = None, vec3: Any = None) -> dict[str, Any]:
+                     given: Mapping[str, Any] | None = None, vec3: Any = None,
+                     fixed: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The term's ``values`` with the candidate's fitted parameters at ``theta`` (``c.params`` order, e.g. free
-    symbols), the others at ``given`` (by ``Param.key``) or their defaults. ``rotor`` (0-based): which rotor a
-    per-rotor candidate is about (the other rotors keep the default); ``vec3`` builds a 3-vector (default: a
-    tuple, for CasADi pass ``lambda v: ca.vertcat(*v)``)."""
+    symbols), its ``fixed`` ones at ``fixed`` (by their names in the result), the others at ``given`` (by
+    ``Param.key``) or their defaults. ``rotor`` (0-based): which rotor a per-rotor candidate is about (the other
+    rotors keep the default); ``vec3`` builds a 3-vector (default: a tuple, for CasADi pass
+    ``lambda v: ca.vertcat(*v)``)."""
     given = dict(given or {})
     comps: dict[str, list[Any]] = {}
     out: dict[str, Any] = {}
@@ -130,7 +178,9 @@ def candidate_values(e: Effect, c: Candidate, theta: Sequence[Any], n_rotors: in
             out[p.key] = [seq[i] if i < len(seq) else p.component_default() for i in range(n_rotors)]
         else:
             out[p.key] = value
-    for source, th in zip(c.sources, theta):
+    fixed = fixed or {}
+    held = [(src, fixed[name]) for name, src in zip(c.fixed, c.fixed_sources) if name in fixed]
+    for source, th in [*held, *zip(c.sources, theta)]:
         p, k = source_param(e, source)
         if p.shape == "vec3":
             comps[p.key][k] = th
@@ -167,6 +217,48 @@ def fmu_values(e: Effect, section: Mapping[str, Any], n_rotors: int, max_rotors:
     return out
 
 
+# --- scenario sections <-> model-file entries ---------------------------------------------------------------
+def section_entries(e: Effect, c: Candidate, section: Mapping[str, Any], n_rotors: int
+                    ) -> list[tuple[int | None, dict[str, Any]]]:
+    """A scenario section of ``e`` (``model_dump()``) as (rotor, params by result name) entries of candidate
+    ``c``, what a model file declares: one entry, or per rotor one for each rotor away from the default."""
+    names = c.names()
+    params: dict[str, Any] = {}
+    for p in e.params:
+        if p.shape == "scalar" and p.key in names:
+            params[names[p.key]] = section[p.key]
+        elif p.shape == "vec3":
+            params |= {names[f"{p.key}.{a}"]: v for a, v in zip(AXES, section[p.key]) if f"{p.key}.{a}" in names}
+        elif p.shape == "rotor" and p.key in names:
+            return [(i + 1, {names[p.key]: v}) for i, v in enumerate(section[p.key][:n_rotors])
+                    if v != p.component_default()]
+    return [(None, params)]
+
+
+def fold_entry(e: Effect, c: Candidate, sections: dict[str, dict[str, Any]], params: Mapping[str, float],
+               rotor: int | None, n_rotors: int) -> None:
+    """Fold one model-file entry of ``c`` (params by result name) into ``sections[e.name]``, the scenario section
+    (the inverse of :func:`section_entries`): the last entry wins, a ``shared`` kind keeps its first, per-rotor
+    entries fill their rotor. A vec3 component the entry lacks is 0."""
+    if c.per == "rotor" and (rotor is None or rotor > n_rotors):
+        return
+    if c.shared and e.name in sections:
+        return
+    names = c.names()
+    section: dict[str, Any] = sections.get(e.name, {}) if c.per == "rotor" else {}
+    section["enabled"] = True
+    for p in e.params:
+        name = names.get(p.key)
+        if p.shape == "scalar" and name in params:
+            section[p.key] = params[name]  # type: ignore[index]
+        elif p.shape == "vec3" and any(f"{p.key}.{a}" in names for a in AXES):
+            section[p.key] = [params.get(names.get(f"{p.key}.{a}", ""), 0.0) for a in AXES]
+        elif p.shape == "rotor" and name is not None and rotor is not None:
+            seq = section.setdefault(p.key, [p.component_default()] * n_rotors)
+            seq[rotor - 1] = params.get(name, p.component_default())
+    sections[e.name] = section
+
+
 # --- documentation ------------------------------------------------------------------------------------------
 def _range(p: Param) -> str:
     lo = "−∞" if p.min is None else f"{p.min:g}"
@@ -184,7 +276,8 @@ def _rows(effects: Sequence[Effect]) -> list[str]:
     rows = ["| effect | stage | parameter | default | unit | range | FMU variable | identified as |",
             "|---|---|---|---|---|---|---|---|"]
     for e in effects:
-        found = ", ".join(f"{c.name} ({', '.join(c.params)})" for c in e.candidates) or "—"
+        found = ", ".join(f"{c.name} ({', '.join(c.params)}" + (f"; held: {', '.join(c.fixed)})" if c.fixed else ")")
+                          for c in e.candidates) or "—"
         if not e.params:
             rows.append(f"| `{e.name}` | {e.stage} | — | | | | | {found} |")
         for k, p in enumerate(e.params):

@@ -9,7 +9,7 @@ declarations by :mod:`cosim.physics.registry`, which also says how to add one.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -93,23 +93,110 @@ class Param:
         return float(self.default[k]) if isinstance(self.default, tuple) else float(self.default)
 
 
+Per = Literal["vehicle", "rotor", "floor", "ceiling", "wall"]
+
+
+@dataclass(frozen=True)
+class Scale:
+    """The declared vehicle's size: what a physical range of an identified parameter is relative to."""
+
+    mass: float  # kg
+    weight: float  # N
+    arm: float  # largest hub distance from the body origin, m
+    inertia: tuple[float, float, float]  # diagonal, kg m²
+
+
+@dataclass(frozen=True)
+class Site:
+    """One instance of a candidate that identification fits: the vehicle's numbers, which rotor (0-based, per-rotor
+    candidates) and the values of the candidate's ``fixed`` parameters (by their names in the result)."""
+
+    mass: float
+    inertia: Any  # 3x3 array
+    columns: list[Any]  # allocation columns G_i (with reaction torque), DM
+    rotor: int | None = None
+    fixed: Mapping[str, float] = field(default_factory=dict)
+
+
+#: (ctx, signals, site, θ) -> body wrench the candidate adds. ``signals`` has the per-sample symbols p, R, v, w,
+#: gamma (list), sf (specific force, body), wdot; ``ctx`` is the effect context built from them.
+FitTerm = Callable[[EffectContext, Any, Site, Any], Expr]
+#: (samples, site) -> the signal the effect grows with, one value per sample (numpy; same attribute names).
+Trace = Callable[[Any, Site], Any]
+#: Physical range of each fitted parameter (absent: none beyond the fitting bounds).
+Ranges = Callable[[Scale], Mapping[str, tuple[float, float]]]
+#: Fitting bounds of a vehicle correction from the declared values (one per parameter).
+Bounds = Callable[[Sequence[float]], list[tuple[float, float]]]
+
+
 @dataclass(frozen=True)
 class Candidate:
-    """How identification looks for the effect: which parameters it fits, which it holds, what it scales with.
+    """How identification looks for the effect: which parameters it fits, which it holds, what it scales with,
+    and where a fit goes (the scenario section, the vehicle, a bias). Everything identification and the closed
+    loop know about one effect is here; their code loops over :func:`cosim.physics.registry.candidates`.
 
     ``params`` are the names in the identification result; ``sources`` the matching ``Param`` keys (``key`` or
     ``key.c``) that give each one's default and bounds (empty for a vehicle correction, whose bounds come from
-    the vehicle). ``per``: one candidate per vehicle, per rotor, or about a surface (floor, the ceiling, each
-    wall). ``signature`` labels the signal the effect grows with (the evidence plot's x axis).
+    the vehicle via ``bounds``). ``fixed`` are held, not fitted (``fixed_sources`` their Param keys): at the
+    declared value if the environment file gives one, else the default; with ``fixed_declared`` False always at
+    the default (a component the flight cannot show). ``per``: one candidate per vehicle, per rotor, or about a
+    surface (floor, the ceiling, each wall). ``signature`` labels the signal the effect grows with (the evidence
+    plot's x axis; ``{rotor}``, ``{surface}`` name the instance), ``trace`` computes it (None: the distance to the
+    candidate's surface, or time).
+
+    ``fit``: the term with free parameters (None: the effect's own ``term`` at :func:`registry.candidate_values`).
+    ``smooth``: the term reads the fast, jittery rotor forces γ, so identification smooths it like the residual's
+    model side. ``shape``: the proximity law also has a shape-free form (:mod:`cosim.identify.shapes`): a thrust
+    gain, or a pull plus a thrust loss. ``bias``: a constant body force or torque (the search offers biases only
+    when no physical effect explains as much). ``vehicle_field``: a correction of that vehicle field rather than
+    a wrench (``bounds`` its fitting bounds). ``physical``: the range a real vehicle can have ("params": the
+    source Params' ranges). ``hints``: (other candidate, the excitation that tells the two apart). ``shared``: the
+    plant has one parameter set for all surfaces of the kind (the first model-file entry is used). ``order``:
+    place in identification's list (None: the effect's order; the search breaks ties by it). ``via``: the
+    plant effect that carries a bias in a model file (per-rotor force offsets, least squares through G).
     """
 
     name: str
     params: tuple[str, ...]
     sources: tuple[str, ...] = ()
     fixed: tuple[str, ...] = ()
-    per: Literal["vehicle", "rotor", "floor", "ceiling", "wall"] = "vehicle"
+    fixed_sources: tuple[str, ...] = ()
+    fixed_declared: bool = True
+    per: Per = "vehicle"
     signature: str = "t [s]"
     linear: bool = False
+    fit: FitTerm | None = None
+    trace: Trace | None = None
+    smooth: bool = False
+    shape: Literal["thrust", "pull_loss"] | None = None
+    bias: Literal["force", "torque"] | None = None
+    vehicle_field: str = ""
+    bounds: Bounds | None = None
+    physical: Ranges | Literal["params"] | None = None
+    hints: tuple[tuple[str, str], ...] = ()
+    shared: bool = False
+    order: int | None = None
+    via: str = ""
+
+    @property
+    def surface_kind(self) -> bool:
+        """About a surface of the environment (floor, ceiling, a wall) rather than the vehicle or a rotor."""
+        return self.per not in ("vehicle", "rotor")
+
+    @property
+    def several(self) -> bool:
+        """Several instances of the kind may exist (rotors, walls): a result's key names which."""
+        return self.per in ("rotor", "wall")
+
+    def surface_label(self, j: int = 1) -> str | None:
+        """The environment's label of the ``j``-th surface this candidate is about (``Environment.surfaces``)."""
+        if not self.surface_kind:
+            return None
+        return f"{self.per}{j}" if self.several else self.per
+
+    def names(self) -> dict[str, str]:
+        """Param source (``key`` or ``key.c``) -> name in the result, fitted and fixed parameters."""
+        return dict(zip(self.sources + self.fixed_sources, self.params + self.fixed))
 
 
 Term = Callable[[EffectContext, Mapping[str, Any]], Expr]

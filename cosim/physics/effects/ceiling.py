@@ -49,7 +49,8 @@ EFFECT = Effect(
         Param("d_min_ratio", 1.0, "1", "saturation distance / R", 0.6, 10.0),
     ),
     term=_term, config="CeilingEffect",
-    candidates=(Candidate("ceiling", ("gain",), ("gain",), fixed=("d_min_ratio",), per="ceiling",
-                          signature="distance to the ceiling [m]"),),
+    candidates=(Candidate("ceiling", ("gain",), ("gain",), fixed=("d_min_ratio",), fixed_sources=("d_min_ratio",),
+                          per="ceiling", signature="distance to the ceiling [m]", smooth=True, shape="thrust",
+                          physical="params", hints=(("force_bias", "vary the distance to the ceiling"),)),),
     reference="Sanchez-Cuevas, Heredia & Ollero 2017 (bridge inspection)",
 )

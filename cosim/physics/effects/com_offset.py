@@ -11,12 +11,29 @@ from collections.abc import Mapping
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
-from cosim.physics.effects import Candidate, Effect, EffectContext, Param
+from cosim.physics.effects import Candidate, Effect, EffectContext, Param, Scale, Site
 
 
 def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
     return ca.vertcat(ca.SX.zeros(3), -ca.cross(v["offset"], ctx.force))
+
+
+def _fit(ctx: EffectContext, sig: Any, site: Site, th: Any) -> Any:
+    """Thrust about the true CoM (c_z held: thrust along body z does not show it), and the declared origin's extra
+    acceleration −m (ω̇ × c + ω × (ω × c)); F the measured body force m·sf."""
+    c = ca.vertcat(th[0], th[1], site.fixed["z"])
+    force = -site.mass * (ca.cross(sig.wdot, c) + ca.cross(sig.w, ca.cross(sig.w, c)))
+    return ca.vertcat(force, -ca.cross(c, site.mass * sig.sf))
+
+
+def _trace(s: Any, site: Site) -> Any:
+    return site.mass * np.linalg.norm(s.sf, axis=1)
+
+
+def _physical(s: Scale) -> dict[str, tuple[float, float]]:
+    return {"x": (-s.arm, s.arm), "y": (-s.arm, s.arm)}
 
 
 EFFECT = Effect(
@@ -25,5 +42,7 @@ EFFECT = Effect(
                   shape="vec3", fmu="com_offset.{c}"),),
     term=_term, config="ComOffset",
     candidates=(Candidate("com_offset", ("x", "y"), ("offset.x", "offset.y"), fixed=("z",),
-                          signature="total body force [N]", linear=True),),
+                          fixed_sources=("offset.z",), fixed_declared=False, signature="total body force [N]",
+                          linear=True, fit=_fit, trace=_trace, physical=_physical,
+                          hints=(("torque_bias", "vary the thrust (climb / descend): a CoM offset scales with it"),)),),
 )

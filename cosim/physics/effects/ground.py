@@ -94,7 +94,9 @@ EFFECT = Effect(
         Param("z_min_ratio", 0.5, "1", "saturation height / R (model diverges at z = R/4)", 0.3, 10.0),
     ),
     term=_term, config="GroundEffect",
-    candidates=(Candidate("ground", ("body_coefficient",), ("body_coefficient",), fixed=("z_min_ratio",), per="floor",
-                          signature="height above the floor [m]"),),
+    candidates=(Candidate("ground", ("body_coefficient",), ("body_coefficient",), fixed=("z_min_ratio",),
+                          fixed_sources=("z_min_ratio",), per="floor", signature="height above the floor [m]",
+                          smooth=True, shape="thrust", physical="params",
+                          hints=(("force_bias", "vary the height near the floor"),)),),
     reference="Cheeseman & Bennett 1955; Sanchez-Cuevas, Heredia & Ollero 2017",
 )

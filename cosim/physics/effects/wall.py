@@ -71,6 +71,8 @@ EFFECT = Effect(
     ),
     term=_term, config="WallEffect",
     candidates=(Candidate("wall", ("attraction", "thrust_loss"), ("attraction", "thrust_loss"),
-                          fixed=("d_min_ratio",), per="wall", signature="distance to the wall [m]", linear=True),),
+                          fixed=("d_min_ratio",), fixed_sources=("d_min_ratio",), per="wall",
+                          signature="distance to {surface} [m]", linear=True, smooth=True, shape="pull_loss",
+                          shared=True, hints=(("force_bias", "vary the distance to the wall"),)),),
     reference="thesis ch. 3; Conyers et al. 2018; McKinnon & Schoellig 2016",
 )
