@@ -1,30 +1,13 @@
 """The library of candidate effects: physically motivated terms with few free parameters.
 
 Every candidate is the wrench (body frame, about the declared origin) the effect *adds* to the declared model,
-so a residual (measured − model) it explains is ≈ its prediction. Where the plant has the effect, the candidate is
-the plant's own CasADi term (``cosim.physics.effects``: ``ground_wrench``, ``ceiling_wrench``, ``wall_wrench``,
-``drag_wrench``; ``allocation_column`` for rotor_loss) with its parameters made free symbols — one physics
-source, nothing retyped. The others are one-line laws:
-
-===============  ==============================================  ===================================
-candidate        prediction                                       parameters (fitted)
-===============  ==============================================  ===================================
-ground           plant ground law (Cheeseman–Bennett + rotors     body_coefficient (K_b); z_min_ratio
-                 + fuselage), per rotor, floor extent             fixed
-ceiling          plant ceiling law, gain (R/d)²                   gain; d_min_ratio fixed
-wall (per wall)  plant wall law: pull + thrust loss, (R/d)²       attraction, thrust_loss
-rotor_loss (i)   (η_i − 1) γ_i G_i                                efficiency
-com_offset       τ = −c × F, F the measured body force; force     x, y (z: unobservable from thrust
-                 −m (ω̇ × c + ω × (ω × c)) (origin ≠ CoM)
-                                                                  along body z, fixed 0)
-mass_error       F = (m_declared − m) R^T (a + g e_z)             mass
-inertia_error    τ = ΔJ ω̇ + ω × ΔJ ω, ΔJ = J_declared − J         xx, yy, zz (diagonal)
-drag_wind        plant drag law −D R^T (v − v_wind)               coefficient_x/y/z, wind_x/y/z
-force_bias       constant body force                              fx, fy, fz
-torque_bias      constant body torque                             tx, ty, tz
-motor_lag        G (γ(τ) − γ(τ_declared)), γ(τ) the lagged        time_constant
-                 commands
-===============  ==============================================  ===================================
+so a residual (measured − model) it explains is ≈ its prediction. What each candidate fits, holds, is bounded by
+and is traced against is declared with its effect (``Candidate`` in ``cosim/physics/effects/``; the list is in
+``docs/effects.md``): where the plant has the effect the term is the plant's own CasADi term with its parameters
+made free symbols — one physics source, nothing retyped — else the declaration's ``fit`` (a one-line law such
+as τ = −c × F). This module only instantiates them: per rotor, per surface of the environment (walls and the
+ceiling only where declared), with the shape-free form of a proximity law beside the named one
+(:mod:`cosim.identify.shapes`), and the rotor lag evaluated by re-lagging the logged commands (:class:`MotorLag`).
 
 A candidate that the environment file already declares is the same term *relative to* the declared parameters
 (its prediction is zero at them), so identification refines a declared model instead of doubling it.
@@ -35,36 +18,25 @@ from __future__ import annotations
 import functools
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 
-from cosim.config.environment import DeclaredEffect, Environment
+from cosim.config.environment import DeclaredEffect, Environment, Surface
 from cosim.config.vehicle import Vehicle
 from cosim.identify import shapes
 from cosim.identify.evaluation import COMPILE_AFTER, Buffered, compiled, samples_matrix, smooth_wrench
 from cosim.identify.samples import Samples, lagged_forces
-from cosim.physics.effects import RotorContext
-from cosim.physics.effects.ceiling import ceiling_wrench
-from cosim.physics.effects.drag import drag_wrench
-from cosim.physics.effects.ground import ground_wrench
-from cosim.physics.effects.wall import wall_wrench
-from cosim.physics.params import FAR, PARAM_INDEX, PARAMS
+from cosim.physics import registry
+from cosim.physics.effects import Candidate as Declared
+from cosim.physics.effects import Effect, EffectContext, RotorContext, Site, Surfaces
+from cosim.physics.params import FAR
 from cosim.physics.rigid_body import quat_to_rotation
 from cosim.physics.rotors import allocation_column
 
 Kind = Literal["wrench", "vehicle"]
-
-
-def _default(name: str) -> float:
-    return PARAMS[PARAM_INDEX[name]].default
-
-
-def _bounds(name: str) -> tuple[float, float]:
-    spec = PARAMS[PARAM_INDEX[name]]
-    return (spec.min if spec.min is not None else -np.inf, spec.max if spec.max is not None else np.inf)
 
 
 @dataclass(frozen=True)
@@ -135,8 +107,23 @@ class Candidate:
         """Unique label: the name plus the rotor or surface it is about."""
         if self.rotor is not None:
             return f"{self.name}[{self.rotor}]"
-        base = f"{self.name}@{self.surface}" if self.surface is not None and self.name == "wall" else self.name
+        base = f"{self.name}@{self.surface}" if self.surface is not None and self.declaration.several else self.name
         return f"{base}~law" if self.variant == "law" else base
+
+    @property
+    def declaration(self) -> Declared:
+        """The registry's declaration of this candidate (cosim/physics/effects/)."""
+        return registry.candidate(self.name)[1]
+
+    @property
+    def is_bias(self) -> bool:
+        """A constant force or torque (offered only when no physical effect explains as much)."""
+        return self.declaration.bias is not None
+
+    @property
+    def stage(self) -> str:
+        """When the plant evaluates the effect (``Effect.stage``; "total": from the others' total force)."""
+        return registry.candidate(self.name)[0].stage
 
     @property
     def k(self) -> int:
@@ -192,12 +179,15 @@ class Candidate:
 class MotorLag(Candidate):
     """Rotor time constant: G (γ(τ) − γ(τ_declared)), forces smoothed like the residual's model side."""
 
-    def __init__(self, vehicle: Vehicle, reference: float | None) -> None:
+    def __init__(self, decl: Declared, vehicle: Vehicle, reference: float | None) -> None:
         tau0 = vehicle.rotor_time_constant
-        super().__init__("motor_lag", ("time_constant",), np.array([reference or tau0]), np.array([1e-3]),
-                         np.array([1.0]), None, vehicle.n_rotors, kind="vehicle",
+        assert decl.bounds is not None and decl.trace is not None
+        (lower, upper), trace = decl.bounds([tau0])[0], decl.trace
+        site = Site(vehicle.mass, vehicle.inertia_matrix, [])
+        super().__init__(decl.name, decl.params, np.array([reference or tau0]), np.array([lower]),
+                         np.array([upper]), None, vehicle.n_rotors, kind="vehicle",
                          reference=None if reference is None else np.array([reference]),
-                         traced=("rate of change of total rotor force [N/s]", _thrust_rate))
+                         traced=(decl.signature, lambda s: trace(s, site)))
         self.G = vehicle.allocation_matrix
         self.limits = vehicle.force_limits
         self.tau0 = tau0
@@ -219,16 +209,12 @@ class MotorLag(Candidate):
         return ca.DM.zeros(6)
 
 
-def _wall_distance(s: Samples, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+#: Vehicle corrections evaluated numerically from the samples, by the vehicle field they correct.
+NUMERIC = {"rotor_time_constant": MotorLag}
+
+
+def _plane_distance(s: Samples, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return np.asarray((s.p - point) @ normal)
-
-
-def _rotor_force(s: Samples, rotor: int) -> np.ndarray:
-    return np.asarray(s.gamma[:, rotor])
-
-
-def _thrust_rate(s: Samples) -> np.ndarray:
-    return np.gradient(s.gamma.sum(axis=1), s.h)
 
 
 def _rotor_context(vehicle: Vehicle, sym: Sym) -> RotorContext:
@@ -256,138 +242,118 @@ def _param_vector(declared: DeclaredEffect | None, names: tuple[str, ...], defau
     return np.array([declared.params.get(n, d) for n, d in zip(names, defaults)], dtype=float)
 
 
-def build_library(vehicle: Vehicle, env: Environment, samples: Samples | None = None) -> list[Candidate]:
-    """Every candidate for this vehicle and environment (walls and the ceiling only where declared; the
-    shape-free proximity laws only with ``samples``, whose distances place their knots)."""
-    n = vehicle.n_rotors
-    m, J = vehicle.mass, vehicle.inertia_matrix
-    floor = env.floor
-    extent = (
-        floor.x[0] if floor.x else -FAR, floor.x[1] if floor.x else FAR,
-        floor.y[0] if floor.y else -FAR, floor.y[1] if floor.y else FAR,
-    )
-    out: list[Candidate] = []
+def vehicle_value(vehicle: Vehicle, field_name: str) -> np.ndarray:
+    """A vehicle field as a vector (a matrix: its diagonal), what a vehicle correction replaces."""
+    value = np.asarray(getattr(vehicle, field_name), dtype=float)
+    return np.diag(value) if value.ndim == 2 else np.atleast_1d(value)
 
-    def add(name: str, params: tuple[str, ...], defaults: list[float], bounds: list[tuple[float, float]],
-            builder: Builder | None, *, rotor: int | None = None, surface: str | None = None, kind: Kind = "wrench",
-            linear: bool = False, fixed: dict[str, float] | None = None,
-            traced: tuple[str, Callable[[Samples], np.ndarray]] = ("t [s]", lambda s: s.t),
-            declared_surface: str | None = None, smooth: bool = False, variant: str | None = None) -> None:
-        d0 = np.array(defaults, dtype=float)
-        declared = _declared(env, name, rotor, declared_surface)
-        ref = _param_vector(declared, params, d0)
-        out.append(Candidate(name, params, d0 if ref is None else ref.copy(), np.array([b[0] for b in bounds]),
-                             np.array([b[1] for b in bounds]), builder, n, rotor, surface, kind, linear,
-                             fixed or {}, ref, traced, smooth, variant=None if ref is not None else variant))
 
-    # --- proximity -------------------------------------------------------------------------------------------
-    g_decl = _declared(env, "ground")
-    z_min_ratio = (g_decl.params.get("z_min_ratio") if g_decl else None) or _default("ground.z_min_ratio")
+def _bounds(e: Effect, c: Declared, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(defaults, lower, upper) of the fitted parameters: the source Params', or the vehicle's for a correction."""
+    if c.vehicle_field:
+        assert c.bounds is not None
+        values = vehicle_value(vehicle, c.vehicle_field)
+        bounds = c.bounds(list(values))
+        return np.array(values, dtype=float), np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    found = registry.candidate_bounds(e, c)
+    return (np.array([b[0] for b in found], dtype=float), np.array([b[1] for b in found]),
+            np.array([b[2] for b in found]))
 
-    def ground(sym: Sym, th: Any) -> Any:
-        return ground_wrench(_rotor_context(vehicle, sym), floor.z, extent, th[0], z_min_ratio)
 
-    add("ground", ("body_coefficient",), [_default("ground.body_coefficient")], [_bounds("ground.body_coefficient")],
-        ground, surface="floor", fixed={"z_min_ratio": z_min_ratio}, smooth=True, variant="law",
-        traced=("height above the floor [m]", lambda s: s.p[:, 2] - floor.z))
+def _fixed(e: Effect, c: Declared, declared: DeclaredEffect | None) -> dict[str, float]:
+    out = {}
+    for name, source in zip(c.fixed, c.fixed_sources):
+        p, k = registry.source_param(e, source)
+        given = declared.params.get(name) if declared is not None and c.fixed_declared else None
+        out[name] = given or p.component_default(k)
+    return out
+
+
+def _surfaces(env: Environment, surface: Surface | None) -> Surfaces:
+    """The environment's planes for one candidate instance; its own plane (if any) as the one wall."""
+    f = env.floor
+    extent = (f.x[0] if f.x else -FAR, f.x[1] if f.x else FAR, f.y[0] if f.y else -FAR, f.y[1] if f.y else FAR)
+    walls = [] if surface is None else [(ca.DM(surface.point), ca.DM(surface.normal), 1.0)]
+    return Surfaces(f.z, extent, env.ceiling.z if env.ceiling is not None else FAR, walls)
+
+
+def _builder(e: Effect, c: Declared, vehicle: Vehicle, site: Site, surfaces: Surfaces) -> Builder:
+    def build(sym: Sym, th: Any) -> Any:
+        ctx = EffectContext(_rotor_context(vehicle, sym), surfaces, sym.p, sym.v, site.columns, sym.gamma)
+        if c.fit is not None:
+            return c.fit(ctx, sym, site, th)
+        assert e.term is not None
+        values = registry.candidate_values(e, c, [th[i] for i in range(len(c.params))], vehicle.n_rotors,
+                                           site.rotor, fixed=site.fixed, vec3=lambda v: ca.vertcat(*v))
+        return e.term(ctx, values)
+
+    return build
+
+
+def _tracer(c: Declared, site: Site, surface: Surface | None) -> Callable[[Samples], np.ndarray]:
+    trace = c.trace
+    if trace is not None:
+        return lambda s: np.asarray(trace(s, site))
+    if surface is not None:
+        return functools.partial(_plane_distance, point=np.array(surface.point), normal=np.array(surface.normal))
+    return lambda s: s.t
+
+
+def _shape(c: Declared, vehicle: Vehicle, env: Environment, samples: Samples, surface: Surface,
+           traced: tuple[str, Callable[[Samples], np.ndarray]]) -> Candidate | None:
+    """The shape-free form of a proximity law about ``surface`` (None: too little flown within reach)."""
     positions = [np.array(r.position) for r in vehicle.rotors]
     axes = [np.array(r.axis) for r in vehicle.rotors]
-    K, R_rot = shapes.n_bases(), vehicle.rotor_radius
+    plane = (np.array(surface.point), np.array(surface.normal))
+    hubs = samples.p[:, None, :] + np.einsum("nij,kj->nki", samples.R, np.array(positions))
+    knots = shapes.knots_for(((hubs - plane[0]) @ plane[1]).min(axis=1), vehicle.rotor_radius)
+    if knots is None:
+        return None
+    pull = c.shape == "pull_loss"
+    names = shapes.param_names("pull") + shapes.param_names("loss") if pull else shapes.param_names()
+    extent = _surfaces(env, None).floor_extent
+    ext = extent if surface.label == "floor" and extent != (-FAR, FAR, -FAR, FAR) else None  # only a floor is bounded
+    k = len(names)
+    return Candidate(c.name, names, np.zeros(k), np.zeros(k), np.full(k, 10.0),
+                     shapes.proximity_builder(pull, positions, axes, knots, plane, ext), vehicle.n_rotors,
+                     surface=surface.label, linear=True, traced=traced, smooth=True, variant="shape", knots=knots)
 
-    def shape(kind: str, surface: str, plane: tuple[np.ndarray, np.ndarray], traced: Any, k: int = K,
-              ext: tuple[float, float, float, float] | None = None) -> None:
-        if samples is None or _declared(env, kind, surface=surface if kind == "wall" else None) is not None:
-            return
-        hubs = samples.p[:, None, :] + np.einsum("nij,kj->nki", samples.R, np.array(positions))
-        knots = shapes.knots_for(((hubs - plane[0]) @ plane[1]).min(axis=1), R_rot)
-        if knots is None:
-            return
-        names = shapes.param_names() if k == K else shapes.param_names("pull") + shapes.param_names("loss")
-        add(kind, names, [0.0] * k, [(0.0, 10.0)] * k,
-            shapes.proximity_builder(kind, positions, axes, knots, plane, ext), surface=surface, linear=True,
-            smooth=True, traced=traced, variant="shape", declared_surface=surface if kind == "wall" else None)
-        out[-1].knots = knots
 
-    shape("ground", "floor", (np.array([0.0, 0.0, floor.z]), np.array([0.0, 0.0, 1.0])), out[-1].traced,
-          ext=None if extent == (-FAR, FAR, -FAR, FAR) else extent)
-    if env.ceiling is not None:
-        ceiling_z = env.ceiling.z
-        c_decl = _declared(env, "ceiling")
-        d_min = (c_decl.params.get("d_min_ratio") if c_decl else None) or _default("ceiling.d_min_ratio")
+def _instances(c: Declared, env: Environment, n_rotors: int) -> list[tuple[int | None, Surface | None]]:
+    """(rotor (0-based), surface) of each instance of ``c``: per rotor, per matching surface, or one."""
+    if c.per == "rotor":
+        return [(i, None) for i in range(n_rotors)]
+    if not c.surface_kind:
+        return [(None, None)]
+    found = env.surfaces()
+    labels = {c.surface_label(j) for j in range(1, len(found) + 1)}
+    return [(None, s) for s in found if s.label in labels]
 
-        def ceiling(sym: Sym, th: Any) -> Any:
-            return ceiling_wrench(_rotor_context(vehicle, sym), ceiling_z, th[0], d_min)
 
-        add("ceiling", ("gain",), [_default("ceiling.gain")], [_bounds("ceiling.gain")], ceiling, surface="ceiling",
-            fixed={"d_min_ratio": d_min}, smooth=True, variant="law",
-            traced=("distance to the ceiling [m]", lambda s: ceiling_z - s.p[:, 2]))
-        shape("ceiling", "ceiling", (np.array([0.0, 0.0, ceiling_z]), np.array([0.0, 0.0, -1.0])), out[-1].traced)
-    for j, wall in enumerate(env.walls, start=1):
-        label = f"wall{j}"
-        w_decl = _declared(env, "wall", surface=label)
-        d_min_w = (w_decl.params.get("d_min_ratio") if w_decl else None) or _default("wall.d_min_ratio")
-        point, normal = ca.DM(wall.point), ca.DM(wall.normal)
-        pt, nm = np.array(wall.point), np.array(wall.normal)
-
-        def wall_term(sym: Sym, th: Any, point: Any = point, normal: Any = normal, d_min_w: float = d_min_w) -> Any:
-            return wall_wrench(_rotor_context(vehicle, sym), [(point, normal, 1.0)], th[0], th[1], d_min_w, sym.p)
-
-        add("wall", ("attraction", "thrust_loss"), [_default("wall.attraction"), _default("wall.thrust_loss")],
-            [_bounds("wall.attraction"), _bounds("wall.thrust_loss")], wall_term, surface=label, linear=True,
-            fixed={"d_min_ratio": d_min_w}, declared_surface=label, smooth=True, variant="law",
-            traced=(f"distance to {label} [m]", functools.partial(_wall_distance, point=pt, normal=nm)))
-        shape("wall", label, (pt, nm), out[-1].traced, k=2 * K)
-
-    # --- vehicle faults --------------------------------------------------------------------------------------
-    for i, rotor in enumerate(vehicle.rotors):
-        column = allocation_column(ca.DM(rotor.position), ca.DM(rotor.axis), float(rotor.spin),
-                                   vehicle.torque_coefficient)
-
-        def loss(sym: Sym, th: Any, i: int = i, column: Any = column) -> Any:
-            return (th[0] - 1.0) * sym.gamma[i] * column
-
-        add("rotor_loss", ("efficiency",), [1.0], [(0.0, 2.0)], loss, rotor=i + 1, linear=True, smooth=True,
-            traced=(f"rotor {i + 1} force [N]", functools.partial(_rotor_force, rotor=i)))
-
-    def com(sym: Sym, th: Any) -> Any:  # thrust about the true CoM, and the declared origin's extra acceleration
-        c = ca.vertcat(th[0], th[1], 0.0)
-        force = -m * (ca.cross(sym.wdot, c) + ca.cross(sym.w, ca.cross(sym.w, c)))
-        return ca.vertcat(force, -ca.cross(c, m * sym.sf))
-
-    add("com_offset", ("x", "y"), [0.0, 0.0], [(-1.0, 1.0), (-1.0, 1.0)], com, linear=True, fixed={"z": 0.0},
-        traced=("total body force [N]", lambda s: m * np.linalg.norm(s.sf, axis=1)))
-
-    def mass(sym: Sym, th: Any) -> Any:
-        return ca.vertcat((m - th[0]) * sym.sf, ca.DM.zeros(3))
-
-    add("mass_error", ("mass",), [m], [(0.2 * m, 5.0 * m)], mass, kind="vehicle", linear=True,
-        traced=("specific force along body z [m/s²]", lambda s: s.sf[:, 2]))
-
-    def inertia(sym: Sym, th: Any) -> Any:
-        dJ = ca.DM(J) - ca.diag(th)
-        return ca.vertcat(ca.DM.zeros(3), dJ @ sym.wdot + ca.cross(sym.w, dJ @ sym.w))
-
-    jd = np.diag(J)
-    add("inertia_error", ("xx", "yy", "zz"), list(jd), [(0.2 * x, 5.0 * x) for x in jd], inertia, kind="vehicle",
-        linear=True, traced=("angular acceleration |ω̇| [rad/s²]", lambda s: np.linalg.norm(s.wdot, axis=1)))
-
-    def drag(sym: Sym, th: Any) -> Any:  # horizontal wind: a vertical one would be a force bias in disguise
-        return drag_wrench(sym.R, sym.v, ca.vertcat(th[3], th[4], 0.0), th[0:3])
-
-    d_names = ("coefficient_x", "coefficient_y", "coefficient_z", "wind_x", "wind_y")
-    d_bounds = [_bounds("drag.coefficient.x")] * 3 + [_bounds("wind.x")] * 2
-    add("drag_wind", d_names, [*(_default(f"drag.coefficient.{c}") for c in "xyz"), 0.0, 0.0], d_bounds, drag,
-        fixed={"wind_z": 0.0},
-        traced=("body-frame velocity [m/s]", lambda s: np.einsum("nji,nj->ni", s.R, s.v)[:, 0]))
-
-    def force_bias(sym: Sym, th: Any) -> Any:
-        return ca.vertcat(th, ca.DM.zeros(3))
-
-    def torque_bias(sym: Sym, th: Any) -> Any:
-        return ca.vertcat(ca.DM.zeros(3), th)
-
-    add("force_bias", ("fx", "fy", "fz"), [0.0] * 3, [(-1e4, 1e4)] * 3, force_bias, linear=True)
-    add("torque_bias", ("tx", "ty", "tz"), [0.0] * 3, [(-1e4, 1e4)] * 3, torque_bias, linear=True)
-    lag_decl = _declared(env, "motor_lag")
-    out.append(MotorLag(vehicle, lag_decl.params.get("time_constant") if lag_decl else None))
+def build_library(vehicle: Vehicle, env: Environment, samples: Samples | None = None) -> list[Candidate]:
+    """Every candidate for this vehicle and environment, in the registry's search order (walls and the ceiling
+    only where declared; the shape-free proximity laws only with ``samples``, whose distances place their knots)."""
+    columns = [allocation_column(ca.DM(r.position), ca.DM(r.axis), float(r.spin), vehicle.torque_coefficient)
+               for r in vehicle.rotors]
+    base = Site(vehicle.mass, vehicle.inertia_matrix, columns)
+    out: list[Candidate] = []
+    for e, c in registry.search_order():
+        for rotor, surface in _instances(c, env, vehicle.n_rotors):
+            label = surface.label if surface is not None else None
+            number = None if rotor is None else rotor + 1
+            declared = _declared(env, c.name, number, label)
+            if c.vehicle_field in NUMERIC:
+                out.append(NUMERIC[c.vehicle_field](c, vehicle, declared.params.get(c.params[0]) if declared else None))
+                continue
+            site = replace(base, rotor=rotor, fixed=_fixed(e, c, declared))
+            defaults, lower, upper = _bounds(e, c, vehicle)
+            ref = _param_vector(declared, c.params, defaults)
+            traced = (c.signature.format(rotor=number, surface=label), _tracer(c, site, surface))
+            out.append(Candidate(c.name, c.params, defaults if ref is None else ref.copy(), lower, upper,
+                                 _builder(e, c, vehicle, site, _surfaces(env, surface)), vehicle.n_rotors, number,
+                                 label, "vehicle" if c.vehicle_field else "wrench", c.linear, dict(site.fixed), ref,
+                                 traced, c.smooth, variant="law" if c.shape and ref is None else None))
+            if c.shape and samples is not None and declared is None and surface is not None:
+                shape = _shape(c, vehicle, env, samples, surface, traced)
+                out += [shape] if shape is not None else []
     return out

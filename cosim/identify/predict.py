@@ -60,9 +60,10 @@ def model_dynamics(vehicle: Vehicle, env: Environment) -> ca.Function:
         absolute = dataclasses.replace(cand, reference=None, _maps={})  # the whole term, not relative to itself
         terms.append((absolute, np.array([e.params.get(k, d) for k, d in zip(cand.params, cand.initial)])))
     sym = Sym(p, q, R, v, w, [gamma[i] for i in range(n)], ca.SX.zeros(3), ca.SX.zeros(3))
-    others = wrench + sum((c.expression(sym, th) for c, th in terms if c.name != "com_offset"), ca.SX.zeros(6))
+    # a term of the total force (a CoM offset) comes last, from the total of the others
+    others = wrench + sum((c.expression(sym, th) for c, th in terms if c.stage != "total"), ca.SX.zeros(6))
     com_sym = Sym(p, q, R, v, w, sym.gamma, others[0:3] / m_declared, ca.SX.zeros(3))
-    total = others + sum((c.expression(com_sym, th) for c, th in terms if c.name == "com_offset"), ca.SX.zeros(6))
+    total = others + sum((c.expression(com_sym, th) for c, th in terms if c.stage == "total"), ca.SX.zeros(6))
     J = ca.DM(vehicle.inertia_matrix)
     acc = R @ total[0:3] / vehicle.mass - ca.vertcat(0, 0, STANDARD_GRAVITY)
     wdot = ca.solve(J, total[3:6] - ca.cross(w, J @ w))

@@ -28,6 +28,7 @@ from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
 from cosim.identify.library import Candidate, build_library
 from cosim.identify.logs import FlightLog
 from cosim.identify.samples import Derivative, Samples, build_samples
+from cosim.physics import registry
 
 AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 
@@ -119,12 +120,13 @@ def compute_residual(log: FlightLog, vehicle: Vehicle, env: Environment,
     if log.n_rotors != vehicle.n_rotors:
         raise ConfigError(f"the log has {log.n_rotors} rotor force column(s) but vehicle {vehicle.name!r} has "
                           f"{vehicle.n_rotors} rotors", path=log.path, field=f"f{max(log.n_rotors, 1)}")
-    lag = next((e for e in env.effects if e.name == "motor_lag"), None)
-    tau = lag.params.get("time_constant") if lag is not None else None
+    lag_c = registry.correcting("rotor_time_constant")  # the samples are lagged with the declared lag
+    lag = next((e for e in env.effects if e.name == lag_c.name), None)
+    tau = lag.params.get(lag_c.params[0]) if lag is not None else None
     samples = build_samples(log, vehicle, options.window_s, options.polyorder, options.derivative, tau)
     library = build_library(vehicle, env, samples)
     G = vehicle.allocation_matrix
-    model = samples.gamma @ G.T + declared_wrench([c for c in library if c.name != "motor_lag"], env, samples)
+    model = samples.gamma @ G.T + declared_wrench([c for c in library if c.name != lag_c.name], env, samples)
     force_world = samples.smooth_force(np.einsum("nij,nj->ni", samples.R, model[:, 0:3]))
     measured_world = vehicle.mass * (samples.acc_world + np.array([0.0, 0.0, STANDARD_GRAVITY]))
     f_res = np.einsum("nji,nj->ni", samples.R, measured_world - force_world)

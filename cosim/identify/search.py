@@ -28,26 +28,12 @@ import numpy as np
 
 from cosim.identify.library import Candidate
 from cosim.identify.residual import Residual
-
-BIASES = frozenset({"force_bias", "torque_bias"})
-
-#: Which excitation separates two look-alike effects (by name, order-free).
-HINTS = {
-    frozenset({"mass_error", "force_bias"}): "fly a climb and a descent (the specific force must change)",
-    frozenset({"mass_error", "ground"}): "fly level at several heights, and a climb away from the floor",
-    frozenset({"rotor_loss", "torque_bias"}): "vary the thrust (climb / descend): a rotor loss scales with its "
-                                              "own command",
-    frozenset({"rotor_loss", "com_offset"}): "fly yaw turns and thrust changes",
-    frozenset({"com_offset", "torque_bias"}): "vary the thrust (climb / descend): a CoM offset scales with it",
-    frozenset({"drag_wind", "force_bias"}): "fly at several speeds in several directions",
-    frozenset({"ground", "force_bias"}): "vary the height near the floor",
-    frozenset({"ceiling", "force_bias"}): "vary the distance to the ceiling",
-    frozenset({"wall", "force_bias"}): "vary the distance to the wall",
-}
+from cosim.physics import registry
 
 
 def hint(a: str, b: str) -> str:
-    return HINTS.get(frozenset({a, b}), "fly a manoeuvre that excites them differently")
+    """Which excitation separates two look-alike candidates (declared with the effects, order-free)."""
+    return registry.hint(a, b)
 
 
 @dataclass
@@ -175,9 +161,9 @@ class Search:
         free = [c for c in self.pool if c.key not in keys and (c.name, c.surface) not in effects]
         forms = [(a, b) for a in S for b in self.pool if b.key not in keys and (b.name, b.surface) == (a.name,
                                                                                                      a.surface)]
-        physical = [c for c in free if c.name not in BIASES]
+        physical = [c for c in free if not c.is_bias]
         # 2. a bias gives way to a physical look-alike that is not significantly worse
-        for a in (a for a in S if a.name in BIASES):
+        for a in (a for a in S if a.is_bias):
             for b in sorted(physical, key=lambda b: -self.resemblance(a, b)):
                 if self.resemblance(a, b) < 0.5:
                     break
@@ -188,10 +174,10 @@ class Search:
                 if not self._significant(sc, score)[0] and not self._significant(score, sc)[0]:
                     return swapped, sc, ("swap", f"{a.key} -> {b.key} (physical first)", _gain(score, sc)[1])
         # 3. the best significant add or swap among physical candidates; biases only when none
-        for group in (physical, [c for c in free if c.name in BIASES]):
+        for group in (physical, [c for c in free if c.is_bias]):
             sets = [("add", b.key, [*S, b]) for b in group] if len(S) < self.max_terms else []
             sets += [("swap", f"{a.key} -> {b.key}", [c for c in S if c is not a] + [b]) for a in S for b in group
-                     if (a.name in BIASES) == (b.name in BIASES) and self.resemblance(a, b) >= 0.3]
+                     if a.is_bias == b.is_bias and self.resemblance(a, b) >= 0.3]
             if group is physical:  # the other form of a chosen effect
                 sets += [("swap", f"{a.key} -> {b.key}", [c for c in S if c is not a] + [b]) for a, b in forms]
             best = None

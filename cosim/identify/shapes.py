@@ -126,10 +126,11 @@ def _thrust_change(positions: list[np.ndarray], axes: list[np.ndarray], forces: 
     return out
 
 
-def proximity_builder(kind: str, positions: list[np.ndarray], axes: list[np.ndarray], knots: np.ndarray,
+def proximity_builder(pull: bool, positions: list[np.ndarray], axes: list[np.ndarray], knots: np.ndarray,
                       plane: tuple[np.ndarray, np.ndarray], extent: tuple[float, float, float, float] | None = None
                       ) -> Any:
-    """(sym, θ) -> body wrench of a shape-free ground / ceiling (θ: K weights) or wall (θ: 2K: pull, loss).
+    """(sym, θ) -> body wrench of a shape-free thrust gain near a surface (θ: K weights; a ground or ceiling) or,
+    with ``pull``, a pull towards it plus a thrust loss (θ: 2K: pull, loss; a wall).
 
     ``plane`` = (a point, the unit normal pointing to the side flown): each hub's distance is (hub − point)·n.
     """
@@ -139,7 +140,7 @@ def proximity_builder(kind: str, positions: list[np.ndarray], axes: list[np.ndar
     def build(sym: Any, th: Any) -> Any:
         hubs = _hubs(sym, positions)
         dist = [ca.dot(h - ca.DM(point), ca.DM(normal)) for h in hubs]
-        if kind != "wall":
+        if not pull:
             forces = []
             for h, d, g in zip(hubs, dist, sym.gamma):
                 f = g * gain_expr(d, th, knots)
