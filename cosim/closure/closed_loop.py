@@ -34,27 +34,16 @@ _MODEL_SECTIONS = tuple(e.name for e in registry.deterministic())
 
 
 def _section_effects(name: str, sec: dict[str, Any], n_rotors: int) -> list[DeclaredEffect] | None:
-    """A scenario effect section as model-file ``[[effects]]`` entries (None: no such entry exists)."""
+    """A scenario effect section as model-file ``[[effects]]`` entries (None: no such entry exists). The plant has
+    one parameter set for all walls, so a per-wall kind gets one entry, about the first wall."""
     from cosim.config.environment import DeclaredEffect
 
-    if name == "ground":
-        return [DeclaredEffect(name="ground", surface="floor",
-                               params={k: sec[k] for k in ("body_coefficient", "z_min_ratio")})]
-    if name == "ceiling":
-        return [DeclaredEffect(name="ceiling", surface="ceiling", params={k: sec[k] for k in ("gain", "d_min_ratio")})]
-    if name == "wall":  # the plant has one wall parameter set for all walls: one entry carries it
-        return [DeclaredEffect(name="wall", surface="wall1",
-                               params={k: sec[k] for k in ("attraction", "thrust_loss", "d_min_ratio")})]
-    if name == "rotor_loss":
-        return [DeclaredEffect(name="rotor_loss", rotor=i + 1, params={"efficiency": e})
-                for i, e in enumerate(sec["efficiency"][:n_rotors]) if e != 1.0]
-    if name == "com_offset":
-        return [DeclaredEffect(name="com_offset", params=dict(zip("xyz", sec["offset"])))]
-    if name == "drag":
-        params = {f"coefficient_{c}": v for c, v in zip("xyz", sec["coefficient"])}
-        params.update({f"wind_{c}": v for c, v in zip("xyz", sec["wind"])})
-        return [DeclaredEffect(name="drag_wind", params=params)]
-    return None
+    e = registry.effect(name)
+    if not e.candidates:
+        return None
+    c = e.candidates[0]
+    return [DeclaredEffect(name=c.name, rotor=rotor, surface=c.surface_label(), params=params)
+            for rotor, params in registry.section_entries(e, c, sec, n_rotors)]
 
 
 def true_model(scenario: Scenario, vehicle: Vehicle) -> tuple[AugmentedModel | None, str]:

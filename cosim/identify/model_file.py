@@ -8,9 +8,9 @@ Format (TOML, ``format = "cosim-augmented-model/1"``)::
     environment_file = "scenarios/environments/ceiling.toml"
 
     [vehicle]                                    # corrections of the declared vehicle (only what was identified)
-    mass = 2.70                                  # mass_error
-    inertia = [0.04, 0.0422, 0.0827]             # inertia_error (diagonal)
-    rotor_time_constant = 0.045                  # motor_lag
+    mass = 2.70                                  # the vehicle field each correction candidate
+    inertia = [0.04, 0.0422, 0.0827]             # names (Candidate.vehicle_field); the inertia's
+    rotor_time_constant = 0.045                  # diagonal
 
     [environment]                                # an environment file (cosim.config.environment.Environment):
     floor = { z = 0.0 }                          # the declared geometry, the declared [[effects]] and the
@@ -47,10 +47,13 @@ from cosim.config.errors import ConfigError
 from cosim.config.loading import FiniteFloat, Vec3, load_toml
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.parameters import Value, plant_parameters
+from cosim.identify.library import vehicle_value
 from cosim.identify.select import FittedEffect, Identification
+from cosim.physics import registry
 
 FORMAT: Literal["cosim-augmented-model/1"] = "cosim-augmented-model/1"
-VEHICLE_EFFECTS = ("mass_error", "inertia_error", "motor_lag")
+#: Candidates that correct the vehicle (the model file's ``[vehicle]``), not an ``[[environment.effects]]`` entry.
+VEHICLE_EFFECTS = tuple(c.name for c in registry.corrections())
 
 
 class VehicleCorrections(BaseModel):
@@ -89,21 +92,29 @@ def _effect_entry(e: FittedEffect) -> DeclaredEffect:
     return DeclaredEffect(name=e.name, params=params, rotor=e.candidate.rotor, surface=e.candidate.surface)
 
 
+def _correction(name: str, params: dict[str, float], current: np.ndarray) -> tuple[str, Any] | None:
+    """(vehicle field, value) a vehicle-correction entry sets, None if it sets nothing (or is no correction): one
+    parameter replaces the field, several its diagonal components (the missing ones keep ``current``)."""
+    c = registry.candidate(name)[1]
+    if not c.vehicle_field:
+        return None
+    if len(c.params) == 1:
+        return (c.vehicle_field, params[c.params[0]]) if c.params[0] in params else None
+    return c.vehicle_field, tuple(params.get(k, current[i]) for i, k in enumerate(c.params))
+
+
 def model_from_identification(ident: Identification, vehicle_file: str | Path, environment_file: str | Path,
                               source_log: str | Path) -> AugmentedModel:
     """The augmented model of an identification: declared environment + identified effects + vehicle fixes."""
     env = ident.residual.environment
     effects = list(env.effects)
+    declared = {c.vehicle_field: vehicle_value(ident.residual.vehicle, c.vehicle_field)
+                for c in registry.corrections()}
     corrections: dict[str, Any] = {}
-    J = np.diag(ident.residual.vehicle.inertia_matrix)
-    declared = [(d.name, d.params) for d in env.effects if d.name in VEHICLE_EFFECTS]
-    for name, params in [*declared, *((e.name, e.params) for e in ident.effects)]:
-        if name == "mass_error" and "mass" in params:
-            corrections["mass"] = params["mass"]
-        elif name == "inertia_error":
-            corrections["inertia"] = tuple(params.get(k, J[i]) for i, k in enumerate(("xx", "yy", "zz")))
-        elif name == "motor_lag" and "time_constant" in params:
-            corrections["rotor_time_constant"] = params["time_constant"]
+    for name, params in [*((d.name, d.params) for d in env.effects), *((e.name, e.params) for e in ident.effects)]:
+        found = _correction(name, params, declared.get(registry.candidate(name)[1].vehicle_field, np.zeros(0)))
+        if found is not None:
+            corrections[found[0]] = found[1]
     for e in ident.effects:
         if e.name not in VEHICLE_EFFECTS:
             entry = _effect_entry(e)
@@ -118,66 +129,52 @@ def model_from_identification(ident: Identification, vehicle_file: str | Path, e
 
 def augmented_vehicle(model: AugmentedModel, vehicle: Vehicle) -> Vehicle:
     """The declared vehicle with the model's corrections (and vehicle-level effects it declares) applied."""
-    update: dict[str, Any] = {}
-    c = model.vehicle
-    J = vehicle.inertia_matrix
+    current = {c.vehicle_field: vehicle_value(vehicle, c.vehicle_field) for c in registry.corrections()}
+    changed: set[str] = set()
     for e in model.environment.effects:  # vehicle effects declared in the environment's list (hand-written files)
-        if e.name == "mass_error" and "mass" in e.params:
-            update["mass"] = e.params["mass"]
-        if e.name == "motor_lag" and "time_constant" in e.params:
-            update["rotor_time_constant"] = e.params["time_constant"]
-        if e.name == "inertia_error":
-            for k, key in enumerate(("xx", "yy", "zz")):
-                J[k, k] = e.params.get(key, J[k, k])
-    if c.mass is not None:
-        update["mass"] = c.mass
-    if c.rotor_time_constant is not None:
-        update["rotor_time_constant"] = c.rotor_time_constant
-    if c.inertia is not None:
-        J[np.diag_indices(3)] = c.inertia
-    if not np.allclose(J, vehicle.inertia_matrix):
-        update["inertia"] = tuple(tuple(float(x) for x in row) for row in J)
+        found = _correction(e.name, e.params, current.get(registry.candidate(e.name)[1].vehicle_field, np.zeros(0)))
+        if found is not None:
+            current[found[0]] = np.atleast_1d(np.asarray(found[1], dtype=float))
+            changed.add(found[0])
+    for field, value in model.vehicle.model_dump().items():
+        if value is not None:
+            current[field] = np.atleast_1d(np.asarray(value, dtype=float))
+            changed.add(field)
+    update: dict[str, Any] = {}
+    for field in sorted(changed):
+        own = np.asarray(getattr(vehicle, field), dtype=float)
+        if own.ndim < 2:
+            update[field] = float(current[field][0])
+            continue
+        matrix = own.copy()  # a matrix field (the inertia): its diagonal is corrected
+        matrix[np.diag_indices(len(matrix))] = current[field]
+        if not np.allclose(matrix, own):
+            update[field] = tuple(tuple(float(x) for x in row) for row in matrix)
     return Vehicle.model_validate({**vehicle.model_dump(), **update}) if update else vehicle
 
 
 def _bias_wrench(model: AugmentedModel) -> np.ndarray:
     w = np.zeros(6)
     for e in model.environment.effects:
-        if e.name == "force_bias":
-            w[0:3] += [e.params.get(k, 0.0) for k in ("fx", "fy", "fz")]
-        elif e.name == "torque_bias":
-            w[3:6] += [e.params.get(k, 0.0) for k in ("tx", "ty", "tz")]
+        c = registry.candidate(e.name)[1]
+        if c.bias is not None:
+            rows = slice(0, 3) if c.bias == "force" else slice(3, 6)
+            w[rows] += [e.params.get(k, 0.0) for k in c.params]
     return w
 
 
 def model_effects(model: AugmentedModel, vehicle: Vehicle) -> Effects:
     """The plant's effect settings (cosim.config.effects.Effects) for the model's effects."""
     sections: dict[str, dict[str, Any]] = {}
-    efficiency = [1.0] * vehicle.n_rotors
-    for e in model.environment.effects:
-        p = e.params
-        if e.name == "ground":
-            sections["ground"] = {"enabled": True, **{k: p[k] for k in ("body_coefficient", "z_min_ratio") if k in p}}
-        elif e.name == "ceiling":
-            sections["ceiling"] = {"enabled": True, **{k: p[k] for k in ("gain", "d_min_ratio") if k in p}}
-        elif e.name == "wall" and "wall" not in sections:
-            sections["wall"] = {"enabled": True,
-                                **{k: p[k] for k in ("attraction", "thrust_loss", "d_min_ratio") if k in p}}
-        elif e.name == "rotor_loss" and e.rotor is not None and e.rotor <= vehicle.n_rotors:
-            efficiency[e.rotor - 1] = p.get("efficiency", 1.0)
-            sections["rotor_loss"] = {"enabled": True}
-        elif e.name == "com_offset":
-            sections["com_offset"] = {"enabled": True, "offset": [p.get(k, 0.0) for k in ("x", "y", "z")]}
-        elif e.name == "drag_wind":
-            sections["drag"] = {"enabled": True,
-                                "coefficient": [p.get(f"coefficient_{c}", 0.0) for c in "xyz"],
-                                "wind": [p.get(f"wind_{c}", 0.0) for c in "xyz"]}
-    if "rotor_loss" in sections:
-        sections["rotor_loss"]["efficiency"] = efficiency
+    for d in model.environment.effects:
+        e, c = registry.candidate(d.name)
+        if e.config:
+            registry.fold_entry(e, c, sections, d.params, d.rotor, vehicle.n_rotors)
     bias = _bias_wrench(model)
     if np.any(bias != 0.0):
+        carrier = registry.bias_carrier()
         offsets = np.linalg.pinv(vehicle.allocation_matrix) @ bias
-        sections["force_offset"] = {"enabled": True, "offsets": [float(x) for x in offsets]}
+        sections[carrier.name] = {"enabled": True, carrier.params[0].key: [float(x) for x in offsets]}
     try:
         return Effects.model_validate(sections)
     except Exception as exc:
