@@ -65,7 +65,8 @@ def test_no_effect_name_literal_outside_the_declarations() -> None:
 def test_the_scan_sees_a_literal(tmp_path: Path) -> None:
     """The scan is real: a hand-written name is found, a docstring mention is not."""
     src = tmp_path / "m.py"
-    src.write_text('"""About rotor_loss."""\n\n\ndef f(name: str) -> bool:\n    """wall"""\n    return name == "rotor_loss"\n')
+    src.write_text('"""About rotor_loss."""\n\n\ndef f(name: str) -> bool:\n    """wall"""\n'
+                   '    return name == "rotor_loss"\n')
     assert effect_name_literals(src, {"rotor_loss", "wall"}) == [(6, "rotor_loss")]
 
 
