@@ -63,7 +63,7 @@ def _finish(proc: subprocess.Popen[str], run_dir: Path, run_id: str) -> tuple[st
     lag = lines[0][0] - event["failed_at_unix"]
     print(f"{run_id}: {event['message']}; error reported {lag:.3f} s after the failed write, process gone after "
           f"{exited - event['failed_at_unix']:.3f} s")
-    assert exited - event["failed_at_unix"] < 10  # no hang (the rest is the interpreter's own teardown)
+    assert exited - event["failed_at_unix"] <= 1.0  # the process is gone within a second (cosim/cli/run.py)
     assert not _controllers_of(run_id)  # children stopped
     ticks = load_ticks(run_dir)  # everything written before the failure is readable
     assert len(ticks) >= 250 and (ticks["tick"].to_numpy() == np.arange(len(ticks))).all()
@@ -75,7 +75,10 @@ def test_file_size_limit_ends_the_run_as_io_error_within_a_second(tmp_path: Path
     proc = _start(tmp_path, "fsize")
     run_dir = tmp_path / "fsize"
     _wait_for_parts(run_dir)
-    limit = 64 * 1024  # below one part's float block (~240 kB), above the manifest and the events so far
+    # Below one part's float block (~240 kB), above every file so far: on a busy machine the NMPC's overrun events
+    # make events.jsonl grow, and it must not be the file that hits the limit (its io_error event would be lost).
+    largest = max(p.stat().st_size for p in run_dir.rglob("*") if p.is_file())
+    limit = min(max(64 * 1024, largest + 64 * 1024), 192 * 1024)
     resource.prlimit(proc.pid, resource.RLIMIT_FSIZE, (limit, limit))
     _err, lag, event = _finish(proc, run_dir, "fsize")
     assert "File too large" in event["message"]

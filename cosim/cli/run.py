@@ -6,8 +6,10 @@ outcome's code (:func:`cosim.master.outcome.exit_code`), Ctrl-C with 130.
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 from rich.table import Table
@@ -17,7 +19,7 @@ from cosim.config.errors import ConfigError
 from cosim.console import console, fail, progress_bar
 
 if TYPE_CHECKING:
-    from cosim.master.loop import Master, RunOptions
+    from cosim.master.loop import Master, RunError, RunOptions
     from cosim.scenario.schema import Scenario
 
 MODES = ("lockstep", "realtime")
@@ -122,7 +124,22 @@ def _fly(sc: Scenario, options: RunOptions) -> tuple[Master, dict]:
         try:
             return master, master.run()
         except RunError as exc:
-            raise fail(str(exc), exit_code(exc.status)) from None
+            ended = exc
+    _end_early(ended)  # after the progress display closed
+
+
+def _end_early(exc: RunError) -> NoReturn:
+    """One line and the outcome's exit code. After an I/O fault the run log is closed and the children are
+    stopped: the process ends at once (stdio flushed, then ``os._exit``), skipping the interpreter's teardown of
+    ~950 modules (1-1.5 s on a busy machine), so it is gone within a second of the failed write (issue 16)."""
+    from cosim.master.outcome import exit_code
+
+    failure = fail(str(exc), exit_code(exc.status))
+    if exc.status == "io_error":
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(failure.exit_code)
+    raise failure
 
 
 def _print_outcome(run_dir: Path, manifest: dict, report: bool) -> None:
