@@ -111,8 +111,13 @@ def test_a_started_controller_gets_its_password_by_pipe_not_argv_or_environment(
     assert not (master.run_dir / "private").exists()  # discarded with the run
 
 
+ATTACKED_S = 30.0  # s of the attacked lockstep run
+
+
 def _attack_run(tmp_path: Path, seconds: float) -> tuple[dict[str, Any], Path, dict[str, Any]]:
-    sc = load_scenario(SCENARIOS / "thesis_do_nmpc.toml").with_overrides(duration=8.0, mode="lockstep")
+    # The scenario's own 30 s: over Zenoh lockstep the pair runs at 2-3x real time on a quiet machine, so 8 s
+    # (the earlier duration) was over before a 4 s attack was.
+    sc = load_scenario(SCENARIOS / "thesis_do_nmpc.toml").with_overrides(duration=ATTACKED_S, mode="lockstep")
     master, thread, result = run_in_thread(sc, tmp_path / "attacked", run_id="attacked")
     deadline = time.monotonic() + 120
     while getattr(master, "status", "") != "running" and time.monotonic() < deadline and thread.is_alive():
@@ -133,7 +138,7 @@ def test_a_hostile_peer_does_not_steer_a_lockstep_thesis_run(tmp_path: Path) -> 
     manifest, run_dir, hostile = _attack_run(tmp_path, seconds=4.0)
     assert hostile["sent"]["commands"] > 1000 and hostile["sent"]["controls"] > 40
     assert hostile["peers_seen"] == 0  # refused at the handshake
-    assert manifest["status"] == "completed" and manifest["ticks"] == 2000
+    assert manifest["status"] == "completed" and manifest["ticks"] == round(ATTACKED_S / 0.004)
     assert manifest["bus"] == {"garbage": 0, "foreign": 0, "authenticated_sessions": 2}
     assert manifest["controllers"]["active_at_end"] == "do_nmpc"
     kinds = {e["event"] for e in events(run_dir)}
@@ -144,7 +149,7 @@ def test_a_hostile_peer_does_not_steer_a_lockstep_thesis_run(tmp_path: Path) -> 
     err = np.abs(late[["true_px", "true_py", "true_pz"]].to_numpy() - late[["ref_px", "ref_py", "ref_pz"]].to_numpy())
     assert err.max() < 0.050
     # Nothing foreign reached the plant: the attacked run is the same, tick for tick, as an unattacked one.
-    sc = load_scenario(SCENARIOS / "thesis_do_nmpc.toml").with_overrides(duration=8.0, mode="lockstep")
+    sc = load_scenario(SCENARIOS / "thesis_do_nmpc.toml").with_overrides(duration=ATTACKED_S, mode="lockstep")
     _, clean_dir = run(sc, tmp_path / "clean", run_id="clean")
     attacked, clean = deterministic_columns(df), deterministic_columns(ticks(clean_dir))
     assert attacked.equals(clean)
