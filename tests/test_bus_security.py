@@ -93,7 +93,8 @@ def test_credential_files_are_private_and_checked(tmp_path: Path) -> None:
 
 
 def test_a_started_controller_gets_its_password_by_pipe_not_argv_or_environment(tmp_path: Path) -> None:
-    sc = load_scenario(SCENARIOS / "big_room_hover.toml").with_overrides(duration=3.0, mode="lockstep")
+    # 20 s: the run must outlast the /proc reads below (lockstep PID runs at ~5x real time over Zenoh).
+    sc = load_scenario(SCENARIOS / "big_room_hover.toml").with_overrides(duration=20.0, mode="lockstep")
     master, thread, result = run_in_thread(sc, tmp_path)
     deadline = time.monotonic() + 60
     while getattr(master, "status", "") != "running" and time.monotonic() < deadline and thread.is_alive():
