@@ -8,13 +8,12 @@ those of CasADi's virtual machine, 4–7× sooner (the ground law on 2000 sample
 
 from __future__ import annotations
 
-from typing import Any
-
 import casadi as ca
 import numpy as np
 
 from cosim import codegen
 from cosim.identify.samples import Samples
+from cosim.physics.numeric import Buffers
 
 #: Evaluations of a candidate after which its Function is compiled (its cost then pays back within a few calls).
 COMPILE_AFTER = 12
@@ -41,18 +40,12 @@ class Buffered:
     def __init__(self, fn: ca.Function, m: int, k: int) -> None:
         self.fn, self.m, self.k = fn, m, k
         ns = fn.size1_in(0)
-        self._flat = [np.zeros(ns * m), np.zeros(k), np.zeros(6 * m), np.zeros(6 * k * m)]  # CasADi: column-major
-        self.s = self._flat[0].reshape((ns, m), order="F")
-        self.theta = self._flat[1]
-        self.pred = self._flat[2].reshape((6, m), order="F")
-        self.jac = self._flat[3].reshape((6, k * m), order="F")
-        buffer: Any  # CasADi's stubs want a size argument the Python binding does not take
-        buffer, self.call = fn.buffer()
-        buffer.set_arg(0, self._flat[0].data)
-        buffer.set_arg(1, self._flat[1].data)
-        buffer.set_res(0, self._flat[2].data)
-        buffer.set_res(1, self._flat[3].data)
-        self.buffer = buffer
+        self._buffers = Buffers(fn)  # dense (ns·m, k) -> (6·m, 6·k·m), column-major
+        (s_flat, self.theta), (pred_flat, jac_flat) = self._buffers.inputs, self._buffers.outputs
+        self.s = s_flat.reshape((ns, m), order="F")
+        self.pred = pred_flat.reshape((6, m), order="F")
+        self.jac = jac_flat.reshape((6, k * m), order="F")
+        self.call = self._buffers.evaluate
 
     def __call__(self, matrix: np.ndarray, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         np.take(matrix, idx, axis=1, out=self.s)

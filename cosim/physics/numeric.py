@@ -16,6 +16,21 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 
+class Buffers:
+    """``f``'s inputs and outputs as flat numpy arrays (its nonzeros, column-major) bound to its FunctionBuffer:
+    fill :attr:`inputs`, call :meth:`evaluate`, read :attr:`outputs`. The one place the binding is made, for the
+    per-tick laws here and identification's mapped candidates."""
+
+    def __init__(self, f: ca.Function) -> None:
+        self.inputs = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.outputs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        self._buffer, self.evaluate = f.buffer()  # the buffer object must outlive every evaluation
+        for i, a in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(a))  # type: ignore[arg-type,call-arg]  # the stub lacks this overload
+        for i, r in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(r))  # type: ignore[arg-type,call-arg]
+
+
 class NumericFunction:
     """``f`` with dense inputs and outputs, evaluated through preallocated buffers.
 
@@ -27,23 +42,18 @@ class NumericFunction:
         symbols: list[Any] = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
         dense = ca.Function(f.name(), symbols, [ca.densify(o) for o in f.call(symbols)])
         self._shapes = [dense.size_out(i) for i in range(dense.n_out())]
-        self._inputs = [np.zeros(dense.numel_in(i)) for i in range(dense.n_in())]
-        self._outputs = [np.zeros(dense.numel_out(i)) for i in range(dense.n_out())]
-        self._buffer, self._evaluate = dense.buffer()
-        for i, a in enumerate(self._inputs):
-            self._buffer.set_arg(i, memoryview(a))  # type: ignore[arg-type,call-arg]  # the stub lacks this overload
-        for i, r in enumerate(self._outputs):
-            self._buffer.set_res(i, memoryview(r))  # type: ignore[arg-type,call-arg]
+        self._buffers = Buffers(dense)
 
     def evaluate(self, *args: ArrayLike) -> Sequence[np.ndarray]:
         """Every output of ``f`` at ``args`` (matrices column-major as CasADi stores them, reshaped)."""
-        if len(args) != len(self._inputs):
-            raise TypeError(f"expected {len(self._inputs)} arguments, got {len(args)}")
-        for slot, value in zip(self._inputs, args):
+        b = self._buffers
+        if len(args) != len(b.inputs):
+            raise TypeError(f"expected {len(b.inputs)} arguments, got {len(args)}")
+        for slot, value in zip(b.inputs, args):
             slot[:] = np.ravel(value, order="F")
-        self._evaluate()
+        b.evaluate()
         return [r.reshape(shape, order="F").copy() if shape[1] > 1 else r.copy()
-                for r, shape in zip(self._outputs, self._shapes)]
+                for r, shape in zip(b.outputs, self._shapes)]
 
     def __call__(self, *args: ArrayLike) -> np.ndarray:
         """The first output of ``f`` at ``args``."""
