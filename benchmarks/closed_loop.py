@@ -12,9 +12,11 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import write_result
-from benchmarks.identify_data import REPO, make
+from benchmarks.identify_data import REPO, SPECS, VEHICLES, make
 from cosim.closure.commands import run_closure
+from cosim.config.vehicle import load_vehicle
 from cosim.fmu.build import ensure_fmu
+from cosim.identify.model_file import vehicle_toml
 
 #: Small steps at 100 Hz; ``{effect}`` is the log's undeclared effect, ``{points}`` the waypoints, ``{noise}``
 #: the sensor noise switch.
@@ -24,6 +26,7 @@ duration = {duration}
 seed = 3
 vehicle = "{repo}/scenarios/vehicles/fiberthex.toml"
 environment = "{repo}/scenarios/environments/{environment}"
+{plant}
 
 [timing]
 period = 0.01
@@ -45,7 +48,8 @@ active = true
 
 #: log spec -> (scenario effect section, waypoints): the ground effect in a low hover (rotors 0.25-0.35 m over the
 #: floor), the ceiling's pull 0.2-0.3 m under it, a wall 0.35-0.45 m away, the weak rotor 3 (efficiency 0.8) and
-#: a CoM offset around 1 m.
+#: a CoM offset around 1 m; the mass error (its plant heavier than declared, as the log's: identify_data SPECS) on
+#: climbs and descents around 1 m.
 CASES = {
     "ceiling": ("ceiling = { enabled = true, gain = 0.2 }",
                 [[0.0, 0.0, 1.95], [0.0, 0.0, 2.0], [0.1, 0.0, 1.9], [0.0, 0.0, 1.95]]),
@@ -57,16 +61,30 @@ CASES = {
              [[1.1, 0.0, 1.0], [1.15, 0.0, 1.0], [1.05, 0.1, 1.1], [1.1, 0.0, 1.0]]),
     "rotor_loss": ("rotor_loss = { enabled = true, efficiency = [1.0, 1.0, 0.8, 1.0, 1.0, 1.0] }",
                    [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
+    "mass_error": ("", [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
 }
 #: Axes whose declared tracking RMS is below this carry no offset to remove (mm).
 MOVED_MM = 5.0
 
 
+def plant_vehicle(name: str, out_dir: Path) -> Path | None:
+    """The plant's own vehicle file where the log's plant was not the declared vehicle (its true mass), else None."""
+    spec = SPECS[name]
+    if spec.true_mass is None:
+        return None
+    declared = load_vehicle(VEHICLES / spec.vehicle)
+    path = out_dir / f"{name}_plant_vehicle.toml"
+    path.write_text(vehicle_toml(declared.model_copy(update={"mass": spec.true_mass})))
+    return path
+
+
 def scenario_file(name: str, path: Path, duration: float = 8.0, noise: bool = False) -> Path:
     effect, points = CASES[name]
-    environment = "wall.toml" if name == "wall" else "ceiling.toml"  # as the log's (identify_data SPECS)
+    environment = SPECS[name].environment  # as the log's
+    truth = plant_vehicle(name, path.parent)
+    plant = f'plant_vehicle = "{truth}"' if truth is not None else ""
     path.write_text(SCENARIO.format(repo=REPO, name=name, effect=effect, points=points, environment=environment,
-                                    duration=duration, segment=duration / 4, noise=str(noise).lower()))
+                                    plant=plant, duration=duration, segment=duration / 4, noise=str(noise).lower()))
     return path
 
 

@@ -14,6 +14,7 @@ from benchmarks.closed_loop import CASES, meets_target, scenario_file
 from benchmarks.identify_data import dataset_dir, make
 from cosim.closure.closed_loop import true_model
 from cosim.closure.commands import run_closure
+from cosim.config.errors import ConfigError
 from cosim.config.vehicle import load_vehicle
 from cosim.scenario.schema import load_scenario
 from tests.master_helpers import REPO
@@ -51,3 +52,16 @@ def test_a_truth_without_a_model_file_form_gives_no_bound(tmp_path: Path) -> Non
         CASES["ground"][0], "force_offset = { enabled = true, offsets = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0] }"))
     model, why = true_model(load_scenario(scenario), load_vehicle(REPO / "scenarios/vehicles/fiberthex.toml"))
     assert model is None and "force_offset" in why
+
+
+def test_the_plant_vehicle_is_the_truth_of_the_plant_only(tmp_path: Path) -> None:
+    scenario = load_scenario(_scenario("mass_error", tmp_path / "s.toml"))
+    assert scenario.vehicle_model.mass == 2.4 and scenario.plant_vehicle_model.mass == 2.7
+    model, why = true_model(scenario, scenario.vehicle_model)
+    assert model is not None and model.vehicle.mass == 2.7, why
+    assert load_scenario(_scenario("ground", tmp_path / "g.toml")).plant_vehicle_model.mass == 2.4
+    bad = tmp_path / "bad.toml"
+    bad.write_text((tmp_path / "s.toml").read_text().replace(
+        str(tmp_path / "mass_error_plant_vehicle.toml"), str(REPO / "scenarios/vehicles/crazyflie21.toml")))
+    with pytest.raises(ConfigError, match=r"bad\.toml: plant_vehicle: 4 rotors, the declared vehicle has 6$"):
+        load_scenario(bad)

@@ -1,13 +1,16 @@
 """The closed-loop stage of ``cosim identify --closed-loop SCENARIO``: the loop actually closed.
 
 SCENARIO is flown as it is (its plant carries the effect: the FMU with the true effect switched on in its
-``[effects]``), in lockstep with the in-process fleet (:func:`cosim.master.closed_loop.fly`), under the nominal
-NMPC (``controllers.nmpc``, the scenario's own NMPC params kept) predicting with
+``[effects]``, or a true vehicle of its own, ``plant_vehicle``, e.g. heavier than the declared one), in lockstep
+with the in-process fleet (:func:`cosim.master.closed_loop.fly`), under the nominal NMPC (``controllers.nmpc``,
+the scenario's own NMPC params kept) predicting with
 
 - the declared model (no ``model_file``, or the declared environment's own ``[[effects]]`` where it has some),
 - the identified model (``params.model_file`` = identify's ``model.toml``),
-- where the truth is known, the true model: the scenario's deterministic effect sections written as a model
-  file; it is "known" when :func:`cosim.identify.model_file.model_effects` gives those sections back exactly.
+- where the truth is known, the true model: the scenario's deterministic effect sections (and the plant vehicle's
+  corrections of the declared one) written as a model file; it is "known" when
+  :func:`cosim.identify.model_file.model_effects` (and :func:`~cosim.identify.model_file.augmented_vehicle`) give
+  them back exactly.
 
 Tracking error per axis (median, RMS, max |e|, mm, after a settling time) comes from
 :func:`cosim.master.summary.tracking_error` (the one error function, ``position_error_mm``).
@@ -23,7 +26,7 @@ from cosim.physics import registry
 if TYPE_CHECKING:
     from cosim.config.environment import DeclaredEffect, Environment
     from cosim.config.vehicle import Vehicle
-    from cosim.identify.model_file import AugmentedModel
+    from cosim.identify.model_file import AugmentedModel, VehicleCorrections
     from cosim.scenario.schema import Scenario
 
 #: The NMPC every variant flies (the nominal one: only its prediction model differs between variants).
@@ -46,10 +49,36 @@ def _section_effects(name: str, sec: dict[str, Any], n_rotors: int) -> list[Decl
             for rotor, params in registry.section_entries(e, c, sec, n_rotors)]
 
 
+def _vehicle_truth(plant: Vehicle, vehicle: Vehicle) -> tuple[VehicleCorrections | None, str]:
+    """The plant vehicle as corrections of the declared ``vehicle`` (mass, inertia diagonal, rotor lag), or None
+    and why the plant differs in a way no model file can say."""
+    import numpy as np
+
+    from cosim.config.environment import Environment
+    from cosim.identify.library import vehicle_value
+    from cosim.identify.model_file import FORMAT, AugmentedModel, VehicleCorrections, augmented_vehicle
+
+    fields = {c.vehicle_field for c in registry.corrections()}
+    found = {f: vehicle_value(plant, f) for f in sorted(fields)
+             if not np.allclose(vehicle_value(plant, f), vehicle_value(vehicle, f), rtol=0.0, atol=0.0)}
+    corrections = VehicleCorrections.model_validate(
+        {f: float(v[0]) if len(v) == 1 else [float(x) for x in v] for f, v in found.items()})
+    back = augmented_vehicle(AugmentedModel(format=FORMAT, vehicle=corrections,
+                                            environment=Environment()), vehicle)
+    if back.model_dump(exclude={"name"}) != plant.model_dump(exclude={"name"}):
+        return None, "the plant vehicle differs from the declared one beyond mass, inertia diagonal and rotor lag"
+    return corrections, ""
+
+
 def true_model(scenario: Scenario, vehicle: Vehicle) -> tuple[AugmentedModel | None, str]:
-    """The scenario's deterministic effects as a model file, or None and why it cannot be one."""
+    """The scenario's deterministic effects (and its plant vehicle's corrections of ``vehicle``) as a model file,
+    or None and why it cannot be one."""
     from cosim.config.environment import Environment, load_environment
     from cosim.identify.model_file import FORMAT, AugmentedModel, model_effects
+
+    corrections, why = _vehicle_truth(scenario.plant_vehicle_model, vehicle)
+    if corrections is None:
+        return None, why
 
     truth = {name: getattr(scenario.effects, name).model_dump() for name in _MODEL_SECTIONS
              if getattr(scenario.effects, name).enabled}
@@ -60,7 +89,7 @@ def true_model(scenario: Scenario, vehicle: Vehicle) -> tuple[AugmentedModel | N
             return None, f"the scenario's {name} section has no model-file form"
         entries += found
     env = load_environment(scenario.environment_path)
-    model = AugmentedModel(format=FORMAT, environment=Environment.model_validate(
+    model = AugmentedModel(format=FORMAT, vehicle=corrections, environment=Environment.model_validate(
         {**env.model_dump(), "effects": [e.model_dump() for e in entries]}))
     back = {k: v for k, v in model_effects(model, vehicle).model_dump().items() if k in truth}
     if back != truth:
@@ -81,6 +110,8 @@ def _variant(scenario: Scenario, name: str, model_file: Path | None) -> Scenario
     data["controllers"] = [{"name": "nmpc", "module": NMPC_MODULE, "active": True, "params": params}]
     data["vehicle"] = str(scenario.vehicle_path)
     data["environment"] = str(scenario.environment_path)
+    if scenario.plant_vehicle_path is not None:
+        data["plant_vehicle"] = str(scenario.plant_vehicle_path)
     data["name"] = f"{scenario.name}-{name}"
     path = scenario.path or Path("scenario.toml")
     return scenario_from_dict(data, base_dir=path.parent, path=path)

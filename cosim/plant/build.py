@@ -35,8 +35,9 @@ class PlantEffects:
 
 
 def build_plant(scenario: Scenario, fmu: Path, kind: str = "fmu") -> tuple[Plant, PlantEffects]:
-    """The initialised plant at t = 0 and its effect state."""
-    vehicle = scenario.vehicle_model
+    """The initialised plant at t = 0 and its effect state; it flies the scenario's ``plant_vehicle`` (its truth,
+    default the declared vehicle)."""
+    vehicle = scenario.plant_vehicle_model
     n = vehicle.n_rotors
     params = plant_parameters(vehicle, scenario.environment_model, scenario.effects,
                               initial_position=scenario.initial_position, initial_yaw=scenario.initial_yaw,

@@ -14,6 +14,7 @@ Format (SI units; times in s, positions in m, world frame z up, yaw in rad)::
     seed = 1                          # integer, 0 <= seed < 2**31 (turbulence and sensor noise)
     vehicle = "vehicles/fiberthex.toml"        # relative to this file (or absolute)
     environment = "environments/wall.toml"
+    plant_vehicle = "vehicles/heavy.toml"      # optional: the plant's true vehicle (default: vehicle), same rotors
 
     [timing]                          # every key optional
     period = 0.004                    # s, control period, 0 < period <= 1
@@ -80,6 +81,8 @@ Decisions beyond the bare format:
 - ``timing.deadline`` and ``initial`` are filled in after validation: a loaded scenario always has a deadline,
   an initial position and an initial yaw. The fallback controller must be a known controller other than the
   one active at the start.
+- ``plant_vehicle`` is the truth the plant flies when it differs from the declared ``vehicle`` (e.g. a
+  heavier airframe); controllers always get ``vehicle``. It must have the same number of rotors.
 - The loaded vehicle and environment live in private attributes of the frozen :class:`Scenario`
   (``vehicle_model``, ``environment_model``); a Scenario built by plain ``Scenario.model_validate`` has none and
   raises on access — use :func:`load_scenario` or :func:`scenario_from_dict`.
@@ -105,9 +108,11 @@ from pydantic import (
     ConfigDict,
     Field,
     PrivateAttr,
+    SerializerFunctionWrapHandler,
     Strict,
     ValidationError,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -494,6 +499,8 @@ class Scenario(BaseModel):
     #: As written in the file (relative to it); :attr:`vehicle_path` is the resolved absolute path.
     vehicle: StrictStr
     environment: StrictStr
+    #: The plant's own vehicle file (None: the plant flies ``vehicle``); :attr:`plant_vehicle_model` loads it.
+    plant_vehicle: StrictStr | None = None
     timing: Timing = Field(default_factory=Timing)
     safety: Safety = Field(default_factory=Safety)
     effects: Effects = Field(default_factory=Effects)
@@ -509,6 +516,8 @@ class Scenario(BaseModel):
     _environment_path: Path | None = PrivateAttr(default=None)
     _vehicle: Vehicle | None = PrivateAttr(default=None)
     _environment: Environment | None = PrivateAttr(default=None)
+    _plant_vehicle: Vehicle | None = PrivateAttr(default=None)
+    _plant_vehicle_path: Path | None = PrivateAttr(default=None)
     _effects_after: tuple[Effects, ...] = PrivateAttr(default=())
     #: Index in the file of each (sorted) event, so that later errors name the event the user wrote.
     _file_order: tuple[int, ...] = PrivateAttr(default=())
@@ -522,10 +531,10 @@ class Scenario(BaseModel):
     def _name_ok(cls, v: str) -> str:
         return _check_name(v, "name")
 
-    @field_validator("vehicle", "environment")
+    @field_validator("vehicle", "environment", "plant_vehicle")
     @classmethod
-    def _path_given(cls, v: str) -> str:
-        if not v.strip():
+    def _path_given(cls, v: str | None) -> str | None:
+        if v is not None and not v.strip():
             raise ValueError("must be the path of a file (relative to the scenario file)")
         return v
 
@@ -545,6 +554,14 @@ class Scenario(BaseModel):
             raise LocatedValueError((active[1], "active"), f"controllers[{active[0]}] {v[active[0]].name!r} is "
                                                            "already active (exactly one may be)")
         return v
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """Without a ``plant_vehicle`` the document is as before the field existed (same sweep keys, manifests)."""
+        out: dict[str, Any] = handler(self)
+        if out.get("plant_vehicle", "") is None:
+            del out["plant_vehicle"]
+        return out
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
@@ -621,6 +638,16 @@ class Scenario(BaseModel):
         return self._loaded(self._vehicle, "vehicle_model")
 
     @property
+    def plant_vehicle_path(self) -> Path | None:
+        """Absolute path of the plant's own vehicle file (None: the plant flies the declared vehicle)."""
+        return self._plant_vehicle_path
+
+    @property
+    def plant_vehicle_model(self) -> Vehicle:
+        """The vehicle the plant flies: ``plant_vehicle`` where given, else the declared one."""
+        return self._plant_vehicle or self.vehicle_model
+
+    @property
     def environment_model(self) -> Environment:
         """The loaded environment file."""
         return self._loaded(self._environment, "environment_model")
@@ -665,6 +692,8 @@ class Scenario(BaseModel):
         out = self.model_dump(mode="json")
         out["vehicle"] = str(self.vehicle_path)
         out["environment"] = str(self.environment_path)
+        if self.plant_vehicle_path is not None:
+            out["plant_vehicle"] = str(self.plant_vehicle_path)
         out["path"] = str(Path(os.path.abspath(self._path))) if self._path is not None else None
         out["active_controller"] = self.active_controller
         out["vehicle_model"] = self.vehicle_model.model_dump(mode="json")
@@ -692,6 +721,7 @@ class Scenario(BaseModel):
         self._path, self._vehicle_path, self._environment_path = (other._path, other._vehicle_path,
                                                                   other._environment_path)
         self._vehicle, self._environment = other._vehicle, other._environment
+        self._plant_vehicle, self._plant_vehicle_path = other._plant_vehicle, other._plant_vehicle_path
 
 
 # --- loading -------------------------------------------------------------------------------------------------
@@ -858,7 +888,9 @@ def scenario_from_dict(data: Mapping[str, Any], *, base_dir: str | Path, path: s
         raise _condense(where, err, Scenario) from None
     base = Path(base_dir)
     loaded: dict[str, Any] = {}
-    for field, loader in (("vehicle", load_vehicle), ("environment", load_environment)):
+    fields = (("vehicle", load_vehicle), ("environment", load_environment),
+              *((("plant_vehicle", load_vehicle),) if scenario.plant_vehicle is not None else ()))
+    for field, loader in fields:
         file = base / getattr(scenario, field)
         try:
             loaded[field] = loader(file)
@@ -866,12 +898,17 @@ def scenario_from_dict(data: Mapping[str, Any], *, base_dir: str | Path, path: s
             raise ConfigError(str(err), path=where, field=field) from None
         loaded[f"{field}_path"] = Path(os.path.abspath(file))
     _check_against_files(scenario, loaded["vehicle"], loaded["environment"], where)
+    plant = loaded.get("plant_vehicle")
+    if plant is not None and plant.n_rotors != loaded["vehicle"].n_rotors:
+        raise ConfigError(f"{plant.n_rotors} rotors, the declared vehicle has {loaded['vehicle'].n_rotors}",
+                          path=where, field="plant_vehicle")
     for i, c in enumerate(scenario.controllers):
         if c.module.endswith(".py") and not Path(c.module).is_file():
             raise ConfigError(f"controller file {c.module!r} not found", path=where, field=f"controllers[{i}].module")
     scenario._path = where
     scenario._vehicle_path, scenario._environment_path = loaded["vehicle_path"], loaded["environment_path"]
     scenario._vehicle, scenario._environment = loaded["vehicle"], loaded["environment"]
+    scenario._plant_vehicle, scenario._plant_vehicle_path = plant, loaded.get("plant_vehicle_path")
     return scenario
 
 
