@@ -24,7 +24,7 @@ SCENARIO = """
 name = "closed_loop_{name}"
 duration = {duration}
 seed = 3
-vehicle = "{repo}/scenarios/vehicles/fiberthex.toml"
+vehicle = "{repo}/scenarios/vehicles/{vehicle}"
 environment = "{repo}/scenarios/environments/{environment}"
 {plant}
 
@@ -49,7 +49,7 @@ active = true
 #: log spec -> (scenario effect section, waypoints): the ground effect in a low hover (rotors 0.25-0.35 m over the
 #: floor), the ceiling's pull 0.2-0.3 m under it, a wall 0.35-0.45 m away, the weak rotor 3 (efficiency 0.8) and
 #: a CoM offset around 1 m; the mass error (its plant heavier than declared, as the log's: identify_data SPECS) on
-#: climbs and descents around 1 m.
+#: climbs and descents around 1 m; the Crazyflie 2.1 quadrotor (cf_*) in ground effect 5-10 cm over the floor.
 CASES = {
     "ceiling": ("ceiling = { enabled = true, gain = 0.2 }",
                 [[0.0, 0.0, 1.95], [0.0, 0.0, 2.0], [0.1, 0.0, 1.9], [0.0, 0.0, 1.95]]),
@@ -62,6 +62,8 @@ CASES = {
     "rotor_loss": ("rotor_loss = { enabled = true, efficiency = [1.0, 1.0, 0.8, 1.0, 1.0, 1.0] }",
                    [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
     "mass_error": ("", [[0.0, 0.0, 1.0], [0.2, 0.0, 1.2], [0.0, 0.2, 0.9], [0.0, 0.0, 1.0]]),
+    "cf_ground": ("ground = { enabled = true, body_coefficient = 2.0 }",
+                  [[0.0, 0.0, 0.1], [0.0, 0.0, 0.05], [0.05, 0.0, 0.08], [0.0, 0.0, 0.1]]),
 }
 #: Axes whose declared tracking RMS is below this carry no offset to remove (mm).
 MOVED_MM = 5.0
@@ -84,7 +86,8 @@ def scenario_file(name: str, path: Path, duration: float = 8.0, noise: bool = Fa
     truth = plant_vehicle(name, path.parent)
     plant = f'plant_vehicle = "{truth}"' if truth is not None else ""
     path.write_text(SCENARIO.format(repo=REPO, name=name, effect=effect, points=points, environment=environment,
-                                    plant=plant, duration=duration, segment=duration / 4, noise=str(noise).lower()))
+                                    vehicle=SPECS[name].vehicle, plant=plant, duration=duration,
+                                    segment=duration / 4, noise=str(noise).lower()))
     return path
 
 

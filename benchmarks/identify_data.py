@@ -51,7 +51,8 @@ LOW = sines((0.0, 0.0, 0.95), (0.4, 0.4, 0.7))  # down to 0.25 m: rotors at two 
 HIGH = sines((0.0, 0.0, 1.35), (0.4, 0.4, 0.65))  # up to 2.0 m: 0.2 m under a 2.2 m ceiling
 WALL = sines((0.6, 0.0, 1.0), (0.45, 0.3, 0.3), periods=(9.0, 13.0, 7.0))  # x up to 1.05, 0.45 m from x = 1.5
 FAST = sines((0.0, 0.0, 1.0), (0.8, 0.8, 0.6), periods=(6.0, 7.0, 5.0))  # ~1 m/s: drag
-_TRAJECTORIES = {"room": ROOM, "low": LOW, "high": HIGH, "wall": WALL, "fast": FAST}
+CF_LOW = sines((0.0, 0.0, 0.2), (0.2, 0.2, 0.16))  # Crazyflie: down to 4 cm (1.7 rotor radii) over the floor
+_TRAJECTORIES = {"room": ROOM, "low": LOW, "high": HIGH, "wall": WALL, "fast": FAST, "cf_low": CF_LOW}
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          {"ground": {"body_coefficient": 2.0}, "com_offset": {"x": 0.010, "y": 0.006}}),
     Spec("exp_ground", "ceiling.toml", "low", truth={"ground": {}}, external="exp_ground"),
     Spec("exp_wall", "wall.toml", "wall", truth={"wall": {}}, external="exp_wall"),
+    Spec("cf_ground", "ceiling.toml", "cf_low", {"ground": {"enabled": True, "body_coefficient": 2.0}},
+         {"ground": {"body_coefficient": 2.0}}, vehicle="crazyflie21.toml"),
 ]}
 
 

@@ -30,7 +30,7 @@ def test_identified_effect_closes_the_loop(name: str, fmu_path: Path, tmp_path: 
     scenario = _scenario(name, tmp_path / "scenario.toml")
     out = tmp_path / "out"
     outcome = run_closure(ds.log, ds.vehicle, ds.environment, out_dir=out, gp=False, closed_loop=scenario)
-    assert [e.name for e in outcome.identification.effects] == [name]
+    assert [e.name for e in outcome.identification.effects] == list(ds.truth)
     loop = outcome.closed_loop
     assert loop is not None and loop["true_model"] == "scenario effects"
     for model in ("declared", "identified", "true"):
