@@ -19,6 +19,7 @@ import numpy as np
 
 from cosim.analysis.stats import quat_to_euler_zyx, rotor_columns, wrap_angle
 from cosim.analysis.story import Mark, headline, marks, story
+from cosim.htmlpage import figure_div, page, table
 from cosim.master.summary import position_error_mm
 
 MAX_POINTS = 3000  # per trace: a 30 s run at 250 Hz is shown at every 3rd tick (the tables use every tick)
@@ -105,17 +106,6 @@ TITLES = {"position_error": "Position error per axis (true − reference, mm)",
           "solve_times": "Solve times per controller (ms; shadow proposals included)"}
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    def cell(v: Any) -> str:
-        if isinstance(v, float):
-            return f"{v:.2f}" if math.isfinite(v) else "—"
-        return html.escape(str(v))
-
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>" for row in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
 def headline_rows(runs: Sequence[Any], names: Sequence[str], skip_s: float) -> list[list[Any]]:
     rows = []
     for run, name in zip(runs, names):
@@ -136,17 +126,9 @@ def solve_rows(results: Sequence[dict[str, Any]]) -> list[list[Any]]:
     return rows
 
 
-STYLE = ("body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:1200px;color:#222}"
-         "table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;"
-         "text-align:right}th{background:#f3f3f3}td:first-child,td:nth-child(2){text-align:left}"
-         "pre{background:#f7f7f7;padding:.6em;overflow-x:auto}")
-
-
 def write_html(path: Path, runs: Sequence[Any], names: Sequence[str], results: Sequence[dict[str, Any]],
                skip_s: float) -> Path:
     """Write index.html: the story, the headline tables and the four time-series figures."""
-    import plotly.offline
-
     parts = [f"<h1>Run report</h1><p>{len(runs)} run(s). Tables use the true state after the first "
              f"{skip_s:g} s; the figures show the whole run. Conventions: docs/conventions.md.</p>"]
     for run, name in zip(runs, names):
@@ -154,17 +136,13 @@ def write_html(path: Path, runs: Sequence[Any], names: Sequence[str], results: S
         parts.append(f"<h2>What happened: {html.escape(name)} ({html.escape(run.run_id)})</h2>"
                      f"<pre>{html.escape(lines)}</pre>")
     parts.append("<h2>Position error (mm) per controller while it flew</h2>"
-                 + _table(["run", "controller", "axis", "median", "IQR", "RMS", "max |e|"],
+                 + table(["run", "controller", "axis", "median", "IQR", "RMS", "max |e|"],
                           headline_rows(runs, names, skip_s)))
-    parts.append("<h2>Solve times (ms)</h2>" + _table(["run", "controller", "n", "p50", "p90", "p99", "max",
+    parts.append("<h2>Solve times (ms)</h2>" + table(["run", "controller", "n", "p50", "p90", "p99", "max",
                                                         "deadline", "% > deadline", "overruns"],
                                                        solve_rows(results)))
     for figure in FIGURES:
-        fig = _figure(runs, names, figure)
-        parts.append(f"<h2>{html.escape(TITLES[figure])}</h2>" + fig.to_html(
-            full_html=False, include_plotlyjs=False, div_id=f"fig-{figure}", config={"displaylogo": False}))
-    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>cosim report</title><style>{STYLE}</style>"
-            f"<script type='text/javascript'>{plotly.offline.get_plotlyjs()}</script></head><body>"
-            + "\n".join(parts) + "</body></html>")
-    path.write_text(page, encoding="utf-8")
+        parts.append(f"<h2>{html.escape(TITLES[figure])}</h2>"
+                     + figure_div(_figure(runs, names, figure), f"fig-{figure}"))
+    path.write_text(page("cosim report", parts), encoding="utf-8")
     return path

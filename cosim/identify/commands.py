@@ -168,13 +168,15 @@ def _fit_gp(outcome: Outcome, residual: Residual, vehicle: Vehicle, iterations: 
 
 
 def write_outcome_report(outcome: Outcome) -> Path:
-    """(Re)write ``report.md`` (and figures) for ``outcome``, with its closed-loop figures where it has them."""
+    """(Re)write ``report.md`` (and figures) and ``report.html`` for ``outcome``, with its closed-loop figures where
+    it has them."""
     from cosim.identify.report import ReportInputs, write_report
 
     log, vehicle_file, environment_file = outcome.inputs
     inputs = ReportInputs(Path(log).name, log, vehicle_file, environment_file, outcome.prediction,
                           outcome.gp_header, outcome.closed_loop, {k: v.name for k, v in outcome.files.items()})
     outcome.files["report"] = write_report(outcome.identification, inputs, outcome.out_dir)
+    outcome.files["report_html"] = outcome.out_dir / "report.html"  # written beside it (cosim/identify/html_report.py)
     return outcome.files["report"]
 
 
@@ -219,3 +221,5 @@ def print_summary(outcome: Outcome) -> None:
         console.print(f"0.5 s open-loop position error, {name} model (measured attitude): "
                       + " / ".join(f"{1000 * v:.1f}" for v in err.final) + " mm")
     console.print(f"wrote {outcome.out_dir}/ (" + ", ".join(p.name for p in outcome.files.values()) + ")")
+    if "report_html" in outcome.files:
+        console.print(f"report: {outcome.files['report_html']} (open in a browser; report.md beside it)")

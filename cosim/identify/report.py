@@ -1,4 +1,5 @@
-"""The identification report: markdown plus PNG figures (residual against the traced variable, before/after).
+"""The identification report: markdown plus PNG figures (residual against the traced variable, before/after), and
+the HTML page beside it (:mod:`cosim.identify.html_report`).
 
 Everything shown is computed on the held-out part (the last 30 % of the log) unless a figure says otherwise.
 """
@@ -13,11 +14,10 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import itertools
-
 import matplotlib.pyplot as plt
 import numpy as np
 
+from cosim.identify.html_report import binned, write_html_report
 from cosim.identify.predict import PredictionError
 from cosim.identify.residual import AXES
 from cosim.identify.select import FittedEffect, Identification
@@ -44,19 +44,6 @@ def dominant_axis(ident: Identification, effect: FittedEffect, idx: np.ndarray) 
     return int(np.argmax(np.sqrt(np.mean((pred * ident.residual.weights) ** 2, axis=0))))
 
 
-def _binned(x: np.ndarray, y: np.ndarray, bins: int = 24) -> tuple[np.ndarray, np.ndarray]:
-    if len(x) == 0:
-        return np.array([]), np.array([])
-    edges = np.quantile(x, np.linspace(0, 1, bins + 1))
-    centres, means = [], []
-    for lo, hi in itertools.pairwise(edges):
-        m = (x >= lo) & (x <= hi)
-        if m.sum() >= 3:
-            centres.append(float(np.median(x[m])))
-            means.append(float(np.mean(y[m])))
-    return np.array(centres), np.array(means)
-
-
 def evidence_figure(ident: Identification, effect: FittedEffect, path: Path) -> dict[str, Any]:
     """Residual (on the effect's dominant axis) against its traced variable: before, model, after."""
     r = ident.residual
@@ -75,9 +62,9 @@ def evidence_figure(ident: Identification, effect: FittedEffect, path: Path) -> 
                rasterized=True)
     ax.scatter(x[held], before[held], s=3, alpha=0.35, color="tab:blue", label="residual (held out)",
                rasterized=True)
-    for y, style, name in ((before, "-", "residual, binned mean"), (pred, "--", f"{effect.candidate.key} model"),
-                           (after, ":", "after, binned mean")):
-        bx, by = _binned(x, y)
+    bx, means = binned(x, {"residual, binned mean": before, f"{effect.candidate.key} model": pred,
+                           "after, binned mean": after})
+    for (name, by), style in zip(means.items(), ("-", "--", ":")):
         ax.plot(bx, by, style, lw=2, label=name)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel(label)
@@ -117,22 +104,30 @@ def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> Path:
-    """``report.md`` and its figures in ``out_dir``; returns the markdown path."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+def _facts(ident: Identification, inputs: ReportInputs) -> list[str]:
+    """The log, the declared files, the free-flight, fit and held-out parts, the differentiation."""
     r = ident.residual
     s = r.samples
+    return [f"log: {inputs.log} ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s)",
+            f"declared vehicle: {inputs.vehicle}; declared environment: {inputs.environment}",
+            f"free flight: {int(r.valid.sum())} samples (excluded: "
+            + ", ".join(f"{k} {v}" for k, v in r.excluded.items()) + ")",
+            f"fit part: t < {r.t_split:.2f} s ({int(r.fit.sum())} samples); held out: "
+            f"{r.t_heldout_start:.2f}–{r.t_end:.2f} s ({int(r.held.sum())} samples)",
+            f"differentiation: Savitzky–Golay, {s.window} samples ({s.window * s.h:.3f} s), order "
+            f"{s.polyorder}, acceleration from {'velocity' if s.force_passes == 1 else 'position'}"]
+
+
+def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> Path:
+    """``report.md`` and its figures in ``out_dir``, and ``report.html`` beside it (from the result.json and
+    residual.parquet there, :mod:`cosim.identify.html_report`); returns the markdown path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    r = ident.residual
     lines = [f"# Identification: {inputs.title}", ""]
     if ident.warnings:
         lines += ["## Warnings", "", *(f"- **{w}**" for w in ident.warnings), ""]
-    lines += [f"- log: `{inputs.log}` ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s)",
-             f"- declared vehicle: `{inputs.vehicle}`; declared environment: `{inputs.environment}`",
-             f"- free flight: {int(r.valid.sum())} samples (excluded: "
-             + ", ".join(f"{k} {v}" for k, v in r.excluded.items()) + ")",
-             f"- fit part: t < {r.t_split:.2f} s ({int(r.fit.sum())} samples); held out: "
-             f"{r.t_heldout_start:.2f}–{r.t_end:.2f} s ({int(r.held.sum())} samples)",
-             f"- differentiation: Savitzky–Golay, {s.window} samples ({s.window * s.h:.3f} s), order "
-             f"{s.polyorder}, acceleration from {'velocity' if s.force_passes == 1 else 'position'}", ""]
+    facts = _facts(ident, inputs)
+    lines += [f"- {f}" for f in facts] + [""]
     lines += ["## Effects found", ""]
     if not ident.effects:
         lines += ["No candidate effect is significant: none explains ≥ the threshold share of the held-out residual "
@@ -203,6 +198,8 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
         lines += ["## Files", ""] + [f"- {k}: `{v}`" for k, v in inputs.files.items()] + [""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
+    if (out_dir / "result.json").exists() and (out_dir / "residual.parquet").exists():
+        write_html_report(out_dir, inputs, facts, r.vehicle.rotor_radius)
     return path
 
 

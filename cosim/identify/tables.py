@@ -2,8 +2,9 @@
 
 One row per free-flight sample: ``t``; the measured body-frame residual ``fx fy fz tx ty tz`` (declared model);
 ``model_fx … model_tz`` the identified effects' sum; ``<effect>_<axis>`` each chosen effect's own part
-(``<effect>`` its key with ``[]@~`` replaced by ``_``). Every column carries its unit in the Arrow field metadata
-(``unit``), and the table a ``cosim.identify`` schema tag.
+(``<effect>`` its key with ``[]@~`` replaced by ``_``) and ``<effect>_trace`` the variable it is traced against
+(its label in the field's ``description``, its dominant axis in ``axis``: what the evidence plots show). Every
+column carries its unit in the Arrow field metadata (``unit``), and the table a ``cosim.identify`` schema tag.
 """
 
 from __future__ import annotations
@@ -25,22 +26,36 @@ def column_name(key: str) -> str:
     return re.sub(r"[\[\]@~]+", "_", key).strip("_")
 
 
+def _unit(label: str) -> str:
+    """The unit of a traced variable from its label, ``"height above the floor [m]"`` → ``"m"``."""
+    found = re.search(r"\[([^\]]*)\]\s*$", label)
+    return found.group(1) if found else ""
+
+
 def write_residual_table(ident: Identification, path: Path) -> Path:
     r = ident.residual
     idx = np.flatnonzero(r.valid)
-    columns: dict[str, tuple[np.ndarray, str, str]] = {"t": (r.samples.t[idx], "s", "time")}
+    columns: dict[str, tuple[np.ndarray, dict[str, str]]] = {"t": (r.samples.t[idx], {"unit": "s",
+                                                                                        "description": "time"})}
     for j, a in enumerate(AXES):
-        columns[a] = (r.residual[idx, j], UNITS[a], "measured residual of the declared model, body frame")
+        columns[a] = (r.residual[idx, j], {"unit": UNITS[a],
+                                           "description": "measured residual of the declared model, body frame"})
     parts = {e.candidate.key: e.candidate.evaluate(r.samples, idx, e.theta)[0] for e in ident.effects}
     total = sum(parts.values()) if parts else np.zeros((len(idx), 6))
     for j, a in enumerate(AXES):
-        columns[f"model_{a}"] = (np.asarray(total)[:, j], UNITS[a], "identified effects, sum, body frame")
-    for key, part in parts.items():
+        columns[f"model_{a}"] = (np.asarray(total)[:, j], {"unit": UNITS[a],
+                                                           "description": "identified effects, sum, body frame"})
+    for e in ident.effects:
+        key, part = e.candidate.key, parts[e.candidate.key]
         for j, a in enumerate(AXES):
-            columns[f"{column_name(key)}_{a}"] = (part[:, j], UNITS[a], f"effect {key}, body frame")
-    fields = [pa.field(name, pa.float64(), metadata={"unit": unit, "description": desc})
-              for name, (_, unit, desc) in columns.items()]
-    table = pa.table([pa.array(np.asarray(v, dtype=float)) for v, _, _ in columns.values()],
+            columns[f"{column_name(key)}_{a}"] = (part[:, j], {"unit": UNITS[a],
+                                                               "description": f"effect {key}, body frame"})
+        label, trace = e.candidate.traced
+        axis = AXES[int(np.argmax(np.sqrt(np.mean((part * r.weights) ** 2, axis=0))))]  # torques / arm length
+        columns[f"{column_name(key)}_trace"] = (np.asarray(trace(r.samples), dtype=float)[idx],
+                                                {"unit": _unit(label), "description": label, "axis": axis})
+    fields = [pa.field(name, pa.float64(), metadata=meta) for name, (_, meta) in columns.items()]
+    table = pa.table([pa.array(np.asarray(v, dtype=float)) for v, _ in columns.values()],
                      schema=pa.schema(fields, metadata={"schema": "cosim.identify.residual/1"}))
     pq.write_table(table, path)
     return path
