@@ -137,10 +137,10 @@ def write_html(path: Path, runs: Sequence[Any], names: Sequence[str], results: S
                      f"<pre>{html.escape(lines)}</pre>")
     parts.append("<h2>Position error (mm) per controller while it flew</h2>"
                  + table(["run", "controller", "axis", "median", "IQR", "RMS", "max |e|"],
-                          headline_rows(runs, names, skip_s)))
+                         headline_rows(runs, names, skip_s)))
     parts.append("<h2>Solve times (ms)</h2>" + table(["run", "controller", "n", "p50", "p90", "p99", "max",
-                                                        "deadline", "% > deadline", "overruns"],
-                                                       solve_rows(results)))
+                                                       "deadline", "% > deadline", "overruns"],
+                                                      solve_rows(results)))
     for figure in FIGURES:
         parts.append(f"<h2>{html.escape(TITLES[figure])}</h2>"
                      + figure_div(_figure(runs, names, figure), f"fig-{figure}"))

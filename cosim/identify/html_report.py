@@ -202,7 +202,7 @@ def evidence_figure(data: dict[str, Any], key: str) -> Any:
     pick = np.arange(len(x))[:: max(1, math.ceil(len(x) / MAX_POINTS))]
     for mask, name, color in ((~held, "residual (fit part)", "#bbbbbb"), (held, "residual (held out)", "#7fa7d6")):
         i = pick[mask[pick]]
-        fig.add_trace(go.Scattergl(x=x[i], y=np.round(before[i], 5), mode="markers", name=name,
+        fig.add_trace(go.Scatter(x=x[i], y=np.round(before[i], 5), mode="markers", name=name,
                                    marker={"size": 3, "color": color, "opacity": 0.5}), row=1, col=1)
     series = {"residual, binned mean": before, f"{key} (fitted)": part, "after, binned mean": before - part}
     if data["law"] is not None:
@@ -294,10 +294,10 @@ def _extras(inputs: ReportInputs | None, result: dict[str, Any]) -> list[str]:
     return parts
 
 
-def write_html_report(out_dir: Path, inputs: ReportInputs | None = None, facts: Sequence[str] = (),
-                      rotor_radius: float = 0.127) -> Path:
-    """``out_dir/report.html`` from ``out_dir``'s result.json and residual.parquet (``inputs``: what the markdown
-    report shows besides; ``rotor_radius``: the vehicle's, for the named proximity laws)."""
+def write_html_report(out_dir: Path, rotor_radius: float, inputs: ReportInputs | None = None,
+                      facts: Sequence[str] = ()) -> Path:
+    """``out_dir/report.html`` from ``out_dir``'s result.json and residual.parquet (``rotor_radius``: the
+    vehicle's, which the named proximity laws are relative to; ``inputs``: what the markdown report shows besides)."""
     result = json.loads((out_dir / "result.json").read_text())
     frame, meta = read_residual(out_dir / "residual.parquet")
     loop = result.get("closed_loop") or (inputs.closed_loop if inputs is not None else None)

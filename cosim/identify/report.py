@@ -199,7 +199,7 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     if (out_dir / "result.json").exists() and (out_dir / "residual.parquet").exists():
-        write_html_report(out_dir, inputs, facts, r.vehicle.rotor_radius)
+        write_html_report(out_dir, r.vehicle.rotor_radius, inputs, facts)
     return path
 
 
