@@ -8,15 +8,19 @@ on every axis where the declared model leaves more than 5 mm. tests/test_identif
 from __future__ import annotations
 
 import tempfile
+import tomllib
 from pathlib import Path
 from typing import Any
 
 from benchmarks.common import write_result
-from benchmarks.identify_data import REPO, SPECS, VEHICLES, make
+from benchmarks.identify_data import ENVIRONMENTS, REPO, SPECS, VEHICLES, make
+from cosim.closure.closed_loop import fly_closed_loop
 from cosim.closure.commands import run_closure
+from cosim.config.environment import load_environment
 from cosim.config.vehicle import load_vehicle
 from cosim.fmu.build import ensure_fmu
 from cosim.identify.model_file import vehicle_toml
+from cosim.scenario.schema import Scenario, load_scenario, scenario_from_dict
 
 #: Small steps at 100 Hz; ``{effect}`` is the log's undeclared effect, ``{points}`` the waypoints, ``{noise}``
 #: the sensor noise switch.
@@ -100,6 +104,45 @@ def meets_target(loop: dict[str, Any]) -> dict[str, bool]:
             for a in "xyz" if rms["declared"][a] > MOVED_MM}
 
 
+#: A real flight (the Neural-Swarm Crazyflie 2.1 take-off/landing log, read in place, never copied) and what reads it.
+REAL_LOG = REPO.parent / "shared" / "data" / "crazyflie-ground-effect" / "cf50_takeoff_landing.csv"
+REAL_MAP = REPO / "scenarios" / "maps" / "crazyflie_neural_swarm.toml"
+REAL_VEHICLE = VEHICLES / "crazyflie21.toml"
+REAL_ENV = ENVIRONMENTS / "floor.toml"
+REAL_SCENARIO = REPO / "scenarios" / "crazyflie_low_hover.toml"
+
+
+def real_plants(scenario_effects: Path, duration: float | None = None, noise: bool = True) -> dict[str, Scenario]:
+    """The low hover near the floor (scenarios/crazyflie_low_hover.toml) with two plants: "ground", the file's own
+    (the ground effect fitted on the real flight), and "fitted", every effect identify fitted there that the
+    plant can carry (its ``scenario_effects.toml``: ground, drag and wind, the torque bias as rotor offsets). The
+    fitted rotor lag is left out of both: with it even the identified model's NMPC loses the vehicle."""
+    base = load_scenario(REAL_SCENARIO)
+    fitted = tomllib.loads(scenario_effects.read_text())
+    out = {}
+    for name, effects in (("ground", {}), ("fitted", fitted.get("effects", {}))):
+        data = base.model_dump(mode="json") | {"name": f"{base.name}-{name}", "vehicle": str(base.vehicle_path),
+                                                "environment": str(base.environment_path)}
+        data["effects"] = {**data["effects"], **effects, "noise": {**data["effects"]["noise"], "enabled": noise}}
+        out[name] = scenario_from_dict(data, base_dir=REAL_SCENARIO.parent, path=REAL_SCENARIO).with_overrides(
+            duration=duration)
+    return out
+
+
+def real_case(out_dir: Path, duration: float | None = None, noise: bool = True) -> dict[str, Any]:
+    """Identify the real flight, then fly both :func:`real_plants` (declared, identified, and true where known)."""
+    outcome = run_closure(REAL_LOG, REAL_VEHICLE, REAL_ENV, REAL_MAP, out_dir=out_dir, gp=False, report=False)
+    ident = outcome.identification
+    residual = {"before": ident.rmse_before, "after": ident.rmse_after}
+    plants = real_plants(outcome.files["scenario_effects"], duration, noise)
+    loops = {name: fly_closed_loop(sc, load_vehicle(REAL_VEHICLE), load_environment(REAL_ENV),
+                                   outcome.files["model"], out_dir / name, residual) for name, sc in plants.items()}
+    return {"effects": [{"name": e.name, "params": e.model_params or e.params} for e in ident.effects],
+            "plants": {name: {"tracking_mm": {m: loop[m]["tracking_mm"] for m in ("declared", "identified", "true")
+                                              if m in loop}, "true_model": loop["true_model"],
+                              "meets_target": meets_target(loop)} for name, loop in loops.items()}}
+
+
 def main(duration: float = 30.0) -> None:
     fmu_path, _ = ensure_fmu()
     cases = {}
@@ -116,8 +159,12 @@ def main(duration: float = 30.0) -> None:
                            "rms_reduction": loop.get("rms_reduction"), "bound_reduction": loop.get("bound_reduction"),
                            "meets_target": meets_target(loop), "closed_loop_s": outcome.seconds.get("closed_loop")}
             print(f"{name}: RMS reduction {loop.get('rms_reduction')}, target {cases[name]['meets_target']}")
+        real = real_case(Path(tmp) / "real") if REAL_LOG.is_file() else None
+    if real is not None:
+        print(f"real Crazyflie low hover: {real['plants']}")
     path = write_result("closed_loop", {"duration_s": duration, "noise": True, "settle_s": 1.0, "cases": cases,
-                                        "meets_target": all(all(c["meets_target"].values()) for c in cases.values())})
+                                        "meets_target": all(all(c["meets_target"].values()) for c in cases.values()),
+                                        "real_crazyflie_low_hover": real})
     print(f"closed loop: {duration:g} s runs with sensor noise -> {path}")
 
 

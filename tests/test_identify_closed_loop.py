@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.closed_loop import CASES, meets_target, scenario_file
+from benchmarks.closed_loop import CASES, REAL_LOG, REAL_SCENARIO, meets_target, real_case, scenario_file
 from benchmarks.identify_data import dataset_dir, make
 from cosim.closure.closed_loop import true_model
 from cosim.closure.commands import run_closure
@@ -65,3 +65,22 @@ def test_the_plant_vehicle_is_the_truth_of_the_plant_only(tmp_path: Path) -> Non
         str(tmp_path / "mass_error_plant_vehicle.toml"), str(REPO / "scenarios/vehicles/crazyflie21.toml")))
     with pytest.raises(ConfigError, match=r"bad\.toml: plant_vehicle: 4 rotors, the declared vehicle has 6$"):
         load_scenario(bad)
+
+
+@pytest.mark.skipif(not REAL_LOG.is_file(), reason=f"real flight log not available at {REAL_LOG}")
+def test_real_crazyflie_ground_effect_closes_the_loop_near_the_floor(tmp_path: Path) -> None:
+    """The Neural-Swarm Crazyflie log (real): the ground effect fitted there is the one the low-hover scenario's
+    plant carries, and with every fitted effect in the plant the identified model removes the tracking offsets."""
+    real = real_case(tmp_path, duration=10.0, noise=False)
+    ground = next(e for e in real["effects"] if e["name"] == "ground")
+    fitted = load_scenario(REAL_SCENARIO).effects.ground  # the committed scenario carries the fit, rounded
+    assert ground["params"]["body_coefficient"] == pytest.approx(fitted.body_coefficient, rel=0.02)
+    assert ground["params"]["z_min_ratio"] == fitted.z_min_ratio
+    plants = real["plants"]
+    rms = {p: {m: {a: t[a]["rms_mm"] for a in "xyz"} for m, t in plants[p]["tracking_mm"].items()} for p in plants}
+    # the fitted plant: the torque bias and the ground effect move every axis; identified -> back to the bound
+    target = plants["fitted"]["meets_target"]
+    assert {"x", "y"} <= set(target) and all(target.values()), rms["fitted"]
+    assert rms["fitted"]["identified"]["z"] < 0.5 * rms["fitted"]["declared"]["z"], rms["fitted"]
+    # the ground-only plant: the fitted ground term alone (its true model) removes the offset near the floor
+    assert rms["ground"]["true"]["z"] < 0.2 * rms["ground"]["declared"]["z"], rms["ground"]

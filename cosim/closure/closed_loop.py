@@ -117,15 +117,16 @@ def _variant(scenario: Scenario, name: str, model_file: Path | None) -> Scenario
     return scenario_from_dict(data, base_dir=path.parent, path=path)
 
 
-def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, model_file: Path, out: Path,
+def fly_closed_loop(scenario_path: Path | Scenario, vehicle: Vehicle, env: Environment, model_file: Path, out: Path,
                     residual: dict[str, dict[str, float]] | None = None) -> dict[str, Any]:
-    """Fly ``scenario_path`` under the NMPC with the declared, the identified and (where known) the true model;
-    ``residual`` ({"before": …, "after": …}, held-out residual RMS) is reported beside the tracking figures."""
+    """Fly ``scenario_path`` (a file, or a loaded scenario) under the NMPC with the declared, the identified and
+    (where known) the true model; ``residual`` ({"before": …, "after": …}, held-out residual RMS) is reported
+    beside the tracking figures."""
     from cosim.identify.model_file import FORMAT, AugmentedModel, write_model_file
     from cosim.master.closed_loop import fly
-    from cosim.scenario.schema import load_scenario
+    from cosim.scenario.schema import Scenario, load_scenario
 
-    scenario = load_scenario(scenario_path)
+    scenario = scenario_path if isinstance(scenario_path, Scenario) else load_scenario(scenario_path)
     runs_dir = out / "closed_loop"
     runs_dir.mkdir(parents=True, exist_ok=True)
     declared = None
@@ -135,7 +136,7 @@ def fly_closed_loop(scenario_path: Path, vehicle: Vehicle, env: Environment, mod
     truth, why = true_model(scenario, vehicle)
     if truth is not None:
         models["true"] = write_model_file(truth, runs_dir / "true_model.toml")
-    result: dict[str, Any] = {"scenario": str(scenario_path), "controller": NMPC_MODULE, "settle_s": SETTLE_S,
+    result: dict[str, Any] = {"scenario": str(scenario.path), "controller": NMPC_MODULE, "settle_s": SETTLE_S,
                               "residual": residual or {}, "true_model": why or "scenario effects"}
     for name, path in models.items():
         flight = fly(_variant(scenario, name, path), runs_dir, run_id=name)
