@@ -71,7 +71,8 @@ def test_shipped_scenario_loads(path: Path) -> None:
     assert sc.path == path
     assert sc.vehicle_path.is_absolute() and sc.vehicle_path.is_file()
     assert sc.environment_path.is_absolute() and sc.environment_path.is_file()
-    assert sc.vehicle_model.name == "fiberthex"
+    vehicle = "crazyflie21" if path.stem.startswith("crazyflie") else "fiberthex"
+    assert sc.vehicle_model.name == vehicle
     assert sc.timing.deadline is not None and sc.initial.position is not None and sc.initial.yaw is not None
     assert path.read_text().startswith("#"), "every shipped scenario says what it is for"
     assert sc.controller(sc.active_controller).active
@@ -79,7 +80,8 @@ def test_shipped_scenario_loads(path: Path) -> None:
     text = json.dumps(resolved, allow_nan=False)  # JSON-serialisable, and strictly so
     assert json.loads(text) == resolved
     assert resolved["vehicle"] == str(sc.vehicle_path) and resolved["path"] == str(path.resolve())
-    assert resolved["vehicle_model"]["mass"] == 2.4 and "floor" in resolved["environment_model"]
+    assert resolved["vehicle_model"]["mass"] == {"fiberthex": 2.4, "crazyflie21": 0.032}[vehicle]
+    assert "floor" in resolved["environment_model"]
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
