@@ -13,7 +13,9 @@ from benchmarks.gp_beyond import CASES, errors, main, run_case, scenario_for, su
 
 def test_short_small_room_pipeline_gp_beats_nominal(tmp_path: Path) -> None:
     case = replace(next(c for c in CASES if c.name == "small_room"), controllers=("nmpc", "gp_nmpc"))
-    result = run_case(case, tmp_path / "runs", tmp_path / "gp", lambda _what, _frac: None, collect_duration=20.0,
+    # 30 s: the hyperparameters are fitted on samples 0.4 s apart; 20 s gives ~38, too few to learn the wall's
+    # 0.07 m/s² pull against the turbulence on every noise realisation (ax held-out RMS 0.070 -> 0.087 on one)
+    result = run_case(case, tmp_path / "runs", tmp_path / "gp", lambda _what, _frac: None, collect_duration=30.0,
                       eval_duration=5.0, inducing=20, iters=40, report=False)
     model = result["models"][0]
     assert (tmp_path / "gp" / "beyond_small_room.safetensors").is_file() and model["samples"] > 1500

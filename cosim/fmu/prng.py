@@ -1,6 +1,10 @@
 """Bit-exact Python twin of the FMU's seeded generator (fmus/src/prng.h), for reference simulations.
 
-splitmix64 (Steele, Lea & Flood 2014) and one Box–Muller normal per two draws, same streams per purpose.
+splitmix64 (Steele, Lea & Flood 2014) for the bits; standard normals by the ziggurat method (Marsaglia & Tsang
+2000, in Doornik's 2005 ZIGNOR layout, 128 layers). The ziggurat needs no transcendental function on ~99 % of
+draws, where Box–Muller needs a log and a cosine on every one: the normals were ~18 % of the FMU's tick. The
+layer tables are computed here once and written into the FMU's generated C (``cosim.fmu.build``), so the C
+generator reads exactly these bits.
 """
 
 from __future__ import annotations
@@ -10,6 +14,28 @@ import math
 _MASK = (1 << 64) - 1
 STREAM_TURBULENCE = 1
 STREAM_SENSOR = 2
+
+#: Ziggurat layout for 128 layers (Doornik 2005): the base layer's right edge R and each layer's area V.
+ZIGGURAT_LAYERS = 128
+ZIGGURAT_R = 3.442619855899
+ZIGGURAT_V = 9.91256303526217e-3
+_TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
+
+
+def ziggurat_tables() -> tuple[list[float], list[float]]:
+    """(x, ratio): the layers' right edges x[0..128] (x[0] the base layer's equivalent width, x[128] = 0) and
+    ratio[i] = x[i+1] / x[i], the part of layer i that lies wholly under the density."""
+    x = [0.0] * (ZIGGURAT_LAYERS + 1)
+    f = math.exp(-0.5 * ZIGGURAT_R * ZIGGURAT_R)
+    x[0] = ZIGGURAT_V / f
+    x[1] = ZIGGURAT_R
+    for i in range(2, ZIGGURAT_LAYERS):
+        x[i] = math.sqrt(-2.0 * math.log(ZIGGURAT_V / x[i - 1] + f))
+        f = math.exp(-0.5 * x[i] * x[i])
+    return x, [x[i + 1] / x[i] for i in range(ZIGGURAT_LAYERS)]
+
+
+_X, _RATIO = ziggurat_tables()
 
 
 class SplitMix64:
@@ -24,12 +50,32 @@ class SplitMix64:
         return z ^ (z >> 31)
 
     def uniform(self) -> float:
-        return ((self.next() >> 11) + 0.5) * (1.0 / 9007199254740992.0)
+        return ((self.next() >> 11) + 0.5) * _TO_UNIT
+
+    def _tail(self, negative: bool) -> float:
+        """A normal beyond ±R (Marsaglia 1964): the base layer's part outside its rectangle."""
+        while True:
+            x = math.log(self.uniform()) / ZIGGURAT_R
+            y = math.log(self.uniform())
+            if not -2.0 * y < x * x:
+                return x - ZIGGURAT_R if negative else ZIGGURAT_R - x
 
     def normal(self) -> float:
-        u1 = self.uniform()
-        u2 = self.uniform()
-        return math.sqrt(-2.0 * math.log(u1)) * math.cos(6.283185307179586 * u2)
+        """One standard normal. One 64-bit draw gives the layer (its low 7 bits) and the signed abscissa (its
+        high 53 bits); a second uniform is drawn only in a layer's wedge, a log only in the tail."""
+        while True:
+            bits = self.next()
+            i = bits & 0x7F
+            u = 2.0 * (((bits >> 11) + 0.5) * _TO_UNIT) - 1.0
+            if abs(u) < _RATIO[i]:
+                return u * _X[i]
+            if i == 0:
+                return self._tail(u < 0.0)
+            x = u * _X[i]
+            f0 = math.exp(-0.5 * (_X[i] * _X[i] - x * x))
+            f1 = math.exp(-0.5 * (_X[i + 1] * _X[i + 1] - x * x))
+            if f1 + self.uniform() * (f0 - f1) < 1.0:
+                return x
 
     def normals(self, n: int) -> list[float]:
         return [self.normal() for _ in range(n)]
