@@ -41,9 +41,9 @@ def runs(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, 
     app = typer.Typer()  # the command line, as `cosim identify` (a second command keeps the sub-command form)
     app.command("identify")(identify_cmd)
     app.command("noop")(lambda: None)
-    # --min-explained 0.01: the library's default (the command line's 0.05 leaves the weaker ground effect out)
+    # the command line's own defaults (they are the library's: min_explained 0.01 keeps the weaker ground effect)
     cli = CliRunner().invoke(app, ["identify", str(exp.log), "--vehicle", str(light), "--env", str(exp.environment),
-                                   "--no-gp", "--min-explained", "0.01", "--out", str(tmp / "warned")])
+                                   "--no-gp", "--out", str(tmp / "warned")])
     assert cli.exit_code == 0, cli.output
     assert f"report: {tmp / 'warned' / 'report.html'} (open in a browser" in " ".join(cli.output.split())
     ground = make("ground", fmu_path, data)

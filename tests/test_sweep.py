@@ -210,3 +210,20 @@ module = "controllers.geometric"
     again = load_sweep(sweep.path)  # deterministic expansion, stable keys
     assert [x.key for x in again.variants] == [x.key for x in sweep.variants]
     assert len({x.key for x in sweep.variants}) == len(sweep.variants)
+
+
+def test_the_key_follows_the_plant_vehicle_files_contents(tmp_path: Path) -> None:
+    from cosim.scenario.schema import load_scenario
+    from cosim.sweep.spec import variant_key
+
+    vehicle = (REPO / "scenarios" / "vehicles" / "fiberthex.toml").read_text()
+    heavy = tmp_path / "heavy.toml"
+    base = WALL_HOVER.read_text().replace('"vehicles/', f'"{REPO}/scenarios/vehicles/').replace(
+        '"environments/', f'"{REPO}/scenarios/environments/')
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(base.replace("\n[", f'\nplant_vehicle = "{heavy}"\n[', 1))
+    keys = []
+    for mass in ("2.6", "2.7"):
+        heavy.write_text(vehicle.replace("mass = 2.4", f"mass = {mass}", 1))
+        keys.append(variant_key(load_scenario(scenario), 1.0))
+    assert keys[0] != keys[1]  # same scenario text, another plant truth: another result

@@ -71,7 +71,9 @@ def identify_cmd(
     map_file: Annotated[Path | None, typer.Option("--map", help="mapping file for a foreign log (TOML)")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="print the identification result as JSON only")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="output directory (model, report, GP)")] = None,
-    min_explained: Annotated[float, typer.Option(min=0.0, max=1.0, help="held-out share a term must explain")] = 0.05,
+    min_explained: Annotated[float | None, typer.Option(
+        min=0.0, max=1.0, help="held-out share a term must explain (default: the library's, as --json shows)",
+    )] = None,
     window: Annotated[float, typer.Option(min=0.01, max=5.0, help="differentiation window, s")] = 0.2,
     gp: Annotated[bool, typer.Option("--gp/--no-gp", help="fit the residual GP")] = True,
     closed_loop: Annotated[Path | None, typer.Option(
@@ -88,7 +90,8 @@ def identify_cmd(
         try:
             outcome = run_closure(
                 log, vehicle, env, map_file, out, residual_options=ResidualOptions(window_s=window),
-                select_options=SelectOptions(min_explained=min_explained), gp=gp, closed_loop=closed_loop,
+                select_options=SelectOptions() if min_explained is None else SelectOptions(min_explained=min_explained),
+                gp=gp, closed_loop=closed_loop,
                 stage=stage)
         except ValueError as exc:  # e.g. an unusable combination of options
             raise ConfigError(str(exc), path=log) from None

@@ -346,6 +346,8 @@ def variant_key(scenario: Scenario, settle: float) -> str:
     payload = {"version": KEY_VERSION, "scenario": document, "settle": settle,
                "vehicle_model": scenario.vehicle_model.model_dump(mode="json"),
                "environment_model": scenario.environment_model.model_dump(mode="json")}
+    if scenario.plant_vehicle is not None:  # the plant's own truth (absent: keys as before the field existed)
+        payload["plant_vehicle_model"] = scenario.plant_vehicle_model.model_dump(mode="json")
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(canonical.encode()).hexdigest()
 
