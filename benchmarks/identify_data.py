@@ -67,6 +67,8 @@ class Spec:
     external: str | None = None
     true_mass: float | None = None
     vehicle: str = "fiberthex.toml"
+    #: The external wrench acts from this time on (0: the whole flight; later: something changed in flight).
+    external_from: float = 0.0
     duration: float = 40.0
     rate: float = 100.0
     seed: int = 7
@@ -95,7 +97,16 @@ def exp_wall(point: tuple[float, float, float] = (1.5, 0.0, 0.0), normal: tuple[
     return wrench
 
 
-_EXTERNAL: dict[str, Callable[[], External]] = {"exp_ground": exp_ground, "exp_wall": exp_wall}
+def payload(weight: float = 2.5) -> External:
+    """A payload hung at the origin: its weight pulls straight down in the world frame (N)."""
+
+    def wrench(p: np.ndarray, R: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        return np.concatenate([R.T @ np.array([0.0, 0.0, -weight]), np.zeros(3)])
+
+    return wrench
+
+
+_EXTERNAL: dict[str, Callable[[], External]] = {"exp_ground": exp_ground, "exp_wall": exp_wall, "payload": payload}
 
 SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("clean", "ceiling.toml", "room"),
@@ -120,6 +131,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          {"ground": {"body_coefficient": 2.0}, "com_offset": {"x": 0.010, "y": 0.006}}),
     Spec("exp_ground", "ceiling.toml", "low", truth={"ground": {}}, external="exp_ground"),
     Spec("exp_wall", "wall.toml", "wall", truth={"wall": {}}, external="exp_wall"),
+    # a 0.25 kg payload picked up 18 s into a 40 s flight: no time-invariant effect is the truth
+    Spec("payload_step", "ceiling.toml", "room", external="payload", external_from=18.0),
     Spec("cf_ground", "ceiling.toml", "cf_low", {"ground": {"enabled": True, "body_coefficient": 2.0}},
          {"ground": {"body_coefficient": 2.0}}, vehicle="crazyflie21.toml"),
 ]}
@@ -169,7 +182,7 @@ def fly(spec: Spec, fmu_path: Path, declared: Vehicle | None = None) -> pd.DataF
             t = k * h
             meas = y[i_meas : i_meas + 13].copy()
             wrench = y[i_total : i_total + 6].copy()
-            if external is not None:
+            if external is not None and t >= spec.external_from:
                 true = y[i_true : i_true + 13]
                 ext = external(true[0:3], _rotation(true[3:7]), y[i_gamma : i_gamma + n])
                 plant.set_external_wrench(ext)

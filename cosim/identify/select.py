@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from cosim.identify import shapes
+from cosim.identify.consistency import drift_warnings
 from cosim.identify.library import Candidate
 from cosim.identify.ranges import violations
 from cosim.identify.residual import Residual, rms
@@ -250,6 +251,7 @@ def identify(residual: Residual, options: SelectOptions | None = None) -> Identi
                       "min_explained": options.min_explained, **describe(result)}
     _summarise(ident, residual.weights)
     _evidence(ident, evaluate)
+    ident.warnings += drift_warnings(ident)
     return ident
 
 

@@ -1,0 +1,73 @@
+"""Is what the fit leaves the same all through the log? A warning when it is not.
+
+Every effect the library offers is time-invariant: a mass, a rotor's efficiency, a law of the distance. A log in
+which something changed during the flight (a payload dropped, a rotor damaged, a disturbance switched on) has a
+residual no such effect explains, and the search still picks the set that fits its average best, with parameters
+that describe neither part (on the demo's log, force offsets switched on after a third of the flight came out as a
+24 % mass error, a weak rotor and a torque bias). So after the fit the remaining residual is cut into contiguous
+time blocks and each block's mean is compared with the others: a difference far beyond the noise (its standard
+error from the block's effective sample count, one per differentiation window) and large against the residual
+itself is reported, naming the axis, the blocks' times and the size of the step.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cosim.identify.residual import AXES
+
+if TYPE_CHECKING:
+    from cosim.identify.select import Identification
+
+#: Contiguous time blocks the free-flight samples are cut into.
+BLOCKS = 5
+#: A difference of block means counts when it exceeds this many combined standard errors ...
+Z_MIN = 8.0
+#: ... and this share of the residual's RMS on that axis before identification.
+SHARE_MIN = 0.25
+
+
+def block_means(values: np.ndarray, t: np.ndarray, window: int, blocks: int = BLOCKS
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(means (B, 6), standard errors (B, 6), block (start, end) times (B, 2)) of ``values`` (M, 6) over
+    ``blocks`` contiguous parts; samples within one window are counted as one."""
+    parts = np.array_split(np.arange(len(values)), blocks)
+    means = np.array([values[p].mean(axis=0) for p in parts])
+    n_eff = np.array([max(1.0, len(p) / max(window, 1)) for p in parts])
+    errs = np.array([values[p].std(axis=0) for p in parts]) / np.sqrt(n_eff)[:, None]
+    spans = np.array([(t[p[0]], t[p[-1]]) for p in parts])
+    return means, errs, spans
+
+
+def drift_warnings(ident: Identification) -> list[str]:
+    """One warning when the remaining residual steps between two time blocks on some axis: the largest step
+    (relative to that axis's residual) in words, the other axes that step named after it."""
+    r = ident.residual
+    idx = np.flatnonzero(r.valid)
+    if len(idx) < BLOCKS * max(r.samples.window, 1) * 4:
+        return []  # too short to cut into blocks of several windows each
+    before = r.residual[idx]
+    left = before - ident.prediction(idx) if ident.effects else before
+    means, errs, spans = block_means(left, r.samples.t[idx], r.samples.window)
+    scale = np.sqrt(np.mean(before**2, axis=0))
+    steps: list[tuple[float, int, int, int]] = []
+    for a in range(len(AXES)):
+        diff = np.abs(means[:, None, a] - means[None, :, a])
+        i, j = (int(v) for v in np.unravel_index(np.argmax(diff), diff.shape))
+        noise = float(np.hypot(errs[i, a], errs[j, a]))
+        if diff[i, j] >= Z_MIN * noise and diff[i, j] >= SHARE_MIN * scale[a]:
+            steps.append((float(diff[i, j] / max(scale[a], 1e-300)), a, min(i, j), max(i, j)))
+    if not steps:
+        return []
+    steps.sort(reverse=True)
+    _, a, i, j = steps[0]
+    unit = "N" if a < 3 else "N m"
+    others = ", ".join(AXES[s[1]] for s in steps[1:])
+    return [f"the residual left changes during the log: {AXES[a]} {means[i, a]:+.3g} {unit} at "
+            f"{spans[i, 0]:.1f}-{spans[i, 1]:.1f} s, {means[j, a]:+.3g} {unit} at "
+            f"{spans[j, 0]:.1f}-{spans[j, 1]:.1f} s "
+            f"(noise ±{np.hypot(errs[i, a], errs[j, a]):.2g} {unit}){f'; also {others}' if others else ''}. "
+            "Something changed in flight (an event, a payload, a rotor) that no time-invariant effect explains: "
+            "the effects above fit its average; identify the parts separately"]
