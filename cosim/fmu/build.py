@@ -39,7 +39,10 @@ C_SOURCE_DIR = REPO_ROOT / "fmus" / "src"
 DEFAULT_OUTPUT = REPO_ROOT / "fmus" / "build" / f"{MODEL_IDENTIFIER}.fmu"
 # Hidden by default: only the FMI functions (marked by the FMI headers' FMI2_Export) leave the binary.
 OUR_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
-GENERATED_CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-fvisibility=hidden", "-w"]  # CasADi's code
+# CasADi's code as C89: its casadi_fmin / casadi_fmax then take their pre-C99 branch, a comparison, instead of a
+# libm call (~180 per tick, each spilling the live SSE registers): ~3 % of a tick. Both give the same result for
+# finite operands and for a NaN first operand (a NaN command saturates to force_min either way).
+GENERATED_CFLAGS = ["-O2", "-std=c89", "-fPIC", "-fno-math-errno", "-fvisibility=hidden", "-w"]
 
 
 class FmuBuildError(RuntimeError):

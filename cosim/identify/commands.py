@@ -198,6 +198,8 @@ def print_summary(outcome: Outcome) -> None:
     from cosim.console import console  # full width when stdout is not a terminal
 
     ident = outcome.identification
+    for w in ident.warnings:  # first: they say how far to trust what follows
+        console.print(f"[bold yellow]warning:[/] {w}", highlight=False, markup=True)
     if not ident.effects:
         console.print("[bold]no significant effect[/]: the declared model explains the log")
     table = Table(title="effects found (held-out share)", show_lines=False)

@@ -70,4 +70,4 @@ def drift_warnings(ident: Identification) -> list[str]:
             f"{spans[j, 0]:.1f}-{spans[j, 1]:.1f} s "
             f"(noise ±{np.hypot(errs[i, a], errs[j, a]):.2g} {unit}){f'; also {others}' if others else ''}. "
             "Something changed in flight (an event, a payload, a rotor) that no time-invariant effect explains: "
-            "the effects above fit its average; identify the parts separately"]
+            "the effects found fit its average; identify the parts separately"]
