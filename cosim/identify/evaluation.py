@@ -8,6 +8,8 @@ those of CasADi's virtual machine, 4–7× sooner (the ground law on 2000 sample
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import casadi as ca
 import numpy as np
 
@@ -15,8 +17,9 @@ from cosim import codegen
 from cosim.identify.samples import Samples
 from cosim.physics.numeric import Buffers
 
-#: Evaluations of a candidate after which its Function is compiled (its cost then pays back within a few calls).
-COMPILE_AFTER = 12
+#: Samples evaluated (all calls together, this one included) at which a candidate's Function is compiled: the
+#: virtual machine's ~10 µs per sample of a proximity law, 0.2 s here, is what a compile costs on a cache miss.
+COMPILE_AFTER_SAMPLES = 20_000
 CFLAGS = ["-O3", "-fPIC", "-shared", "-fno-math-errno"]  # no -ffast-math: the VM's results bit for bit
 
 
@@ -55,11 +58,40 @@ class Buffered:
         return self.pred.T.copy(), jac.copy()
 
 
+#: Map sizes a candidate is evaluated in: building CasADi's map costs ~3 µs per mapped sample (34 ms for 12 000),
+#: so two fixed sizes built once per candidate, instead of one map per length of index set.
+CHUNKS = (2048, 128)
+
+
+def evaluate_chunked(chunk: Callable[[int], Buffered], matrix: np.ndarray, idx: np.ndarray, theta: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Prediction (M, 6) and Jacobian (M, 6, k) at samples ``idx`` through the maps ``chunk(size)`` of
+    :data:`CHUNKS` (the last chunk padded with its last sample)."""
+    m = len(idx)
+    pred, jac = np.empty((m, 6)), np.empty((m, 6, chunk(CHUNKS[-1]).k))
+    start = 0
+    while start < m:
+        size = CHUNKS[0] if m - start >= CHUNKS[0] else CHUNKS[-1]
+        part = idx[start : start + size]
+        n = len(part)
+        if n < size:
+            part = np.concatenate([part, np.full(size - n, part[-1])])
+        p, j = chunk(size)(matrix, part, theta)
+        pred[start : start + n], jac[start : start + n] = p[:n], j[:n]
+        start += n
+    return pred, jac
+
+
 def smooth_wrench(samples: Samples, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Body wrenches (N, 6[, k]) smoothed like the residual's model side (forces in the world frame), at ``idx``."""
+    """Body wrenches (N, 6[, k]) smoothed like the residual's model side (forces in the world frame), at ``idx``
+    (every sample: the O(N) :meth:`Samples.smooth_all`, the same numbers)."""
     flat = w.reshape(len(w), 6, -1)
-    force_world = samples.smooth_at(np.einsum("nij,njk->nik", samples.R, flat[:, 0:3]), idx, samples.force_passes)
-    torque = samples.smooth_at(flat[:, 3:6], idx)
+    force = np.einsum("nij,njk->nik", samples.R, flat[:, 0:3])
+    if len(idx) == len(samples) and np.array_equal(idx, np.arange(len(samples))):
+        force_world, torque = samples.smooth_all(force, samples.force_passes), samples.smooth_all(flat[:, 3:6])
+    else:
+        force_world = samples.smooth_at(force, idx, samples.force_passes)
+        torque = samples.smooth_at(flat[:, 3:6], idx)
     out = np.concatenate([np.einsum("nji,njk->nik", samples.R[idx], force_world), torque], axis=1)
     return out.reshape((len(idx), *w.shape[1:]))
 

@@ -27,7 +27,14 @@ import numpy as np
 from cosim.config.environment import DeclaredEffect, Environment, Surface
 from cosim.config.vehicle import Vehicle
 from cosim.identify import shapes
-from cosim.identify.evaluation import COMPILE_AFTER, Buffered, compiled, samples_matrix, smooth_wrench
+from cosim.identify.evaluation import (
+    COMPILE_AFTER_SAMPLES,
+    Buffered,
+    compiled,
+    evaluate_chunked,
+    samples_matrix,
+    smooth_wrench,
+)
 from cosim.identify.samples import Samples, lagged_forces
 from cosim.physics import registry
 from cosim.physics.effects import Candidate as Declared
@@ -98,8 +105,8 @@ class Candidate:
     variant: str | None = None
     #: A shape's knots (m).
     knots: np.ndarray | None = None
-    _maps: dict[int, Buffered] = field(default_factory=dict, repr=False)
-    _evaluations: int = field(default=0, repr=False)
+    _maps: dict[int, Buffered] = field(default_factory=dict, repr=False)  # by map size (evaluation.CHUNKS)
+    _evaluated: int = field(default=0, repr=False)  # samples evaluated so far
     _native: ca.Function | None = field(default=None, repr=False)
 
     @property
@@ -139,18 +146,18 @@ class Candidate:
         return ca.Function(re.sub(r"[^A-Za-z0-9]+", "_", self.key).strip("_"), [s, th],
                            [ca.densify(wrench), ca.densify(ca.jacobian(wrench, th))])  # dense: buffers
 
-    def _mapped(self, m: int) -> Buffered:
-        self._evaluations += 1
-        if self._evaluations == COMPILE_AFTER:
-            self._native, self._maps = compiled(self.function), {}
-        fn = self._maps.get(m)
+    def _chunk(self, size: int) -> Buffered:
+        fn = self._maps.get(size)
         if fn is None:
-            fn = Buffered((self._native or self.function).map(f"map{m}", "serial", m, [1], []), m, self.k)
-            self._maps[m] = fn
+            fn = Buffered((self._native or self.function).map(f"map{size}", "serial", size, [1], []), size, self.k)
+            self._maps[size] = fn
         return fn
 
     def _raw(self, samples: Samples, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self._mapped(len(idx))(samples_matrix(samples), idx, theta)
+        self._evaluated += len(idx)
+        if self._native is None and self._evaluated >= COMPILE_AFTER_SAMPLES:
+            self._native, self._maps = compiled(self.function), {}
+        return evaluate_chunked(self._chunk, samples_matrix(samples), idx, theta)
 
     def evaluate(self, samples: Samples, idx: np.ndarray, theta: np.ndarray, smooth: bool | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:

@@ -107,6 +107,15 @@ class Samples:
         rows = np.clip(idx[:, None] + np.arange(-half, half + 1)[None, :], 0, len(x) - 1)
         return np.tensordot(w, x[rows], axes=([0], [1]))
 
+    def smooth_all(self, x: np.ndarray, passes: int = 1) -> np.ndarray:
+        """:meth:`smooth_at` at every sample, in O(N): :meth:`smooth` in the interior, the explicit kernel within a
+        kernel length of either end (where the passes' end padding differs from clipping the raw kernel)."""
+        out = self.smooth(x, passes)
+        margin = min(len(_raw_kernel(self.kernel, passes)), len(x))
+        ends = np.unique(np.r_[0:margin, len(x) - margin : len(x)])
+        out[ends] = self.smooth_at(x, ends, passes)
+        return out
+
     def matrix(self) -> np.ndarray:
         """(ns, N) inputs of the candidate functions: [p, q, v, w, γ, sf, ẇ] per column."""
         return np.ascontiguousarray(np.hstack([self.p, self.q, self.v, self.w, self.gamma, self.sf, self.wdot]).T)

@@ -138,11 +138,71 @@ class _Evaluator:
         return pred0 + np.einsum("mak,k->ma", jac0, np.asarray(theta) - theta0), jac0
 
 
+#: Relative parameter distance within which the search reuses a nonlinear candidate's linearisation: the
+#: prediction's error is second order in it (~1e-6 relative), far below the spread of the folds' scores.
+REUSE_RTOL = 1e-2
+
+
+class _Linearised:
+    """The search's candidate predictions (thousands of fits on the same few index sets): each candidate is
+    evaluated once per parameter point on every sample the search asks for (all samples for a smoothed term,
+    whose smoothing needs them anyway; else ``support``), and linearised there. A call within ``REUSE_RTOL`` of a
+    point reuses it: exact for a linear term; a nonlinear law costs a few full evaluations per search instead of
+    one per fold and Levenberg–Marquardt step. Indices outside the support are evaluated directly."""
+
+    def __init__(self, residual: Residual, support: np.ndarray) -> None:
+        self.residual = residual
+        n = len(residual.samples)
+        position = np.full(n, -1)
+        position[support] = np.arange(len(support))
+        self._support = {True: np.arange(n), False: support}
+        self._position = {True: np.arange(n), False: position}
+        self._points: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+        self._thetas: dict[str, np.ndarray] = {}  # the points' parameters, stacked (one row per point)
+        self._rows: dict[tuple[str, int, int], tuple[np.ndarray, np.ndarray]] = {}  # a point at an index set
+
+    def _point(self, cand: Candidate, theta: np.ndarray) -> int:
+        """Index of a point of ``cand`` near ``theta`` (evaluated now if there is none)."""
+        points = self._points.setdefault(cand.key, [])
+        if points and cand.linear:
+            return 0
+        if points:
+            theta0 = self._thetas[cand.key]
+            span = np.where(np.isfinite(cand.upper - cand.lower), cand.upper - cand.lower, 1.0)
+            typical = np.where(cand.initial != 0.0, np.abs(cand.initial), 1e-4 * span)
+            near = np.all(np.abs(theta - theta0) <= REUSE_RTOL * np.maximum(np.abs(theta0), typical), axis=1)
+            if near.any():
+                return int(np.argmax(near))
+        at = cand.initial.copy() if cand.linear else theta.copy()
+        points.append((at, *cand.evaluate(self.residual.samples, self._support[bool(cand.smooth)], at)))
+        self._thetas[cand.key] = np.array([p[0] for p in points])
+        return len(points) - 1
+
+    def __call__(self, cand: Candidate, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        theta = np.asarray(theta, dtype=float)
+        pos = self._position[bool(cand.smooth)][idx]
+        if np.any(pos < 0):
+            return cand.evaluate(self.residual.samples, idx, theta)
+        k = self._point(cand, theta)
+        key = (cand.key, k, hash(idx.tobytes()))
+        rows = self._rows.get(key)
+        if rows is None:
+            if len(self._rows) > 256:
+                self._rows.clear()
+            _, pred, jac = self._points[cand.key][k]
+            rows = self._rows[key] = (pred[pos], jac[pos])
+        theta0 = self._points[cand.key][k][0]
+        return rows[0] + rows[1] @ (theta - theta0), rows[1]
+
+
+Evaluate = _Evaluator | _Linearised
+
+
 def _weighted_ss(x: np.ndarray, w: np.ndarray) -> float:
     return float(np.sum((x * w) ** 2))
 
 
-def fit(evaluate: _Evaluator, cands: list[Candidate], thetas: list[np.ndarray], idx: np.ndarray,
+def fit(evaluate: Evaluate, cands: list[Candidate], thetas: list[np.ndarray], idx: np.ndarray,
         target: np.ndarray, options: SelectOptions) -> tuple[list[np.ndarray], list[np.ndarray], float]:
     """Joint bounded least squares of ``cands`` to ``target`` (M, 6) at ``idx``: (θs, standard errors, SS)."""
     residual = evaluate.residual
@@ -226,8 +286,9 @@ def identify(residual: Residual, options: SelectOptions | None = None) -> Identi
     evaluate = _Evaluator(residual)
     pool = [c for c in residual.library if c.searched]
     warnings: list[str] = []
+    linearised = _Linearised(residual, residual.strided(residual.valid))  # the search's folds are within it
     for _ in range(4):
-        result = _search(residual, evaluate, pool, options)
+        result = _search(residual, linearised, pool, options)
         chosen = _final_fit(residual, evaluate, [c for c in pool if c.key in result.keys], options)
         bad = {e.candidate.key: v for e in chosen
                if (v := violations(e.candidate, e.theta, e.stderr, residual.vehicle))}
@@ -255,7 +316,7 @@ def identify(residual: Residual, options: SelectOptions | None = None) -> Identi
     return ident
 
 
-def _search(residual: Residual, evaluate: _Evaluator, pool: list[Candidate], options: SelectOptions
+def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], options: SelectOptions
             ) -> SearchResult:
     def fit_fn(cands: list[Candidate], thetas: list[np.ndarray], idx: np.ndarray, target: np.ndarray
                ) -> list[np.ndarray]:
