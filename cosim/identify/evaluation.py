@@ -1,9 +1,10 @@
 """Fast numpy evaluation of the candidates' CasADi functions, and the model-side smoothing of their wrenches.
 
-A candidate evaluated many times (a nonlinear law inside Levenberg–Marquardt, in every fold of the search) is
-compiled to C once (:func:`compiled`, cached under build/identify/ by its expression): the results are bitwise
-those of CasADi's virtual machine, 4–7× sooner (the ground law on 2000 samples: 26 ms -> 4–6 ms per call,
-0.4–0.6 s to compile on this machine). A few evaluations stay on the virtual machine: compiling would cost more.
+A nonlinear law (refitted at several parameter points), or any candidate once it has been evaluated on
+``COMPILE_AFTER_SAMPLES`` samples, is compiled to C once (:func:`compiled`, cached under build/identify/ by its
+expression): the results are bitwise those of CasADi's virtual machine, 4–7× sooner (the ground law on 12 000
+samples: 120 -> 18 ms; 0.2–0.6 s to compile on a cache miss, ~10 ms to load on a hit). A linear term, evaluated
+once per search, stays on the virtual machine. Evaluation goes through maps of two fixed sizes (:data:`CHUNKS`).
 """
 
 from __future__ import annotations
@@ -84,15 +85,16 @@ def evaluate_chunked(chunk: Callable[[int], Buffered], matrix: np.ndarray, idx: 
 
 def smooth_wrench(samples: Samples, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """Body wrenches (N, 6[, k]) smoothed like the residual's model side (forces in the world frame), at ``idx``
-    (every sample: the O(N) :meth:`Samples.smooth_all`, the same numbers)."""
+    (many samples: through the O(N) :meth:`Samples.smooth_all`, the same numbers, cheaper than the windows)."""
     flat = w.reshape(len(w), 6, -1)
-    force = np.einsum("nij,njk->nik", samples.R, flat[:, 0:3])
-    if len(idx) == len(samples) and np.array_equal(idx, np.arange(len(samples))):
-        force_world, torque = samples.smooth_all(force, samples.force_passes), samples.smooth_all(flat[:, 3:6])
+    force = np.matmul(samples.R, flat[:, 0:3])
+    if len(idx) * samples.window * samples.force_passes >= len(samples):
+        force_world = samples.smooth_all(force, samples.force_passes)[idx]
+        torque = samples.smooth_all(flat[:, 3:6])[idx]
     else:
         force_world = samples.smooth_at(force, idx, samples.force_passes)
         torque = samples.smooth_at(flat[:, 3:6], idx)
-    out = np.concatenate([np.einsum("nji,njk->nik", samples.R[idx], force_world), torque], axis=1)
+    out = np.concatenate([np.matmul(samples.R[idx].transpose(0, 2, 1), force_world), torque], axis=1)
     return out.reshape((len(idx), *w.shape[1:]))
 
 

@@ -155,7 +155,7 @@ class Candidate:
 
     def _raw(self, samples: Samples, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._evaluated += len(idx)
-        if self._native is None and self._evaluated >= COMPILE_AFTER_SAMPLES:
+        if self._native is None and (self._evaluated >= COMPILE_AFTER_SAMPLES or not self.linear):  # a law: refitted
             self._native, self._maps = compiled(self.function), {}
         return evaluate_chunked(self._chunk, samples_matrix(samples), idx, theta)
 
@@ -199,18 +199,19 @@ class MotorLag(Candidate):
         self.limits = vehicle.force_limits
         self.tau0 = tau0
 
-    def _wrench(self, samples: Samples, tau: float, idx: np.ndarray) -> np.ndarray:
-        gamma = lagged_forces(samples.f, samples.h, tau, self.limits)
-        return smooth_wrench(samples, (gamma - samples.gamma) @ self.G.T, idx)
+    def _wrenches(self, samples: Samples, taus: list[float], idx: np.ndarray) -> np.ndarray:
+        """(M, 6, len(taus)) smoothed wrenches (one smoothing for all: it is linear)."""
+        raw = [(lagged_forces(samples.f, samples.h, tau, self.limits) - samples.gamma) @ self.G.T for tau in taus]
+        return smooth_wrench(samples, np.stack(raw, axis=2), idx)
 
     def evaluate(self, samples: Samples, idx: np.ndarray, theta: np.ndarray, smooth: bool | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
         tau = float(theta[0])
         d = max(1e-5, 1e-3 * tau)
-        pred = self._wrench(samples, tau, idx)
-        jac = (self._wrench(samples, tau + d, idx) - self._wrench(samples, tau - d, idx)) / (2 * d)
-        ref = 0.0 if self.reference is None else self._wrench(samples, float(self.reference[0]), idx)
-        return pred - ref, jac[:, :, None]
+        taus = [tau, tau + d, tau - d] + ([] if self.reference is None else [float(self.reference[0])])
+        w = self._wrenches(samples, taus, idx)
+        pred = w[:, :, 0] - (w[:, :, 3] if self.reference is not None else 0.0)
+        return pred, ((w[:, :, 1] - w[:, :, 2]) / (2 * d))[:, :, None]
 
     def expression(self, sym: Sym, theta: np.ndarray) -> Any:  # a vehicle correction: applied by the simulator
         return ca.DM.zeros(6)

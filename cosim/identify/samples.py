@@ -1,6 +1,6 @@
 """Per-sample signals the residual and the candidate effects are computed from (uniform grid, full rate).
 
-Differentiation is noise-aware: a Savitzky–Golay first-derivative filter D (``scipy.signal.savgol_coeffs``,
+Differentiation is noise-aware: a Savitzky–Golay first-derivative filter D (:func:`savgol_derivative`,
 window ``window_s`` seconds, default 0.2 s, polynomial order 2) gives the acceleration from the logged velocity
 (or D applied twice to position when the log has no velocity, or when asked) and the angular acceleration from
 the body rates. A 0.2 s window passes the slow effects we look for (proximity, biases, drag: < 2 Hz) and averages
@@ -24,7 +24,6 @@ from typing import Literal
 
 import numpy as np
 from scipy.ndimage import correlate1d
-from scipy.signal import lfilter, savgol_coeffs
 
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
@@ -50,8 +49,39 @@ def lagged_forces(commands: np.ndarray, h: float, time_constant: float, limits: 
     """Actual rotor forces γ_k from commands f_k held over [t_k, t_k + h): γ_k = a γ_{k-1} + (1 − a) sat(f_{k-1})."""
     sat = np.clip(commands, limits[0], limits[1])
     a = float(np.exp(-h / time_constant))
-    out = lfilter([0.0, 1.0 - a], [1.0, -a], sat - sat[0], axis=0) + sat[0]
-    return np.asarray(out)
+    return lag_filter(sat - sat[0], a) + sat[0]
+
+
+def lag_filter(x: np.ndarray, a: float, block: int = 32) -> np.ndarray:
+    """y_0 = 0, y_k = a y_{k-1} + (1 − a) x_{k-1} along axis 0 (``scipy.signal.lfilter([0, 1 − a], [1, −a], x)``).
+
+    Blockwise: within a block of B samples the response to its own inputs is one (B × B) matrix product, and only
+    the states at the block ends recur (N / B steps of Python). In numpy, so that the command does not import
+    scipy.signal (with scipy.stats, ~0.5 s)."""
+    n = len(x)
+    nb = -(-n // block)
+    u = np.zeros((nb * block, *x.shape[1:]))
+    u[1:n] = x[: n - 1]
+    u = u.reshape(nb, block, -1)
+    lags = np.arange(block)
+    powers = a ** (lags[:, None] - lags[None, :]).clip(0)
+    z = np.matmul(np.tril(powers) * (1.0 - a), u)
+    carry = np.zeros((nb, u.shape[2]))  # y just before each block
+    for b in range(1, nb):
+        carry[b] = z[b - 1, -1] + a**block * carry[b - 1]
+    y = z + (a ** (lags + 1.0))[None, :, None] * carry[:, None, :]
+    return y.reshape(nb * block, *x.shape[1:])[:n]
+
+
+def savgol_derivative(window: int, polyorder: int, h: float) -> np.ndarray:
+    """First-derivative Savitzky–Golay coefficients, applied by dotting with the window centred on the sample
+    (``scipy.signal.savgol_coeffs(window, polyorder, deriv=1, delta=h, use="dot")``; numpy, for the import time):
+    the minimum-norm solution of Aᵀc = e₁ / h, A the window's Vandermonde matrix."""
+    half = window // 2
+    A = np.arange(-half, window - half, dtype=float) ** np.arange(polyorder + 1.0)[:, None]
+    y = np.zeros(polyorder + 1)
+    y[1] = 1.0 / h
+    return np.asarray(np.linalg.lstsq(A, y, rcond=None)[0])
 
 
 def window_samples(window_s: float, h: float, polyorder: int) -> int:
@@ -158,7 +188,7 @@ def build_samples(log: FlightLog, vehicle: Vehicle, window_s: float = 0.2, polyo
     use_velocity = log.v is not None and derivative in ("auto", "velocity")
     if derivative == "velocity" and log.v is None:
         raise ConfigError("no velocity columns vx, vy, vz to differentiate", path=log.path, field="vx")
-    d = savgol_coeffs(n_w, polyorder, deriv=1, delta=h, use="dot")
+    d = savgol_derivative(n_w, polyorder, h)
     kernel = -h * np.cumsum(d)[:-1]
 
     def differentiate(x: np.ndarray) -> np.ndarray:

@@ -1,14 +1,15 @@
 """Fit candidate effects to the residual and pick the ones the data supports.
 
 Fitting: bounded nonlinear least squares (Levenberg–Marquardt on the normal equations with exact CasADi
-Jacobians, steps projected onto the parameter bounds) of the weighted residual on the *fit* part; torques are
+Jacobians, an active set on the parameter bounds) of the weighted residual on the *fit* part; torques are
 weighted by 1 / arm length so that N m and N count alike. Standard errors come from the Jacobian at the
 optimum, ``cov = s² (JᵀJ)⁻¹``, inflated by the residual's correlation length (the differentiation window, in
 fitted samples): neighbouring residual samples are not independent, and pretending they were would make every
 parameter look significant.
 
-Selection (:func:`identify`): the stepwise cross-validated search of :mod:`cosim.identify.search`, then one joint
-fit of the chosen set on the fit part (parameters, standard errors; the held-out part gives before / after), the
+Selection (:func:`identify`): the stepwise cross-validated search of :mod:`cosim.identify.search` (its thousands
+of fits see each candidate through cached linearisations, :class:`_Linearised`), then one exact joint fit of the
+chosen set on the fit part (parameters, standard errors; the held-out part gives before / after), the
 physical-range check of :mod:`cosim.identify.ranges` (an effect out of range is dropped with a warning and the
 search rerun without it), shares, ``drop_one_gain`` and evidence.
 """
@@ -160,6 +161,7 @@ class _Linearised:
         self._points: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
         self._thetas: dict[str, np.ndarray] = {}  # the points' parameters, stacked (one row per point)
         self._rows: dict[tuple[str, int, int], tuple[np.ndarray, np.ndarray]] = {}  # a point at an index set
+        self._positions: dict[tuple[bool, int], np.ndarray] = {}  # an index set's rows in the support
 
     def _point(self, cand: Candidate, theta: np.ndarray) -> int:
         """Index of a point of ``cand`` near ``theta`` (evaluated now if there is none)."""
@@ -180,11 +182,14 @@ class _Linearised:
 
     def __call__(self, cand: Candidate, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         theta = np.asarray(theta, dtype=float)
-        pos = self._position[bool(cand.smooth)][idx]
+        where = (bool(cand.smooth), hash(idx.tobytes()))
+        pos = self._positions.get(where)
+        if pos is None:
+            pos = self._positions[where] = self._position[where[0]][idx]
         if np.any(pos < 0):
             return cand.evaluate(self.residual.samples, idx, theta)
         k = self._point(cand, theta)
-        key = (cand.key, k, hash(idx.tobytes()))
+        key = (cand.key, k, where[1])
         rows = self._rows.get(key)
         if rows is None:
             if len(self._rows) > 256:
@@ -243,7 +248,8 @@ def _levenberg_marquardt(fun: Any, jac: Any, x0: np.ndarray, lower: np.ndarray, 
                          max_iter: int) -> np.ndarray:
     """Bounded Levenberg–Marquardt on the normal equations (k ≤ 10 parameters, tens of thousands of rows).
 
-    Steps are projected onto the bounds. A linear model converges in one step; the proximity laws in a few.
+    Steps are projected onto the bounds, parameters held on a bound the descent leaves them at. A linear model
+    converges in one step (a few with bounds active); the proximity laws in a few.
     """
     x = x0.copy()
     r = fun(x)
@@ -253,12 +259,17 @@ def _levenberg_marquardt(fun: Any, jac: Any, x0: np.ndarray, lower: np.ndarray, 
         J = jac(x)
         A = J.T @ J
         g = J.T @ r
+        # a parameter on a bound that the descent direction −g points out of stays there (active set): projecting
+        # the full step instead stalls, the step shrinking against the bound for every remaining iteration
+        free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
+        A, g_free = A[np.ix_(free, free)], g[free]
         scale = np.maximum(np.diag(A), 1e-30)
         while True:
+            step = np.zeros_like(x)
             try:
-                step = np.linalg.solve(A + lam * np.diag(scale), -g)
+                step[free] = np.linalg.solve(A + lam * np.diag(scale), -g_free)
             except np.linalg.LinAlgError:
-                step = np.linalg.lstsq(A + lam * np.diag(scale), -g, rcond=None)[0]
+                step[free] = np.linalg.lstsq(A + lam * np.diag(scale), -g_free, rcond=None)[0]
             x_new = np.clip(x + step, lower, upper)
             r_new = fun(x_new)
             ss_new = float(r_new @ r_new)

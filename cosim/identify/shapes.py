@@ -20,7 +20,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import curve_fit
 
 #: Knots c_0 … c_{K+1} (K = 6 bases), geometric between the closest distance flown and the farthest one at
 #: which a proximity effect is physical (``MAX_REACH_R`` rotor radii; nothing flown beyond: the last one flown).
@@ -96,6 +95,8 @@ def _laws(radius: float) -> dict[str, tuple[Any, list[float], tuple[str, ...]]]:
 
 def named_law(distances: np.ndarray, weights: np.ndarray, knots: np.ndarray, radius: float) -> dict[str, Any]:
     """The named law closest to the fitted shape on the distances flown: name, parameters, R² against it."""
+    from scipy.optimize import curve_fit  # here: scipy.optimize costs ~0.3 s to import, and few logs need it
+
     d = np.sort(np.asarray(distances, dtype=float))
     d = d[(d > 0) & (d < knots[-1])]
     if len(d) < 10:
