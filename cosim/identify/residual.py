@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 from cosim.config.environment import DeclaredEffect, Environment
 from cosim.config.errors import ConfigError
@@ -107,7 +106,8 @@ def _free_flight(samples: Samples, vehicle: Vehicle, env: Environment, options: 
     bad = low | contact
     guard = round(options.guard_s / samples.h) + half
     if bad.any() and guard > 0:
-        bad = binary_dilation(bad, structure=np.ones(2 * guard + 1, dtype=bool))
+        count = np.concatenate([[0], np.cumsum(bad)])  # bad samples before each index: a dilation by ± guard
+        bad = count[np.minimum(np.arange(n) + guard + 1, n)] - count[np.maximum(np.arange(n) - guard, 0)] > 0
     valid = ~(bad | edge)
     return valid, {"edges": int(edge.sum()), "low_thrust": int(low.sum()), "contact": int(contact.sum()),
                    "guard": int((bad & ~(low | contact)).sum())}

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.ndimage import correlate1d
 
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
@@ -50,6 +49,29 @@ def lagged_forces(commands: np.ndarray, h: float, time_constant: float, limits: 
     sat = np.clip(commands, limits[0], limits[1])
     a = float(np.exp(-h / time_constant))
     return lag_filter(sat - sat[0], a) + sat[0]
+
+
+def _padded(x: np.ndarray, left: int, right: int, mode: str) -> np.ndarray:
+    pad = [(left, right)] + [(0, 0)] * (x.ndim - 1)
+    return np.pad(np.asarray(x, dtype=float), pad, mode=mode)  # type: ignore[call-overload]
+
+
+def correlate_nearest(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``scipy.ndimage.correlate1d(x, w, axis=0, mode="nearest")``: out_i = Σ_j w_j x_{i+j−L//2}, the end samples
+    repeated beyond the ends. In numpy (L shifted sums), so that the command does not import scipy.ndimage."""
+    left = len(w) // 2
+    padded = _padded(x, left, len(w) - 1 - left, "edge")
+    out = np.zeros(np.shape(x))
+    for j, wj in enumerate(w):
+        out += wj * padded[j : j + len(x)]
+    return out
+
+
+def moving_average(x: np.ndarray, size: int) -> np.ndarray:
+    """``scipy.ndimage.uniform_filter1d(x, size)`` (mode "reflect": mirrored about the ends), along axis 0."""
+    left = size // 2
+    c = np.cumsum(_padded(x, left + 1, size - 1 - left, "symmetric"), axis=0)
+    return (c[size:] - c[:-size]) / size
 
 
 def lag_filter(x: np.ndarray, a: float, block: int = 32) -> np.ndarray:
@@ -122,7 +144,7 @@ class Samples:
         """Model-side counterpart of the derivative filter: interval means smoothed with K, ``passes`` times."""
         for _ in range(passes):
             mid = 0.5 * (x[:-1] + x[1:])
-            x = correlate1d(np.concatenate([mid, mid[-1:]]), self.kernel, axis=0, mode="nearest")
+            x = correlate_nearest(np.concatenate([mid, mid[-1:]]), self.kernel)
         return x
 
     def smooth_force(self, x: np.ndarray) -> np.ndarray:
@@ -192,7 +214,7 @@ def build_samples(log: FlightLog, vehicle: Vehicle, window_s: float = 0.2, polyo
     kernel = -h * np.cumsum(d)[:-1]
 
     def differentiate(x: np.ndarray) -> np.ndarray:
-        return np.asarray(correlate1d(x, d, axis=0, mode="nearest"))
+        return correlate_nearest(x, d)
 
     if use_velocity:
         assert log.v is not None

@@ -18,12 +18,11 @@ A gross mismatch raises ConfigError (one line, exit 2); a moderate one is return
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
 from cosim.identify.logs import FlightLog
-from cosim.identify.samples import rotation_matrices
+from cosim.identify.samples import moving_average, rotation_matrices
 
 #: Below this RMS body rate (rad/s) the attitude says too little to judge rate units or quaternion order.
 MIN_RATE = 0.02
@@ -106,10 +105,10 @@ def _check_forces(log: FlightLog, vehicle: Vehicle, valid: np.ndarray | None) ->
     h = float(np.median(np.diff(log.t)))
     k = max(3, round(0.3 / h))
     if log.v is not None:
-        az = np.gradient(uniform_filter1d(log.v[:, 2], k), log.t)
+        az = np.gradient(moving_average(log.v[:, 2], k), log.t)
     else:
-        az = np.gradient(np.gradient(uniform_filter1d(log.p[:, 2], k), log.t), log.t)
-    df = uniform_filter1d(force_z, k) - np.mean(force_z[flying])
+        az = np.gradient(np.gradient(moving_average(log.p[:, 2], k), log.t), log.t)
+    df = moving_average(force_z, k) - np.mean(force_z[flying])
     sel = flying & (np.arange(len(az)) > k) & (np.arange(len(az)) < len(az) - k)
     if np.std(df[sel]) > 0.02 * weight:
         slope = float(np.sum(vehicle.mass * az[sel] * df[sel]) / np.sum(df[sel] ** 2))
