@@ -4,7 +4,7 @@ A nonlinear law (refitted at several parameter points), or any candidate once it
 ``COMPILE_AFTER_SAMPLES`` samples, is compiled to C once (:func:`compiled`, cached under build/identify/ by its
 expression): the results are bitwise those of CasADi's virtual machine, 4–7× sooner (the ground law on 12 000
 samples: 120 -> 18 ms; 0.2–0.6 s to compile on a cache miss, ~10 ms to load on a hit). A linear term, evaluated
-once per search, stays on the virtual machine. Evaluation goes through maps of two fixed sizes (:data:`CHUNKS`).
+once per search, stays on the virtual machine. Evaluation goes through maps of at most :data:`CHUNK` samples.
 """
 
 from __future__ import annotations
@@ -59,28 +59,19 @@ class Buffered:
         return self.pred.T.copy(), jac.copy()
 
 
-#: Map sizes a candidate is evaluated in: building CasADi's map costs ~3 µs per mapped sample (34 ms for 12 000),
-#: so two fixed sizes built once per candidate, instead of one map per length of index set.
-CHUNKS = (2048, 128)
+#: Largest map a candidate is evaluated through: building CasADi's map costs ~3 µs per mapped sample (34 ms for
+#: 12 000), so longer index sets go in chunks of this size (one map per length up to it, built once, reused).
+CHUNK = 2048
 
 
 def evaluate_chunked(chunk: Callable[[int], Buffered], matrix: np.ndarray, idx: np.ndarray, theta: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Prediction (M, 6) and Jacobian (M, 6, k) at samples ``idx`` through the maps ``chunk(size)`` of
-    :data:`CHUNKS` (the last chunk padded with its last sample)."""
+    """Prediction (M, 6) and Jacobian (M, 6, k) at samples ``idx`` through the maps ``chunk(size)``."""
     m = len(idx)
-    pred, jac = np.empty((m, 6)), np.empty((m, 6, chunk(CHUNKS[-1]).k))
-    start = 0
-    while start < m:
-        size = CHUNKS[0] if m - start >= CHUNKS[0] else CHUNKS[-1]
-        part = idx[start : start + size]
-        n = len(part)
-        if n < size:
-            part = np.concatenate([part, np.full(size - n, part[-1])])
-        p, j = chunk(size)(matrix, part, theta)
-        pred[start : start + n], jac[start : start + n] = p[:n], j[:n]
-        start += n
-    return pred, jac
+    if m <= CHUNK:
+        return chunk(m)(matrix, idx, theta)
+    parts = [chunk(len(part))(matrix, part, theta) for part in np.array_split(idx, np.arange(CHUNK, m, CHUNK))]
+    return np.concatenate([p for p, _ in parts]), np.concatenate([j for _, j in parts])
 
 
 def smooth_wrench(samples: Samples, w: np.ndarray, idx: np.ndarray) -> np.ndarray:

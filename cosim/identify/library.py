@@ -105,7 +105,7 @@ class Candidate:
     variant: str | None = None
     #: A shape's knots (m).
     knots: np.ndarray | None = None
-    _maps: dict[int, Buffered] = field(default_factory=dict, repr=False)  # by map size (evaluation.CHUNKS)
+    _maps: dict[int, Buffered] = field(default_factory=dict, repr=False)  # by map size (≤ evaluation.CHUNK)
     _evaluated: int = field(default=0, repr=False)  # samples evaluated so far
     _native: ca.Function | None = field(default=None, repr=False)
 

@@ -1,7 +1,7 @@
 """Fit candidate effects to the residual and pick the ones the data supports.
 
 Fitting: bounded nonlinear least squares (Levenberg–Marquardt on the normal equations with exact CasADi
-Jacobians, an active set on the parameter bounds) of the weighted residual on the *fit* part; torques are
+Jacobians, steps projected onto the parameter bounds) of the weighted residual on the *fit* part; torques are
 weighted by 1 / arm length so that N m and N count alike. Standard errors come from the Jacobian at the
 optimum, ``cov = s² (JᵀJ)⁻¹``, inflated by the residual's correlation length (the differentiation window, in
 fitted samples): neighbouring residual samples are not independent, and pretending they were would make every
@@ -148,8 +148,10 @@ class _Linearised:
     """The search's candidate predictions (thousands of fits on the same few index sets): each candidate is
     evaluated once per parameter point on every sample the search asks for (all samples for a smoothed term,
     whose smoothing needs them anyway; else ``support``), and linearised there. A call within ``REUSE_RTOL`` of a
-    point reuses it: exact for a linear term; a nonlinear law costs a few full evaluations per search instead of
-    one per fold and Levenberg–Marquardt step. Indices outside the support are evaluated directly."""
+    point reuses it: exact for a linear term; a smoothed law (or the re-lagged rotors, filtered over the whole log)
+    costs a few full evaluations per search instead of one per fold and Levenberg–Marquardt step. A cheap
+    nonlinear term (drag: a few µs per sample, at the indices asked) and indices outside the support are
+    evaluated directly."""
 
     def __init__(self, residual: Residual, support: np.ndarray) -> None:
         self.residual = residual
@@ -177,11 +179,13 @@ class _Linearised:
                 return int(np.argmax(near))
         at = cand.initial.copy() if cand.linear else theta.copy()
         points.append((at, *cand.evaluate(self.residual.samples, self._support[bool(cand.smooth)], at)))
-        self._thetas[cand.key] = np.array([p[0] for p in points])
+        self._thetas[cand.key] = np.vstack([self._thetas[cand.key], at]) if len(points) > 1 else at[None, :]
         return len(points) - 1
 
     def __call__(self, cand: Candidate, idx: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         theta = np.asarray(theta, dtype=float)
+        if not (cand.linear or cand.smooth or cand.builder is None):  # a cheap law: evaluated where asked
+            return cand.evaluate(self.residual.samples, idx, theta)
         where = (bool(cand.smooth), hash(idx.tobytes()))
         pos = self._positions.get(where)
         if pos is None:
@@ -248,8 +252,7 @@ def _levenberg_marquardt(fun: Any, jac: Any, x0: np.ndarray, lower: np.ndarray, 
                          max_iter: int) -> np.ndarray:
     """Bounded Levenberg–Marquardt on the normal equations (k ≤ 10 parameters, tens of thousands of rows).
 
-    Steps are projected onto the bounds, parameters held on a bound the descent leaves them at. A linear model
-    converges in one step (a few with bounds active); the proximity laws in a few.
+    Steps are projected onto the bounds. A linear model converges in one step; the proximity laws in a few.
     """
     x = x0.copy()
     r = fun(x)
@@ -259,17 +262,12 @@ def _levenberg_marquardt(fun: Any, jac: Any, x0: np.ndarray, lower: np.ndarray, 
         J = jac(x)
         A = J.T @ J
         g = J.T @ r
-        # a parameter on a bound that the descent direction −g points out of stays there (active set): projecting
-        # the full step instead stalls, the step shrinking against the bound for every remaining iteration
-        free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
-        A, g_free = A[np.ix_(free, free)], g[free]
         scale = np.maximum(np.diag(A), 1e-30)
         while True:
-            step = np.zeros_like(x)
             try:
-                step[free] = np.linalg.solve(A + lam * np.diag(scale), -g_free)
+                step = np.linalg.solve(A + lam * np.diag(scale), -g)
             except np.linalg.LinAlgError:
-                step[free] = np.linalg.lstsq(A + lam * np.diag(scale), -g_free, rcond=None)[0]
+                step = np.linalg.lstsq(A + lam * np.diag(scale), -g, rcond=None)[0]
             x_new = np.clip(x + step, lower, upper)
             r_new = fun(x_new)
             ss_new = float(r_new @ r_new)
@@ -293,7 +291,13 @@ def _stride(idx: np.ndarray) -> float:
 def identify(residual: Residual, options: SelectOptions | None = None) -> Identification:
     """Stepwise CV search (:mod:`cosim.identify.search`), final fit, plausibility; nothing when nothing is
     significant. An effect fitted outside its physical range is dropped and the search rerun without it."""
-    options = options or SelectOptions()
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):  # small products: a second BLAS thread only waits (on a
+        return _identify(residual, options or SelectOptions())  # busy 2-core machine J.T @ J took 240 ms, not 0.2)
+
+
+def _identify(residual: Residual, options: SelectOptions) -> Identification:
     evaluate = _Evaluator(residual)
     pool = [c for c in residual.library if c.searched]
     warnings: list[str] = []
