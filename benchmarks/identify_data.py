@@ -52,7 +52,8 @@ HIGH = sines((0.0, 0.0, 1.35), (0.4, 0.4, 0.65))  # up to 2.0 m: 0.2 m under a 2
 WALL = sines((0.6, 0.0, 1.0), (0.45, 0.3, 0.3), periods=(9.0, 13.0, 7.0))  # x up to 1.05, 0.45 m from x = 1.5
 FAST = sines((0.0, 0.0, 1.0), (0.8, 0.8, 0.6), periods=(6.0, 7.0, 5.0))  # ~1 m/s: drag
 CF_LOW = sines((0.0, 0.0, 0.2), (0.2, 0.2, 0.16))  # Crazyflie: down to 4 cm (1.7 rotor radii) over the floor
-_TRAJECTORIES = {"room": ROOM, "low": LOW, "high": HIGH, "wall": WALL, "fast": FAST, "cf_low": CF_LOW}
+HOVER = sines((1.0, 0.0, 0.6), (0.0, 0.0, 0.0))  # the demo's hover 0.5 m from wall.toml's wall, 0.6 m up
+_TRAJECTORIES = {"hover": HOVER, "room": ROOM, "low": LOW, "high": HIGH, "wall": WALL, "fast": FAST, "cf_low": CF_LOW}
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,10 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          {"ground": {"body_coefficient": 2.0}, "com_offset": {"x": 0.010, "y": 0.006}}),
     Spec("exp_ground", "ceiling.toml", "low", truth={"ground": {}}, external="exp_ground"),
     Spec("exp_wall", "wall.toml", "wall", truth={"wall": {}}, external="exp_wall"),
+    # the demo's force offsets (rotors 3 and 6) in a hover: a bias, or a mass error plus a steady wind's drag?
+    Spec("hover_offset", "wall.toml", "hover",
+         {"force_offset": {"enabled": True, "offsets": [0.0, 0.0, 2.6, 0.0, 0.0, 2.6]}, "turbulence": {"enabled": True}},
+         duration=20.0),
     # a 0.25 kg payload picked up 18 s into a 40 s flight: no time-invariant effect is the truth
     Spec("payload_step", "ceiling.toml", "room", external="payload", external_from=18.0),
     Spec("cf_ground", "ceiling.toml", "cf_low", {"ground": {"enabled": True, "body_coefficient": 2.0}},

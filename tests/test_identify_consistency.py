@@ -40,3 +40,36 @@ def test_a_payload_picked_up_in_flight_is_reported_as_a_change(fmu_path: Path, d
 @pytest.mark.parametrize("name", ["clean", "mass_error"])
 def test_a_steady_log_is_not(name: str, fmu_path: Path, data: Path, tmp_path: Path) -> None:
     assert _drift(name, fmu_path, data, tmp_path) == []
+
+
+def test_a_hover_cannot_tell_a_mass_error_from_a_bias(fmu_path: Path, data: Path, tmp_path: Path) -> None:
+    """Constant force offsets on rotors 3 and 6 (the demo's disturbance) in a 20 s hover: a constant body force,
+    and in a hover also a mass error with a steady wind's drag. Either the bias is chosen or the tool says it
+    cannot tell — never a confident mass error."""
+    ds = make("hover_offset", fmu_path, data)
+    ident = run_identification(ds.log, ds.vehicle, ds.environment, out_dir=tmp_path, gp=False).identification
+    keys = {e.candidate.key for e in ident.effects}
+    said = [w for w in ident.warnings if w.startswith("indistinguishable on this log") and "force_bias" in w]
+    assert keys == {"force_bias"} or ("mass_error" in keys and said), (keys, ident.warnings)
+    if said:
+        assert "fly a climb" in said[0]  # what would separate them
+
+
+def test_the_demos_own_log_after_its_offsets_is_not_a_confident_mass_error(tmp_path: Path) -> None:
+    """scenarios/demo.toml flown in lockstep (NMPC, then DO-NMPC; force offsets on rotors 3 and 6 from 4 s), the
+    part after the offsets: a hover near the wall whose residual a constant force explains, or a mass error with
+    a steady wind's drag. The tool must say it cannot tell them apart, not pick the mass error silently."""
+    from cosim.master.closed_loop import fly
+    from cosim.scenario.schema import load_scenario
+    from tests.master_helpers import REPO
+
+    flight = fly(load_scenario(REPO / "scenarios" / "demo.toml"), tmp_path / "runs")
+    log = tmp_path / "after_offsets.parquet"
+    flight.ticks[flight.ticks["t"] >= 4.5].to_parquet(log)
+    ident = run_identification(log, REPO / "scenarios" / "vehicles" / "fiberthex.toml",
+                               REPO / "scenarios" / "environments" / "wall.toml", out_dir=tmp_path / "out",
+                               gp=False).identification
+    keys = {e.candidate.key for e in ident.effects}
+    said = [w for w in ident.warnings if w.startswith("indistinguishable on this log") and "force_bias" in w]
+    assert keys == {"force_bias"} or said, (keys, ident.warnings)
+    assert not said or "fly a climb" in said[0]

@@ -201,6 +201,28 @@ class Search:
                 sc = self.cv([c for c in S if c is not a] + [b])
                 if self._tie(score, sc):
                     result.indistinguishable.append((a.key, b.key, hint(a.name, b.name)))
+        self._bias_alike(S, score, result)
+
+    def _bias_alike(self, S: list[Candidate], score: np.ndarray, result: SearchResult) -> None:
+        """A bias that does what chosen physical terms do (in a hover a constant force is a mass error, and a
+        steady wind's drag too). Physical effects are searched first, so the bias never competed with them: when
+        it does as well in their place (a tie) or significantly better, the log does not support the physical
+        reading, and it says so."""
+        keys = {c.key for c in S}
+        for b in (b for b in self.pool if b.is_bias and b.key not in keys):
+            alike = [a for a in S if not a.is_bias and self.resemblance(a, b) >= 0.5]
+            if not alike:
+                continue
+            sc = self.cv([c for c in S if c not in alike] + [b])
+            better = self._significant(score, sc)[0] or (_gain(score, sc)[1] > self.z
+                                                         and sc.sum() < (1 - self.min_relative) * score.sum())
+            if not (better or self._tie(score, sc)):
+                continue
+            why = [f"{b.key} in their place fits it {1 - sc.sum() / score.sum():.0%} better"] if better else []
+            why += dict.fromkeys(hint(a.name, b.name) for a in alike)
+            result.indistinguishable[:] = [e for e in result.indistinguishable  # this entry says more
+                                           if not (e[1] == b.key and e[0] in {a.key for a in alike})]
+            result.indistinguishable.append((" + ".join(a.key for a in alike), b.key, "; ".join(why)))
 
 
 def resemblance_function(pool: list[Candidate], predictions: dict[str, np.ndarray], spans: dict[str, np.ndarray],
