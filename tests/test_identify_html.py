@@ -115,16 +115,10 @@ FIGURES_JS = """JSON.stringify({first: document.body.children[1].id, warnings: d
 @pytest.mark.parametrize("name", ["warned", "closed"])
 def test_page_loads_clean_and_draws_every_figure(name: str, runs: dict[str, Path], page: DevTools) -> None:  # noqa: F811
     doc, _ = _doc(runs[name])
-    for domain in ("Page", "Runtime", "Log", "Network"):
-        page.call(f"{domain}.enable")
-    page.call("Page.navigate", url=(runs[name] / "report.html").resolve().as_uri())
-    page.wait_for("Page.loadEventFired")
-    found = json.loads(page.call("Runtime.evaluate", expression=FIGURES_JS, returnByValue=True)["result"]["value"])
-    errors = [e for e in page.events if e.get("method") == "Runtime.exceptionThrown"
-              or (e.get("method") == "Runtime.consoleAPICalled" and e["params"]["type"] in ("error", "assert"))
-              or (e.get("method") == "Log.entryAdded" and e["params"]["entry"]["level"] == "error")]
-    assert errors == []
-    requests = [e["params"]["request"]["url"] for e in page.events if e.get("method") == "Network.requestWillBeSent"]
+    page.load(runs[name] / "report.html")
+    found = page.evaluate(FIGURES_JS)
+    assert page.errors() == []
+    requests = page.requests()
     assert requests and all(u.startswith(("file:", "data:")) for u in requests), requests
     assert found["first"] == "warnings" and found["warnings"] == len(doc["warnings"])  # right after the title
     figures = {f["id"]: f for f in found["figures"]}

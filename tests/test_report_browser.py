@@ -68,6 +68,25 @@ class DevTools:
             assert time.monotonic() < end, f"no {method} within {timeout} s"
             self.events.append(json.loads(self.ws.recv()))
 
+    def load(self, path: Path) -> None:
+        """Open a local page and wait until it has loaded (page, console, log and network events recorded)."""
+        for domain in ("Page", "Runtime", "Log", "Network"):
+            self.call(f"{domain}.enable")
+        self.call("Page.navigate", url=path.resolve().as_uri())
+        self.wait_for("Page.loadEventFired")
+
+    def evaluate(self, expression: str) -> Any:
+        return json.loads(self.call("Runtime.evaluate", expression=expression, returnByValue=True)["result"]["value"])
+
+    def errors(self) -> list[dict[str, Any]]:
+        """Exceptions, console errors / failed assertions and error log entries seen so far."""
+        return [e for e in self.events if e.get("method") == "Runtime.exceptionThrown"
+                or (e.get("method") == "Runtime.consoleAPICalled" and e["params"]["type"] in ("error", "assert"))
+                or (e.get("method") == "Log.entryAdded" and e["params"]["entry"]["level"] == "error")]
+
+    def requests(self) -> list[str]:
+        return [e["params"]["request"]["url"] for e in self.events if e.get("method") == "Network.requestWillBeSent"]
+
 
 @pytest.fixture()
 def page(tmp_path: Path) -> Iterator[DevTools]:
@@ -101,16 +120,10 @@ COUNT_JS = """JSON.stringify(Array.from(document.querySelectorAll('.js-plotly-pl
 
 
 def test_report_page_loads_clean_and_renders_every_figure(report_dir: Path, page: DevTools) -> None:
-    for domain in ("Page", "Runtime", "Log", "Network"):
-        page.call(f"{domain}.enable")
-    page.call("Page.navigate", url=(report_dir / "index.html").resolve().as_uri())
-    page.wait_for("Page.loadEventFired")
-    counts = json.loads(page.call("Runtime.evaluate", expression=COUNT_JS, returnByValue=True)["result"]["value"])
-    errors = [e for e in page.events if e.get("method") == "Runtime.exceptionThrown"
-              or (e.get("method") == "Runtime.consoleAPICalled" and e["params"]["type"] in ("error", "assert"))
-              or (e.get("method") == "Log.entryAdded" and e["params"]["entry"]["level"] == "error")]
-    assert errors == []
-    requests = [e["params"]["request"]["url"] for e in page.events if e.get("method") == "Network.requestWillBeSent"]
+    page.load(report_dir / "index.html")
+    counts = page.evaluate(COUNT_JS)
+    assert page.errors() == []
+    requests = page.requests()
     assert requests and all(u.startswith(("file:", "data:")) for u in requests), requests  # self-contained
     assert [c["id"] for c in counts] == [f"fig-{f}" for f in FIGURES]
     # lines per figure over the two runs: x, y, z | roll, pitch, yaw | 6 rotors | 2 + 1 controllers' solves
