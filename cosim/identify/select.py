@@ -23,6 +23,7 @@ import numpy as np
 
 from cosim.identify import shapes
 from cosim.identify.consistency import drift_warnings
+from cosim.identify.fitting import levenberg_marquardt, stride
 from cosim.identify.library import Candidate
 from cosim.identify.ranges import violations
 from cosim.identify.residual import Residual, rms
@@ -238,54 +239,14 @@ def fit(evaluate: Evaluate, cands: list[Candidate], thetas: list[np.ndarray], id
     def jac(x: np.ndarray) -> np.ndarray:
         return -(model(x)[1] * w[None, :, None]).reshape(-1, len(x))
 
-    x = _levenberg_marquardt(fun, jac, x0, lower, upper, options.max_nfev)
+    x = levenberg_marquardt(fun, jac, x0, lower, upper, options.max_nfev)
     r, J = fun(x), jac(x)
     ss = float(r @ r)
     dof = max(1, J.shape[0] - len(x))
-    inflation = max(1.0, residual.correlation_length / _stride(idx))
+    inflation = max(1.0, residual.correlation_length / stride(idx))
     cov = np.linalg.pinv(J.T @ J) * ss / dof * inflation
     stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return list(np.split(x, splits)), list(np.split(stderr, splits)), ss
-
-
-def _levenberg_marquardt(fun: Any, jac: Any, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                         max_iter: int) -> np.ndarray:
-    """Bounded Levenberg–Marquardt on the normal equations (k ≤ 10 parameters, tens of thousands of rows).
-
-    Steps are projected onto the bounds. A linear model converges in one step; the proximity laws in a few.
-    """
-    x = x0.copy()
-    r = fun(x)
-    ss = float(r @ r)
-    lam = 1e-6
-    for _ in range(max_iter):
-        J = jac(x)
-        A = J.T @ J
-        g = J.T @ r
-        scale = np.maximum(np.diag(A), 1e-30)
-        while True:
-            try:
-                step = np.linalg.solve(A + lam * np.diag(scale), -g)
-            except np.linalg.LinAlgError:
-                step = np.linalg.lstsq(A + lam * np.diag(scale), -g, rcond=None)[0]
-            x_new = np.clip(x + step, lower, upper)
-            r_new = fun(x_new)
-            ss_new = float(r_new @ r_new)
-            if ss_new <= ss or lam > 1e12:
-                break
-            lam *= 8.0
-        if ss_new > ss:
-            break
-        converged = ss - ss_new <= 1e-7 * max(ss, 1e-300) or np.all(np.abs(x_new - x) <= 1e-7 * (1 + np.abs(x)))
-        x, r, ss = x_new, r_new, ss_new
-        lam = max(lam / 4.0, 1e-9)
-        if converged:
-            break
-    return x
-
-
-def _stride(idx: np.ndarray) -> float:
-    return float(np.median(np.diff(idx))) if len(idx) > 1 else 1.0
 
 
 def identify(residual: Residual, options: SelectOptions | None = None) -> Identification:
