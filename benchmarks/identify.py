@@ -6,7 +6,8 @@ The log is made once by the real plant FMU under the geometric controller (bench
 and a centre-of-mass offset the declared files do not mention, sensor noise on); its generation is not timed.
 Recorded: the median (and every run) of ``repeats`` cold commands, wall and CPU seconds (the machine is shared: CPU
 seconds are what the command itself costs), the load average, then one in-process run for the per-stage seconds
-identify records (``Outcome.seconds``, plus the report) and the command's import time.
+identify records (``Outcome.seconds``, plus the report; the report's first imports of matplotlib and Plotly are in
+it) and two import times: ``import cosim.cli`` (the lazy group alone) and the modules the command itself loads.
 
 ``python -m benchmarks.identify [repeats]`` -> benchmarks/results/identify.json
 """
@@ -31,6 +32,10 @@ from cosim.fmu.build import ensure_fmu
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET_S = 5.0
+#: What ``cosim identify`` imports before its first stage (the report's matplotlib and Plotly come later).
+IDENTIFY_IMPORTS = ("import cosim.cli; from cosim.closure.commands import run_closure; import cosim.identify.select, "
+                    "cosim.identify.residual, cosim.identify.sanity, cosim.identify.logs, cosim.identify.model_file, "
+                    "cosim.identify.predict, cosim.config.vehicle")
 SPEC = Spec("bench_ground_com", "ceiling.toml", "low",
             {"ground": {"enabled": True, "body_coefficient": 2.0},
              "com_offset": {"enabled": True, "offset": [0.010, 0.006, 0.0]}},
@@ -85,19 +90,23 @@ def main(repeats: int = 3) -> dict[str, Any]:
             out = Path(tmp) / f"cold{k}"
             runs.append(_timed(command(log, out)))
             shutil.rmtree(out, ignore_errors=True)
-        imports = _timed([sys.executable, "-c", "import cosim.cli"])
+        imports = {"cli": _timed([sys.executable, "-c", "import cosim.cli"]),
+                   "identify": _timed([sys.executable, "-c", IDENTIFY_IMPORTS])}
         stages = _stages(log, Path(tmp) / "stages")
         result = (Path(tmp) / "stages" / "result.json").read_text()
     median = statistics.median(r["wall_s"] for r in runs)
     payload = {"log": {"duration_s": SPEC.duration, "rate_hz": SPEC.rate, "samples": int(SPEC.duration * SPEC.rate)},
                "command": " ".join(command(Path("LOG"), Path("OUT"))[1:]), "target_s": TARGET_S,
                "median_wall_s": median, "median_cpu_s": statistics.median(r["cpu_s"] for r in runs),
-               "runs": runs, "import_cli": imports, "stages_in_process": stages,
+               "median_load_avg_1min": statistics.median(r["load_avg_1min"] for r in runs),
+               "runs": runs, "imports": imports, "stages_in_process": stages,
                "effects_found": [e["key"] for e in json.loads(result)["effects"]],
                "meets_target": median <= TARGET_S}
     path = write_result("identify", payload)
     print(f"cosim identify --no-gp, 120 s / 100 Hz log: median {median:.2f} s wall, "
-          f"{payload['median_cpu_s']:.2f} s CPU over {repeats} fresh commands (target ≤ {TARGET_S} s); "
+          f"{payload['median_cpu_s']:.2f} s CPU over {repeats} fresh commands (target ≤ {TARGET_S} s, load "
+          f"{payload['median_load_avg_1min']:.2f}); imports: cli {imports['cli']['wall_s']:.2f} s, identify "
+          f"{imports['identify']['wall_s']:.2f} s; "
           "stages " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()) + f" -> {path}")
     return payload
 

@@ -1,142 +1,99 @@
 """``cosim`` command line. Bad input exits with code 2 and one line naming the file and field, no traceback.
 
-Here: the app, ``build-fmu`` and ``hover``; ``run`` is :mod:`cosim.cli.run`, ``status | swap | stop``
-:mod:`cosim.cli.control`; the commands that load heavy libraries register from their packages (see below).
+Every command's module is imported only when that command runs (or ``--help`` lists it): the table
+:data:`COMMANDS` names them, :class:`LazyGroup` loads one on demand. ``cosim identify`` so pays for the libraries
+it uses, not for zenoh, torch or the analysis stack the other commands load (issue 14: ≤ 5 s cold).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
+import importlib
+import os
+import sys
+from typing import Any
 
 import typer
-from rich.table import Table
+from typer import _click as click  # Typer 0.29 vendors click: its group's types are these
+from typer.core import TyperGroup
+from typer.main import get_command_from_info, get_group
+from typer.models import CommandInfo
 
-from cosim.config.effects import Effects
-from cosim.config.environment import load_environment
-from cosim.config.errors import ConfigError
-from cosim.config.loading import repo_root
-from cosim.config.vehicle import default_vehicle_path, load_vehicle
-from cosim.console import console, fail
+#: Command name -> ``module:attribute`` (a command function, or a Typer app for a group), in ``--help`` order.
+COMMANDS = {
+    "build-fmu": "cosim.cli.plant:build_fmu_cmd",
+    "hover": "cosim.cli.plant:hover",
+    "run": "cosim.cli.run:run",
+    "status": "cosim.cli.control:status",
+    "swap": "cosim.cli.control:swap",
+    "stop": "cosim.cli.control:stop",
+    "train-gp": "cosim.gp.commands:train_gp_cmd",
+    "identify": "cosim.closure.commands:identify_cmd",
+    "report": "cosim.analysis.commands:report_cmd",
+    "compare": "cosim.analysis.commands:compare_cmd",
+    "sweep": "cosim.sweep.commands:sweep_cmd",
+    "bench": "cosim.timing.commands:bench_app",  # cosim bench compare | history | set-baseline
+}
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+
+#: Commands that hold nothing at exit once their output is flushed (every file written and closed): the process
+#: ends with ``os._exit``, skipping the interpreter's teardown of ~1000 modules (0.3-0.5 s on the busy machine).
+QUICK_EXIT = frozenset({"identify"})
+_invoked: list[str] = []
+
+
+class LazyGroup(TyperGroup):
+    """The ``cosim`` group: lists every name of :data:`COMMANDS`, imports a command's module when it is used."""
+
+    def resolve_command(self, ctx: click.Context, args: list[str]) -> tuple[str | None, click.Command | None,
+                                                                          list[str]]:
+        name, command, rest = super().resolve_command(ctx, args)
+        if name is not None:
+            _invoked.append(name)
+        return name, command, rest
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [*COMMANDS, *(name for name in self.commands if name not in COMMANDS)]
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in self.commands and cmd_name in COMMANDS:
+            self.commands[cmd_name] = _load(cmd_name, self.rich_markup_mode)
+        return self.commands.get(cmd_name)
+
+
+def _load(name: str, markup: typer.core.MarkupMode) -> click.Command:
+    """The click command of ``COMMANDS[name]``, built as Typer builds a registered one."""
+    module, attribute = COMMANDS[name].split(":")
+    target = getattr(importlib.import_module(module), attribute)
+    if isinstance(target, typer.Typer):
+        group = get_group(target)
+        group.name = name
+        return group
+    return get_command_from_info(CommandInfo(name=name, callback=target),
+                                 pretty_exceptions_short=app.pretty_exceptions_short, rich_markup_mode=markup)
+
+
+class _Cosim(typer.Typer):
+    """The ``cosim`` entry point (``cosim.cli:app``): Typer's, ending a :data:`QUICK_EXIT` command at once."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().__call__(*args, **kwargs)
+        except SystemExit as done:
+            code = done.code or 0
+            if not (isinstance(code, int) and _invoked and _invoked[-1] in QUICK_EXIT):
+                raise
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+app = _Cosim(cls=LazyGroup, no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Software-in-the-loop co-simulation of multirotors in confined spaces.")
 
 
-@app.command("build-fmu")
-def build_fmu_cmd(
-    force: Annotated[bool, typer.Option(help="rebuild even if the cached FMU is up to date")] = False,
-    output: Annotated[Path | None, typer.Option(help="where to write the .fmu")] = None,
-    reference: Annotated[bool, typer.Option(help="also rewrite fmus/reference/ and the SSP files")] = False,
-) -> None:
-    """Generate, compile and package the plant FMUs, FMI 2.0 and 3.0 (cached by a hash of their inputs)."""
-    from cosim.fmu.build import DEFAULT_OUTPUT, FmuBuildError, ensure_fmu
-
-    try:
-        with console.status("building the plant FMU (CasADi → C → gcc)…"):
-            path, rebuilt = ensure_fmu(output or DEFAULT_OUTPUT, force=force)
-    except FmuBuildError as exc:
-        raise fail(str(exc), 1) from None
-    console.print(f"{'built' if rebuilt else 'up to date'}: {path}")
-    if reference:
-        from cosim.fmu.products import write_products
-
-        for written in write_products(path):
-            console.print(f"wrote {written}")
-
-
-_EFFECT_CHOICES = ["none", "all", *Effects.model_fields]
-
-
-def _effects_from(names: list[str]) -> Effects:
-    if "all" in names:
-        return Effects.all_on()
-    sections = {}
-    for name in names:
-        if name == "none":
-            continue
-        if name not in Effects.model_fields:
-            raise fail(f"--effect: unknown effect {name!r}; choose from {', '.join(_EFFECT_CHOICES)}")
-        sections[name] = getattr(Effects(), name).model_copy(update={"enabled": True})
-    return Effects(**sections)
-
-
-def _parse_position(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(abs(v) < 1e6 for v in values):
-        raise fail(f"--position: expected three numbers 'x,y,z' in metres, got {text!r}")
-    return values
-
-
-@app.command()
-def hover(
-    vehicle: Annotated[Path, typer.Option(help="vehicle file (TOML)")] = default_vehicle_path(),
-    environment: Annotated[Path, typer.Option(help="environment file (TOML)")] = (
-        repo_root() / "scenarios" / "environments" / "wall.toml"
-    ),
-    position: Annotated[str, typer.Option(help="hover point x,y,z (m)")] = "1.0,0.0,0.6",
-    duration: Annotated[float, typer.Option(min=0.04, max=3600.0, help="seconds of flight")] = 5.0,
-    effect: Annotated[list[str] | None, typer.Option(help=f"effects to enable: {', '.join(_EFFECT_CHOICES)}")] = None,
-    seed: Annotated[int, typer.Option(min=0, max=2**31 - 1)] = 0,
-) -> None:
-    """Fly a short hover with the baseline geometric controller in-process and print a summary."""
-    from cosim.fmu.build import FmuBuildError, ensure_fmu
-    from cosim.fmu.plant_fmu import FmuError
-    from cosim.hover import fly_hover, summary_rows
-
-    try:
-        veh = load_vehicle(vehicle)
-        load_environment(environment)  # bad files: one line, exit 2, before anything starts
-    except ConfigError as exc:
-        raise fail(str(exc)) from None
-    effects = _effects_from(effect or ["all"])
-    point = _parse_position(position)
-    try:
-        with console.status("preparing the plant FMU…"):
-            fmu_path, _ = ensure_fmu()
-    except FmuBuildError as exc:
-        raise fail(str(exc), 1) from None
-    enabled = [n for n in Effects.model_fields if getattr(effects, n).enabled]
-    console.print(f"[bold]{veh.name}[/] hovering at {point} in {environment.name}; effects: {', '.join(enabled)}")
-    try:
-        with console.status(f"flying {duration:.1f} s…"):
-            result = fly_hover(fmu_path, vehicle, environment, effects, point, duration, seed=seed)
-    except ConfigError as exc:  # e.g. a hover point outside the room
-        raise fail(str(exc)) from None
-    except FmuError as exc:
-        raise fail(f"plant FMU: {exc}", 1) from None
-    table = Table(show_header=False, box=None)
-    for label, value in summary_rows(result):
-        table.add_row(f"[cyan]{label}[/]", value)
-    console.print(table)
-
-
-def _register() -> None:
-    """``run`` and the control commands, then those whose modules import heavy libraries (torch) only when
-    invoked (registered in this order: ``cosim --help`` lists them so)."""
-    from cosim.analysis.commands import compare_cmd, report_cmd
-    from cosim.cli.control import status, stop, swap
-    from cosim.cli.run import run
-    from cosim.closure.commands import identify_cmd
-    from cosim.gp.commands import train_gp_cmd
-    from cosim.sweep.commands import sweep_cmd
-    from cosim.timing.commands import bench_app
-
-    app.command("run")(run)
-    for command in (status, swap, stop):
-        app.command()(command)
-    app.command("train-gp")(train_gp_cmd)
-    app.command("identify")(identify_cmd)
-    app.command("report")(report_cmd)
-    app.command("compare")(compare_cmd)
-    app.command("sweep")(sweep_cmd)
-    app.add_typer(bench_app, name="bench")  # cosim bench compare | history | set-baseline
-
-
-_register()
+@app.callback()
+def _group() -> None:
+    """(A callback makes ``app`` a group while its commands are only named in :data:`COMMANDS`.)"""
 
 
 def main() -> None:

@@ -10,6 +10,7 @@ for a shape-free proximity law, the gain k(d) with the best named physical law. 
 
 from __future__ import annotations
 
+import base64
 import html
 import itertools
 import json
@@ -19,11 +20,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow.parquet as pq
 
-from cosim.htmlpage import figure_div, page, table
+from cosim.htmlpage import page, table
 from cosim.identify import shapes
+from cosim.identify.logs import arrow_numbers
 from cosim.identify.residual import AXES
 from cosim.identify.tables import column_name
 
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
 MAX_POINTS = 3000  # scatter points per figure (the binned means use every sample)
 UNITS = {"fx": "N", "fy": "N", "fz": "N", "tx": "N m", "ty": "N m", "tz": "N m"}
 SHAPE_FORM = "monotone spline (shape-free)"
+GRID = "#ebf0f8"  # plotly_white's grid
 #: Warning kinds by what their text says (cosim/identify/{sanity,select,search}.py), shown as a label.
 KINDS = (("indistinguishable on this log", "indistinguishable"), ("outside its physical range", "out of range"),
          ("above 1.5", "out of range"), ("effect dropped", "out of range"), ("cancelling", "effects cancel"),
@@ -58,11 +60,16 @@ def _esc(text: Any) -> str:
     return html.escape(str(text))
 
 
-def read_residual(path: Path) -> tuple[pd.DataFrame, dict[str, dict[str, str]]]:
-    """residual.parquet as a frame, and each column's Arrow field metadata (unit, description, axis)."""
-    tab = pq.read_table(path)
+#: residual.parquet's columns by name (float arrays; pandas stays off the command's path: 0.3 s of import).
+Frame = dict[str, np.ndarray]
+
+
+def read_residual(path: Path) -> tuple[Frame, dict[str, dict[str, str]]]:
+    """residual.parquet's columns, and each column's Arrow field metadata (unit, description, axis)."""
+    with pq.ParquetFile(path) as file:  # not pq.read_table: its dataset layer imports pandas (0.3-0.45 s)
+        tab = file.read()
     meta = {f.name: {k.decode(): v.decode() for k, v in (f.metadata or {}).items()} for f in tab.schema}
-    return tab.to_pandas(), meta
+    return {name: arrow_numbers(col).astype(float) for name, col in zip(tab.column_names, tab.columns)}, meta
 
 
 def warnings_section(result: dict[str, Any], loop: dict[str, Any] | None) -> str:
@@ -162,17 +169,16 @@ def _law(effect: dict[str, Any], radius: float) -> Any:
     return lambda d: fn(np.asarray(d, dtype=float), *values)
 
 
-def _evidence_data(frame: pd.DataFrame, meta: dict[str, dict[str, str]], effect: dict[str, Any], t_held: float,
+def _evidence_data(frame: Frame, meta: dict[str, dict[str, str]], effect: dict[str, Any], t_held: float,
                    radius: float) -> dict[str, Any]:
     """What one effect's figure shows: its dominant axis, the residual left for it, its part, the named law's."""
     col = column_name(effect["key"])
     trace = meta[f"{col}_trace"]
     axis = trace.get("axis", "fz")
-    x = frame[f"{col}_trace"].to_numpy(dtype=float)
-    part = frame[f"{col}_{axis}"].to_numpy(dtype=float)
-    before = frame[axis].to_numpy(dtype=float) - (frame[f"model_{axis}"].to_numpy(dtype=float) - part)
+    x, part = frame[f"{col}_trace"], frame[f"{col}_{axis}"]
+    before = frame[axis] - (frame[f"model_{axis}"] - part)
     out = {"axis": axis, "label": trace.get("description", col), "x": x, "part": part, "before": before,
-           "held": frame["t"].to_numpy(dtype=float) >= t_held, "law": None, "gain": None}
+           "held": frame["t"] >= t_held, "law": None, "gain": None}
     ev = effect.get("evidence", {})
     if ev.get("form") == SHAPE_FORM and "knots_m" in ev:
         knots = np.asarray(ev["knots_m"], dtype=float)
@@ -190,20 +196,45 @@ def _evidence_data(frame: pd.DataFrame, meta: dict[str, dict[str, str]], effect:
     return out
 
 
-def evidence_figure(data: dict[str, Any], key: str) -> Any:
-    """Residual on the effect's dominant axis against its traced variable (left); a shape's gain (right)."""
-    import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
+def _array(values: Any) -> dict[str, str]:
+    """A float array as Plotly.js's typed-array spec (base64 of little-endian float64, what plotly.py writes)."""
+    raw = np.ascontiguousarray(values, dtype="<f8").tobytes()
+    return {"dtype": "f8", "bdata": base64.b64encode(raw).decode("ascii")}
 
+
+def _scatter(x: Any, y: Any, name: str, axis: int = 1, **style: Any) -> dict[str, Any]:
+    suffix = "" if axis == 1 else str(axis)
+    return {"type": "scatter", "x": _array(x), "y": _array(y), "name": name, "xaxis": f"x{suffix}",
+            "yaxis": f"y{suffix}", **style}
+
+
+def _axis(title: str, domain: tuple[float, float], anchor: str, **more: Any) -> dict[str, Any]:
+    return {"title": {"text": title}, "domain": list(domain), "anchor": anchor, "gridcolor": GRID,
+            "zerolinecolor": GRID, "automargin": True, **more}
+
+
+def figure_div(fig: dict[str, Any], div_id: str) -> str:
+    """A figure (Plotly.js's JSON: data, layout) as a div for :func:`cosim.htmlpage.page`, which embeds Plotly's
+    JavaScript once. The figure is written as plain JSON (no plotly.py objects: building and validating them
+    took 0.4 s of the report); ``<``, ``>`` and ``&`` are escaped so no text from data can end the script."""
+    args = [fig["data"], {"plot_bgcolor": "#fff", "paper_bgcolor": "#fff", **fig["layout"]},
+            {"displaylogo": False, "responsive": True}]
+    code = ", ".join(json.dumps(a, separators=(",", ":")) for a in args)
+    code = code.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+    return (f"<div id='{div_id}' class='plotly-graph-div' style='height:{fig['layout']['height']}px;width:100%'>"
+            f"</div><script type='text/javascript'>Plotly.newPlot('{div_id}', {code});</script>")
+
+
+def evidence_figure(data: dict[str, Any], key: str) -> dict[str, Any]:
+    """Residual on the effect's dominant axis against its traced variable (left); a shape's gain (right)."""
     gain = data["gain"]
     axis, x, before, part, held = data["axis"], data["x"], data["before"], data["part"], data["held"]
-    fig = make_subplots(rows=1, cols=2 if gain else 1, horizontal_spacing=0.1, subplot_titles=[
-        f"residual {axis} vs {data['label']}", *(["thrust gain k(d) (fraction of the rotor force)"] if gain else [])])
     pick = np.arange(len(x))[:: max(1, math.ceil(len(x) / MAX_POINTS))]
+    traces = []
     for mask, name, color in ((~held, "residual (fit part)", "#bbbbbb"), (held, "residual (held out)", "#7fa7d6")):
         i = pick[mask[pick]]
-        fig.add_trace(go.Scatter(x=x[i], y=np.round(before[i], 5), mode="markers", name=name,
-                                   marker={"size": 3, "color": color, "opacity": 0.5}), row=1, col=1)
+        traces.append(_scatter(x[i], np.round(before[i], 5), name, mode="markers",
+                               marker={"size": 3, "color": color, "opacity": 0.5}))
     series = {"residual, binned mean": before, f"{key} (fitted)": part, "after, binned mean": before - part}
     if data["law"] is not None:
         series["named law (scaled like the fit)"] = data["law"]
@@ -211,59 +242,71 @@ def evidence_figure(data: dict[str, Any], key: str) -> Any:
     styles = [("#000000", "solid", "lines+markers"), ("#d62728", "solid", "lines"), ("#2ca02c", "dot", "lines"),
               ("#9467bd", "dash", "lines")]
     for (name, y), (color, dash, mode) in zip(means.items(), styles):
-        fig.add_trace(go.Scatter(x=bx, y=y, mode=mode, name=name, line={"color": color, "dash": dash, "width": 2.5}),
-                      row=1, col=1)
-    fig.update_xaxes(title_text=data["label"], row=1, col=1)
-    fig.update_yaxes(title_text=f"{axis} residual [{UNITS[axis]}] (other effects removed)", row=1, col=1)
+        traces.append(_scatter(bx, y, name, mode=mode, line={"color": color, "dash": dash, "width": 2.5}))
+    left = (0.0, 0.45) if gain else (0.0, 1.0)  # two columns 0.1 apart, as plotly's make_subplots places them
+    layout: dict[str, Any] = {
+        "height": 430, "margin": {"l": 70, "r": 20, "t": 50, "b": 50}, "legend": {"orientation": "h", "y": -0.2},
+        "xaxis": _axis(data["label"], left, "y"),
+        "yaxis": _axis(f"{axis} residual [{UNITS[axis]}] (other effects removed)", (0.0, 1.0), "x"),
+        "annotations": [_title(f"residual {axis} vs {data['label']}", left)]}
     if gain:
-        _gain_traces(fig, go, data, gain)
-    fig.update_layout(height=430, margin={"l": 70, "r": 20, "t": 50, "b": 50}, template="plotly_white",
-                      legend={"orientation": "h", "y": -0.2})
-    return fig
+        traces += _gain_traces(data, gain)
+        layout["xaxis2"] = _axis(f"{data['label']} (shape's knots span)", (0.55, 1.0), "y2")
+        layout["yaxis2"] = _axis("k(d)", (0.0, 1.0), "x2")
+        layout["annotations"].append(_title("thrust gain k(d) (fraction of the rotor force)", (0.55, 1.0)))
+    return {"data": traces, "layout": layout}
 
 
-def _gain_traces(fig: Any, go: Any, data: dict[str, Any], gain: dict[str, Any]) -> None:
+def _title(text: str, domain: tuple[float, float]) -> dict[str, Any]:
+    """A subplot's title above its column."""
+    return {"text": text, "x": sum(domain) / 2, "y": 1.0, "xref": "paper", "yref": "paper", "xanchor": "center",
+            "yanchor": "bottom", "showarrow": False, "font": {"size": 16}}
+
+
+def _gain_traces(data: dict[str, Any], gain: dict[str, Any]) -> list[dict[str, Any]]:
     """The fitted k(d) (each profile), the named law over it and, for one profile, the gain the residual shows
     per bin (least squares of the residual on the effect's wrench per unit gain)."""
     x = data["x"]
     d = np.linspace(max(float(np.nanmin(x)), 1e-3), float(gain["knots"][-1]), 200)
-    for weights, name, dash in zip(gain["profiles"], gain["names"] or ["k"], ("solid", "dashdot")):
-        fig.add_trace(go.Scatter(x=d, y=shapes.gain(d, weights, gain["knots"]), mode="lines",
-                                 name=f"fitted shape ({name})", line={"color": "#d62728", "dash": dash}), row=1, col=2)
+    traces = [_scatter(d, shapes.gain(d, weights, gain["knots"]), f"fitted shape ({name})", 2, mode="lines",
+                       line={"color": "#d62728", "dash": dash})
+              for weights, name, dash in zip(gain["profiles"], gain["names"] or ["k"], ("solid", "dashdot"))]
     if gain["law"] is not None:
-        fig.add_trace(go.Scatter(x=d, y=gain["law"](d), mode="lines", name="named law",
-                                 line={"color": "#9467bd", "dash": "dash", "width": 2.5}), row=1, col=2)
+        traces.append(_scatter(d, gain["law"](d), "named law", 2, mode="lines",
+                               line={"color": "#9467bd", "dash": "dash", "width": 2.5}))
     if gain["sens"] is not None:
         s = gain["sens"]
         ok = np.isfinite(s) & (x <= gain["knots"][-1])
         bx, m = binned(x[ok], {"num": data["before"][ok] * s[ok], "den": s[ok] ** 2})
-        fig.add_trace(go.Scatter(x=bx, y=m["num"] / np.where(m["den"] > 0, m["den"], np.nan), mode="markers",
-                                 name="gain the residual shows (per bin)", marker={"color": "#000", "size": 7}),
-                      row=1, col=2)
-    fig.update_xaxes(title_text=f"{data['label']} (shape's knots span)", row=1, col=2)
-    fig.update_yaxes(title_text="k(d)", row=1, col=2)
+        traces.append(_scatter(bx, m["num"] / np.where(m["den"] > 0, m["den"], np.nan),
+                               "gain the residual shows (per bin)", 2, mode="markers",
+                               marker={"color": "#000", "size": 7}))
+    return traces
 
 
-def time_figure(frame: pd.DataFrame, t_held: float) -> Any:
-    """Held-out residual per axis over time: declared model, identified model."""
-    import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
-
-    held = frame[frame["t"] >= t_held]
-    held = held.iloc[:: max(1, math.ceil(len(held) / MAX_POINTS))]
-    fig = make_subplots(rows=len(AXES), cols=1, shared_xaxes=True, vertical_spacing=0.02)
-    t = held["t"].to_numpy(dtype=float)
+def time_figure(frame: Frame, t_held: float) -> dict[str, Any]:
+    """Held-out residual per axis over time: declared model, identified model (rows sharing the bottom x axis)."""
+    rows_held = np.flatnonzero(frame["t"] >= t_held)
+    pick = rows_held[:: max(1, math.ceil(len(rows_held) / MAX_POINTS))]
+    held = {k: frame[k][pick] for k in ("t", *AXES, *(f"model_{a}" for a in AXES))}
+    t = held["t"]
+    rows, gap = len(AXES), 0.02
+    height = (1 - gap * (rows - 1)) / rows
+    traces, layout = [], {"height": 900, "margin": {"l": 70, "r": 20, "t": 30, "b": 50},
+                          "legend": {"orientation": "h", "y": 1.03}}
     for i, a in enumerate(AXES, start=1):
-        before = held[a].to_numpy(dtype=float)
+        before = held[a]
         for y, name, color in ((before, "declared model", "#1f77b4"),
-                               (before - held[f"model_{a}"].to_numpy(dtype=float), "identified model", "#ff7f0e")):
-            fig.add_trace(go.Scatter(x=t, y=np.round(y, 5), mode="lines", name=name, legendgroup=name,
-                                     showlegend=i == 1, line={"width": 1, "color": color}), row=i, col=1)
-        fig.update_yaxes(title_text=f"{a} [{UNITS[a]}]", row=i, col=1)
-    fig.update_xaxes(title_text="t [s]", row=len(AXES), col=1)
-    fig.update_layout(height=900, margin={"l": 70, "r": 20, "t": 30, "b": 50}, template="plotly_white",
-                      legend={"orientation": "h", "y": 1.03})
-    return fig
+                               (before - held[f"model_{a}"], "identified model", "#ff7f0e")):
+            traces.append(_scatter(t, np.round(y, 5), name, i, mode="lines", legendgroup=name, showlegend=i == 1,
+                                   line={"width": 1, "color": color}))
+        top = 1 - (i - 1) * (height + gap)
+        suffix = "" if i == 1 else str(i)
+        bottom = i == rows
+        layout[f"xaxis{suffix}"] = _axis("t [s]" if bottom else "", (0.0, 1.0), f"y{suffix}",
+                                         **({} if bottom else {"matches": f"x{rows}", "showticklabels": False}))
+        layout[f"yaxis{suffix}"] = _axis(f"{a} [{UNITS[a]}]", (top - height, top), f"x{suffix}")
+    return {"data": traces, "layout": layout}
 
 
 def _extras(inputs: ReportInputs | None, result: dict[str, Any]) -> list[str]:
@@ -307,15 +350,16 @@ def write_html_report(out_dir: Path, rotor_radius: float, inputs: ReportInputs |
     if facts:
         parts.append("<ul>" + "".join(f"<li>{_esc(f)}</li>" for f in facts) + "</ul>")
     parts += [effects_section(result), rms_section(result), closed_loop_section(loop)]
+    rows = len(frame["t"])
     for k, effect in enumerate(result.get("effects", [])):
-        if f"{column_name(effect['key'])}_trace" not in frame.columns:
+        if f"{column_name(effect['key'])}_trace" not in frame:
             continue  # a residual table written before the traced variables were
         data = _evidence_data(frame, meta, effect, t_held, rotor_radius)
         note = ("Right: the fitted gain, the best named law and the gain the residual shows per bin. "
                 if data["gain"] else "")
         parts.append(f"<h2>Evidence: {_esc(effect['key'])}</h2><p class='note'>Residual {_esc(data['axis'])} "
                      f"(the other chosen effects removed) against {_esc(data['label'])}: points are samples "
-                     f"({min(len(frame), MAX_POINTS)} of {len(frame)} shown), lines binned means of all. {note}</p>"
+                     f"({min(rows, MAX_POINTS)} of {rows} shown), lines binned means of all. {note}</p>"
                      + figure_div(evidence_figure(data, effect["key"]), f"fig-evidence-{k}"))
     parts.append("<h2>Held-out residual over time</h2>" + figure_div(time_figure(frame, t_held), "fig-time"))
     parts += _extras(inputs, result)

@@ -11,13 +11,14 @@ field, so the command line prints one line and exits with code 2.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field, StrictStr, field_validator
 
@@ -153,38 +154,82 @@ class FlightLog:
         return len(self.t)
 
 
-def _read_table(path: Path) -> pd.DataFrame:
+@dataclass(frozen=True)
+class _Table:
+    """A log's columns by name, in file order, as Arrow or numpy arrays: a Parquet log is read without pandas (its
+    import was 0.3 s of a 5 s ``cosim identify``); a CSV one through pandas' parser."""
+
+    data: dict[str, Any]
+    rows: int
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self.data)
+
+    def __len__(self) -> int:
+        return self.rows
+
+    def __getitem__(self, name: str) -> Any:
+        return self.data[name]
+
+
+def _arrow(table: pa.Table, strip: bool = True) -> _Table:
+    # A header line written as "# time[ms],x[m],..." gives a first column "# time[ms]": strip the comment mark.
+    names = [str(c).lstrip("#").strip() if strip else str(c) for c in table.column_names]
+    return _Table(dict(zip(names, table.columns)), table.num_rows)
+
+
+def _read_table(path: Path) -> _Table:
     """A CSV or Parquet file, or a run directory (its ticks.parquet, or the parts after a hard kill)."""
     try:
         if path.is_dir():
             if (path / "ticks.parquet").exists() or (path / "ticks.parts").is_dir():
                 from cosim.log import tick_table
 
-                return tick_table(path).to_pandas()
+                return _arrow(tick_table(path), strip=False)
             raise ConfigError("is a directory without ticks.parquet (not a run directory)", path=path)
         if not path.exists():
             raise ConfigError("file not found", path=path)
         suffix = path.suffix.lower()
         if suffix in (".parquet", ".pq"):
             _refuse_duplicates(pq.read_schema(path).names, path)
-            df = pd.read_parquet(path)
-        elif suffix in (".csv", ".txt", ".tsv"):
+            with pq.ParquetFile(path) as file:  # not pq.read_table: its dataset layer imports pandas (0.3-0.45 s)
+                return _arrow(file.read())
+        if suffix in (".csv", ".txt", ".tsv"):
+            import pandas as pd
+
             csv = {"sep": None if suffix == ".tsv" else ",", "engine": "python" if suffix == ".tsv" else "c"}
             # pandas renames a repeated header name to "px.1": the raw header line is checked first.
             _refuse_duplicates(pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False,
                                            **csv).iloc[0].tolist(), path)
             df = pd.read_csv(path, **csv)
-        else:
-            raise ConfigError(f"unsupported log format {suffix or '(no suffix)'!r} (expected .csv or .parquet)",
-                              path=path)
+            return _Table({str(c).lstrip("#").strip(): df[c] for c in df.columns}, len(df))
+        raise ConfigError(f"unsupported log format {suffix or '(no suffix)'!r} (expected .csv or .parquet)",
+                          path=path)
     except ConfigError:
         raise
     except Exception as exc:  # pandas / pyarrow parse errors: one line, no traceback
         raise ConfigError(f"cannot read log ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})",
                           path=path) from None
-    # A header line written as "# time[ms],x[m],..." gives a first column "# time[ms]": strip the comment mark.
-    df.columns = [str(c).lstrip("#").strip() for c in df.columns]
-    return df
+
+
+def arrow_numbers(column: pa.ChunkedArray) -> np.ndarray:
+    """An Arrow column as numpy. Numbers without nulls through DLPack, chunk by chunk: ``to_numpy`` goes through
+    pyarrow's pandas layer, and importing pandas was 0.3 s of the command; the rest through it (nulls: NaN)."""
+    if column.null_count == 0 and (pa.types.is_floating(column.type) or pa.types.is_integer(column.type)):
+        chunks = [np.from_dlpack(c) for c in column.chunks]
+        return np.concatenate(chunks) if chunks else np.zeros(0)
+    return np.asarray(column.to_numpy())
+
+
+def _numeric(values: Any) -> np.ndarray:
+    """A column as floats; what is not a number becomes NaN (as ``pandas.to_numeric(errors="coerce")``)."""
+    array = arrow_numbers(values) if isinstance(values, pa.ChunkedArray) else np.asarray(values)
+    if array.dtype.kind in "biuf":
+        return array.astype(float)
+    import pandas as pd  # text in a number column: pandas' parsing rules, as for a CSV log
+
+    return np.asarray(pd.to_numeric(pd.Series(array), errors="coerce"), dtype=float)
 
 
 def _refuse_duplicates(names: list[str], path: Path) -> None:
@@ -196,12 +241,15 @@ def _refuse_duplicates(names: list[str], path: Path) -> None:
         seen.add(name)
 
 
-def _column(df: pd.DataFrame, name: str, source: str, path: Path) -> np.ndarray:
+def _column(df: _Table, name: str, source: str, path: Path) -> np.ndarray:
     if source not in df.columns:
         shown = ", ".join(list(df.columns)[:12]) + (", ..." if len(df.columns) > 12 else "")
         label = source if source == name else f"{source} (for {name})"
         raise ConfigError(f"missing column (the log has: {shown})", path=path, field=label)
-    values = pd.to_numeric(df[source], errors="coerce").to_numpy(dtype=float)
+    try:
+        values = _numeric(df[source])
+    except Exception as exc:  # e.g. an Arrow type with no numbers in it: one line, no traceback
+        raise ConfigError(f"not a number column ({type(exc).__name__})", path=path, field=source) from None
     bad = ~np.isfinite(values)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
@@ -210,7 +258,7 @@ def _column(df: pd.DataFrame, name: str, source: str, path: Path) -> np.ndarray:
     return values
 
 
-def _rotor_columns(df: pd.DataFrame, mapping: LogMap) -> list[str]:
+def _rotor_columns(df: _Table, mapping: LogMap) -> list[str]:
     """Sources of f1..fn: renamed ones first, else the log's own f<i> columns; must be f1..fn without gaps."""
     renamed = {int(m.group(1)): src for k, src in mapping.columns.items() if (m := _ROTOR_COLUMN.match(k))}
     numbers = renamed or {int(m.group(1)): c for c in df.columns if (m := _ROTOR_COLUMN.match(str(c)))}
@@ -275,7 +323,33 @@ def read_log(path: str | Path, mapping: LogMap | str | Path | None = None, vehic
     return FlightLog(p, t, pos, quat, vel, rates, forces, extras)
 
 
-def _forces(df: pd.DataFrame, m: LogMap, path: Path, mapping_given: bool) -> np.ndarray:
+def crop(flight: FlightLog, start: float | None = None, end: float | None = None) -> FlightLog:
+    """The samples with ``start <= t <= end`` (``--from`` / ``--to``, seconds on the log's clock; None: that end
+    of the log), before anything else reads the log: a part of a flight in which something changed is identified
+    on its own. A range outside the log, empty, or with fewer than :data:`MIN_SAMPLES` samples: ConfigError naming
+    the option."""
+    if start is None and end is None:
+        return flight
+    first, last = float(flight.t[0]), float(flight.t[-1])
+    span = f"the log runs {first:.2f}-{last:.2f} s"
+    if start is not None and end is not None and not end > start:
+        raise ConfigError(f"empty time range: --to {end:g} s is not after --from {start:g} s", path=flight.path,
+                          field="--to")
+    if start is not None and start > last:
+        raise ConfigError(f"{start:g} s is after the end of the log ({span})", path=flight.path, field="--from")
+    if end is not None and end < first:
+        raise ConfigError(f"{end:g} s is before the start of the log ({span})", path=flight.path, field="--to")
+    keep = (flight.t >= (first if start is None else start)) & (flight.t <= (last if end is None else end))
+    if keep.sum() < MIN_SAMPLES:
+        option = "--from" if start is not None else "--to"
+        raise ConfigError(f"{int(keep.sum())} samples in the time range (at least {MIN_SAMPLES} are needed; {span})",
+                          path=flight.path, field=option)
+    return dataclasses.replace(flight, t=flight.t[keep], p=flight.p[keep], q=flight.q[keep],
+                               v=None if flight.v is None else flight.v[keep], w=flight.w[keep], f=flight.f[keep],
+                               extras={k: v[keep] for k, v in flight.extras.items()})
+
+
+def _forces(df: _Table, m: LogMap, path: Path, mapping_given: bool) -> np.ndarray:
     if m.thrust is not None:
         pwm = np.column_stack([_column(df, f"pwm[{i}]", c, path) for i, c in enumerate(m.thrust.pwm)])
         volt = _column(df, "voltage", m.thrust.voltage, path) if m.thrust.voltage else None

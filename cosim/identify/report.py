@@ -13,9 +13,9 @@ from typing import Any
 
 import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+matplotlib.use("Agg")  # files only, never a window (and no GUI toolkit probed at import)
 import numpy as np
+from matplotlib.figure import Figure
 
 from cosim.identify.html_report import binned, write_html_report
 from cosim.identify.predict import PredictionError
@@ -57,7 +57,8 @@ def evidence_figure(ident: Identification, effect: FittedEffect, path: Path) -> 
     pred = effect.candidate.evaluate(r.samples, idx, effect.theta)[0][:, axis]
     after = before - pred
     held = r.held[idx]
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig = Figure(figsize=(7.5, 4.2))  # not pyplot: no figure manager, nothing to close
+    ax = fig.subplots()
     ax.scatter(x[~held], before[~held], s=3, alpha=0.25, color="tab:gray", label="residual (fit part)",
                rasterized=True)
     ax.scatter(x[held], before[held], s=3, alpha=0.35, color="tab:blue", label="residual (held out)",
@@ -71,9 +72,8 @@ def evidence_figure(ident: Identification, effect: FittedEffect, path: Path) -> 
     ax.set_ylabel(f"{AXES[axis]} residual [{UNITS[AXES[axis]]}]")
     ax.set_title(f"{effect.candidate.key}: residual {AXES[axis]} vs {label.split(' [')[0]}")
     ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)  # fixed margins: tight_layout draws it twice
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return {"axis": AXES[axis], "variable": label}
 
 
@@ -84,7 +84,8 @@ def time_figure(ident: Identification, path: Path) -> None:
     t = r.samples.t[idx]
     before = r.residual[idx]
     after = before - ident.prediction(idx)
-    fig, axes = plt.subplots(6, 1, figsize=(8, 9), sharex=True)
+    fig = Figure(figsize=(8, 9))
+    axes = fig.subplots(6, 1, sharex=True)
     for k, ax in enumerate(axes):
         ax.plot(t, before[:, k], lw=0.8, label="declared model")
         ax.plot(t, after[:, k], lw=0.8, label="augmented model")
@@ -93,9 +94,8 @@ def time_figure(ident: Identification, path: Path) -> None:
     axes[0].legend(fontsize=7, loc="upper right")
     axes[0].set_title("held-out residual (measured − model), body frame")
     axes[-1].set_xlabel("t [s]")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.06, top=0.96, hspace=0.12)
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def _fmt(x: float, digits: int = 4) -> str:

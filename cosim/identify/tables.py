@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -55,7 +56,13 @@ def write_residual_table(ident: Identification, path: Path) -> Path:
         columns[f"{column_name(key)}_trace"] = (np.asarray(trace(r.samples), dtype=float)[idx],
                                                 {"unit": _unit(label), "description": label, "axis": axis})
     fields = [pa.field(name, pa.float64(), metadata=meta) for name, (_, meta) in columns.items()]
-    table = pa.table([pa.array(np.asarray(v, dtype=float)) for v, _ in columns.values()],
+    table = pa.table([_floats(v) for v, _ in columns.values()],
                      schema=pa.schema(fields, metadata={"schema": "cosim.identify.residual/1"}))
     pq.write_table(table, path)
     return path
+
+
+def _floats(values: Any) -> pa.Array:
+    """A float64 Arrow array over the values' buffer (NaN stays NaN): ``pa.array`` imports pandas (0.3 s)."""
+    data = np.ascontiguousarray(values, dtype=float)
+    return pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(data)])
