@@ -1,4 +1,5 @@
-"""``cosim identify LOG --vehicle V.toml --env E.toml [--map M.toml] [--json] [--out DIR] [--closed-loop S]``.
+"""``cosim identify LOG --vehicle V.toml --env E.toml [--map M.toml] [--json] [--out DIR] [--closed-loop S]
+[--from T0] [--to T1]``.
 
 :func:`run_closure` is identification (:func:`cosim.identify.run_identification`) plus, with a scenario, the
 closed-loop stage (:mod:`cosim.closure.closed_loop`); :func:`identify_cmd` is its command line. Bad input prints
@@ -79,6 +80,9 @@ def identify_cmd(
     closed_loop: Annotated[Path | None, typer.Option(
         "--closed-loop", help="scenario (its plant carrying the effect) flown under the NMPC with the declared, "
         "the identified and the true model")] = None,
+    t_from: Annotated[float | None, typer.Option(
+        "--from", help="identify the log from this time on (s, the log's clock; cropped before anything else)")] = None,
+    t_to: Annotated[float | None, typer.Option("--to", help="identify the log up to this time (s)")] = None,
 ) -> None:
     """Find the residual, trace it to effects the declared model lacks, add them, report before/after."""
     from cosim.identify.residual import ResidualOptions
@@ -91,8 +95,7 @@ def identify_cmd(
             outcome = run_closure(
                 log, vehicle, env, map_file, out, residual_options=ResidualOptions(window_s=window),
                 select_options=SelectOptions() if min_explained is None else SelectOptions(min_explained=min_explained),
-                gp=gp, closed_loop=closed_loop,
-                stage=stage)
+                gp=gp, closed_loop=closed_loop, stage=stage, time_range=(t_from, t_to))
         except ValueError as exc:  # e.g. an unusable combination of options
             raise ConfigError(str(exc), path=log) from None
     if json_out:

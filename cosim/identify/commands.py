@@ -80,14 +80,15 @@ def run_identification(
     out_dir: str | Path | None = None, *, residual_options: ResidualOptions | None = None,
     select_options: SelectOptions | None = None, horizon_s: float = 0.5, gp: bool = True,
     gp_iterations: int = 60, gp_points: int = 500, gp_inducing: int = 64, report: bool = True,
-    stage: StageHook | None = None,
+    stage: StageHook | None = None, time_range: tuple[float | None, float | None] = (None, None),
 ) -> Outcome:
     """Identify the effects the declared model lacks in ``log`` and write model file, report and GP
     (the closed-loop stage, which flies the master, is :func:`cosim.closure.commands.run_closure`).
-    ``stage(name)`` is called as each of :func:`identify_stages` begins (a progress display)."""
+    ``stage(name)`` is called as each of :func:`identify_stages` begins (a progress display); ``time_range``
+    (``--from``, ``--to``, s on the log's clock) crops the log before anything reads it."""
     from cosim.config.environment import load_environment
     from cosim.config.vehicle import load_vehicle
-    from cosim.identify.logs import read_log
+    from cosim.identify.logs import crop, read_log
     from cosim.identify.residual import compute_residual
     from cosim.identify.sanity import check_log
     from cosim.identify.select import identify
@@ -106,7 +107,7 @@ def run_identification(
     begin("reading the log")
     vehicle = load_vehicle(vehicle_file)
     env = load_environment(environment_file)
-    flight = read_log(log_path, map_file, vehicle)
+    flight = crop(read_log(log_path, map_file, vehicle), *time_range)
     log_warnings = check_log(flight, vehicle)
     begin("residual")
     residual = compute_residual(flight, vehicle, env, residual_options)
@@ -114,6 +115,8 @@ def run_identification(
     begin("search over effect sets")
     ident = identify(residual, select_options)
     ident.warnings[:0] = log_warnings
+    ident.settings["time_range"] = {"from_s": time_range[0], "to_s": time_range[1], "first_s": float(flight.t[0]),
+                                    "last_s": float(flight.t[-1]), "samples": len(flight)}
     lap("selection")
     begin("model file")
     outcome = _write_model(ident, log_path, vehicle, vehicle_file, environment_file, out_dir)

@@ -108,7 +108,10 @@ def _facts(ident: Identification, inputs: ReportInputs) -> list[str]:
     """The log, the declared files, the free-flight, fit and held-out parts, the differentiation."""
     r = ident.residual
     s = r.samples
-    return [f"log: {inputs.log} ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s)",
+    span = ident.settings.get("time_range") or {}
+    crop = ", ".join(f"{k} {span[f'{k[2:]}_s']:g} s" for k in ("--from", "--to") if span.get(f"{k[2:]}_s") is not None)
+    return [f"log: {inputs.log} ({len(s)} samples, {1 / s.h:.4g} Hz, {s.t[-1] - s.t[0]:.2f} s"
+            + (f"; cropped to {crop}" if crop else "") + ")",
             f"declared vehicle: {inputs.vehicle}; declared environment: {inputs.environment}",
             f"free flight: {int(r.valid.sum())} samples (excluded: "
             + ", ".join(f"{k} {v}" for k, v in r.excluded.items()) + ")",
