@@ -134,7 +134,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("exp_wall", "wall.toml", "wall", truth={"wall": {}}, external="exp_wall"),
     # the demo's force offsets (rotors 3 and 6) in a hover: a bias, or a mass error plus a steady wind's drag?
     Spec("hover_offset", "wall.toml", "hover",
-         {"force_offset": {"enabled": True, "offsets": [0.0, 0.0, 2.6, 0.0, 0.0, 2.6]}, "turbulence": {"enabled": True}},
+         {"force_offset": {"enabled": True, "offsets": [0.0, 0.0, 2.6, 0.0, 0.0, 2.6]},
+          "turbulence": {"enabled": True}},
          duration=20.0),
     # a 0.25 kg payload picked up 18 s into a 40 s flight: no time-invariant effect is the truth
     Spec("payload_step", "ceiling.toml", "room", external="payload", external_from=18.0),
