@@ -52,8 +52,7 @@ def explained_per_axis(ident: Identification, df: pd.DataFrame) -> tuple[np.ndar
 
 
 #: Measured shortfalls, kept visible (strict: a fix makes them fail until the mark goes).
-SHORT = {"quad_com": "the CoM offset's lateral inertial force m(ω̇ × c)_xy on the 32 g quad is explained only "
-                     "34 % / 42 % (fx / fy carry 16 % / 12 % of the largest axis); fz, tx, ty ≥ 99.7 %"}
+SHORT: dict[str, str] = {}
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=SHORT[n]))

@@ -58,16 +58,18 @@ class Sym:
     gamma: list[Any]
     sf: Any
     wdot: Any
+    #: 3×3 (ω̇× + ω×ω×) as the force residual's filter sees it (:attr:`Samples.point_acc`).
+    point_acc: Any
 
     @classmethod
     def from_vector(cls, s: Any, n: int) -> Sym:
         q = s[3:7]
         return cls(s[0:3], q, quat_to_rotation(q), s[7:10], s[10:13], [s[13 + i] for i in range(n)],
-                   s[13 + n : 16 + n], s[16 + n : 19 + n])
+                   s[13 + n : 16 + n], s[16 + n : 19 + n], ca.reshape(s[19 + n : 28 + n], 3, 3))
 
 
 def sample_size(n_rotors: int) -> int:
-    return 19 + n_rotors
+    return 28 + n_rotors
 
 
 Builder = Callable[[Sym, Any], Any]

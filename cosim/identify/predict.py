@@ -78,11 +78,11 @@ def model_dynamics(vehicle: Vehicle, env: Environment) -> tuple[ca.Function, np.
     p, q, v, w, gamma = x[0:3], x[3:7], x[7:10], x[10:13], x[13:]
     R = quat_to_rotation(q)
     wrench = ca.DM(vehicle.allocation_matrix) @ gamma
-    sym = Sym(p, q, R, v, w, [gamma[i] for i in range(n)], ca.SX.zeros(3), ca.SX.zeros(3))
+    sym = Sym(p, q, R, v, w, [gamma[i] for i in range(n)], ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3, 3))
     # a term of the total force (a CoM offset) comes last, from the total of the others
     staged = [(c.builder, c, th) for (c, _), th in zip(terms, thetas) if c.builder is not None]
     others = wrench + sum((build(sym, th) for build, c, th in staged if c.stage != "total"), ca.SX.zeros(6))
-    com_sym = Sym(p, q, R, v, w, sym.gamma, others[0:3] / mass, ca.SX.zeros(3))
+    com_sym = Sym(p, q, R, v, w, sym.gamma, others[0:3] / mass, ca.SX.zeros(3), ca.skew(w) @ ca.skew(w))  # ω̇ ≈ 0
     total = others + sum((build(com_sym, th) for build, c, th in staged if c.stage == "total"), ca.SX.zeros(6))
     acc = R @ total[0:3] / mass - ca.vertcat(0, 0, STANDARD_GRAVITY)
     wdot = J_inv @ (total[3:6] - ca.cross(w, J_sym @ w))

@@ -12,6 +12,10 @@ D into a smoother: ``D x_k = Σ_j d_j x_{k+j} = Σ_j K_j (x_{k+j+1} − x_{k+j})
 (a positive kernel summing to 1), so ``D x`` is exactly K applied to the interval-mean derivatives; the model's
 wrench is therefore averaged over each interval (trapezoid) and smoothed with K (twice on the position path).
 
+Rigid-body terms of the *force* residual (a centre-of-mass offset's lever arm) must see the force filter too:
+:attr:`Samples.point_acc` is (ω̇× + ω×ω×) with ω̇ = D ω given the force path's remaining passes and ω×ω× built from
+the raw rates, then smoothed (the fast attitude jitter's ω×ω× averages down like the measured acceleration does).
+
 Rotor forces: the log holds *commanded* forces; the actual ones γ are the first-order lag of the saturated
 command with the vehicle's ``rotor_time_constant`` (exactly the plant's ``γ̇ = (sat(f) − γ)/τ`` for a command
 held over each sample interval), started at the first command.
@@ -19,6 +23,7 @@ held over each sample interval), started at the first command.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -168,9 +173,26 @@ class Samples:
         out[ends] = self.smooth_at(x, ends, passes)
         return out
 
+    @functools.cached_property
+    def point_acc(self) -> np.ndarray:
+        """(N, 3, 3) A with A r the acceleration of a body point at r relative to the origin (body frame),
+        (ω̇× + ω×ω×) r, seen through the force residual's filter (module docstring; smoothed in the body frame,
+        like the effect it models, not the world frame the measured side is differentiated in)."""
+        wx = _skew(self.w)
+        return self.smooth(_skew(self.wdot), self.force_passes - 1) + self.smooth(wx @ wx, self.force_passes)
+
     def matrix(self) -> np.ndarray:
-        """(ns, N) inputs of the candidate functions: [p, q, v, w, γ, sf, ẇ] per column."""
-        return np.ascontiguousarray(np.hstack([self.p, self.q, self.v, self.w, self.gamma, self.sf, self.wdot]).T)
+        """(ns, N) inputs of the candidate functions: [p, q, v, w, γ, sf, ẇ, A (column-major)] per column."""
+        acc = self.point_acc.transpose(0, 2, 1).reshape(len(self), 9)
+        return np.ascontiguousarray(np.hstack([self.p, self.q, self.v, self.w, self.gamma, self.sf, self.wdot,
+                                               acc]).T)
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) cross-product matrices [a]× of (N, 3) vectors."""
+    out = np.zeros((len(a), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    return out - out.transpose(0, 2, 1)
 
 
 def _raw_kernel(kernel: np.ndarray, passes: int) -> np.ndarray:

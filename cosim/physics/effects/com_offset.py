@@ -22,9 +22,11 @@ def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
 
 def _fit(ctx: EffectContext, sig: Any, site: Site, th: Any) -> Any:
     """Thrust about the true CoM (c_z held: thrust along body z does not show it), and the declared origin's extra
-    acceleration −m (ω̇ × c + ω × (ω × c)); F the measured body force m·sf."""
+    acceleration −m (ω̇ × c + ω × (ω × c)) = −m A c, A (``sig.point_acc``) filtered as the force residual is: the
+    attitude loop's fast ω jitter makes ω × (ω × c) from the raw rates a poor match for the filtered residual (the
+    quadrotor's lateral force: 34 % explained unfiltered, 99.6 % filtered); F the measured body force m·sf."""
     c = ca.vertcat(th[0], th[1], site.fixed["z"])
-    force = -site.mass * (ca.cross(sig.wdot, c) + ca.cross(sig.w, ca.cross(sig.w, c)))
+    force = -site.mass * (sig.point_acc @ c)
     return ca.vertcat(force, -ca.cross(c, site.mass * sig.sf))
 
 
