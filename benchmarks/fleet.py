@@ -101,8 +101,19 @@ def bench_pair(name: str, duration: float, repeats: int, runs: Path) -> dict[str
         out[v] = {"real_time_factor": _median(r, "real_time_factor"), "wall_per_tick_us": wall,
                   "controllers_us": ctrl, "overhead_fraction": (wall - plant_us - ctrl) / wall,
                   "runs": r}
-    out["inprocess_speedup_vs_zenoh"] = out["zenoh"]["wall_per_tick_us"] / out["inprocess"]["wall_per_tick_us"]
-    out["concurrent_speedup"] = out["inprocess"]["wall_per_tick_us"] / out["inprocess_concurrent"]["wall_per_tick_us"]
+    # Ratios per repeat (the runs next to each other), then their median: host load drifts between repeats.
+    zen = [r["wall_per_tick_us"] for r in rows["zenoh"]]
+    seq = [r["wall_per_tick_us"] for r in rows["inprocess"]]
+    con = [r["wall_per_tick_us"] for r in rows["inprocess_concurrent"]]
+    out["inprocess_sequential_speedup_vs_zenoh"] = float(np.median(np.divide(zen, seq)))
+    out["inprocess_concurrent_speedup_vs_zenoh"] = float(np.median(np.divide(zen, con)))
+    # The headline: the in-process fleet in its faster setting for this pair (threads only pay where the
+    # controllers' solvers release the GIL: the NMPC pair yes, the pure-Python geometric pair no).
+    best = "inprocess_concurrent" if np.median(con) < np.median(seq) else "inprocess"
+    out["inprocess_best"] = best
+    out["inprocess_speedup_vs_zenoh"] = out["inprocess_concurrent_speedup_vs_zenoh" if best != "inprocess"
+                                           else "inprocess_sequential_speedup_vs_zenoh"]
+    out["concurrent_speedup"] = float(np.median(np.divide(seq, con)))
     return out
 
 
@@ -114,8 +125,10 @@ def main(duration: float = 4.0, repeats: int = 3) -> dict[str, Any]:
     path = write_result("fleet", result)
     for name, r in result["pairs"].items():
         print(f"{name}: zenoh ×{r['zenoh']['real_time_factor']:.2f} real time, in-process "
-              f"×{r['inprocess']['real_time_factor']:.2f} (speed-up {r['inprocess_speedup_vs_zenoh']:.2f}, overhead "
-              f"{r['inprocess']['overhead_fraction']:.1%}), concurrent shadow ×{r['concurrent_speedup']:.2f}")
+              f"×{r['inprocess']['real_time_factor']:.2f} sequential / "
+              f"×{r['inprocess_concurrent']['real_time_factor']:.2f} shadows on threads; speed-up over Zenoh "
+              f"{r['inprocess_speedup_vs_zenoh']:.2f} ({r['inprocess_best']}, median of per-repeat ratios), "
+              f"sequential overhead {r['inprocess']['overhead_fraction']:.1%}")
     g = result["gil_release"]
     print(f"NMPC pair steps: sequential {g['sequential_pair_us']:.0f} us, shadow on a thread "
           f"{g['concurrent_pair_us']:.0f} us (x{g['concurrent_speedup']:.2f}) -> {path}")

@@ -31,11 +31,43 @@ def test_inprocess_ticks_equal_the_zenoh_lockstep_run(tmp_path: Path) -> None:
     assert inproc["timing"]["soft"]["proposals"] == 375  # shadow proposals recorded as over the bus
 
 
+FAULTY_SHADOW = {"name": "faulty", "module": "controllers.faulty",
+                 "params": {"nan_ticks": [30], "wrong_length_ticks": [40], "raise_ticks": [200]}}
+
+
+def _story(run_dir: Path) -> list[tuple[str, int | None, str | None]]:
+    return [(e["event"], e.get("tick"), e.get("controller")) for e in events(run_dir)
+            if e["event"] not in ("start", "end", "overrun")]
+
+
 def test_inprocess_concurrent_shadows_give_the_same_log(tmp_path: Path) -> None:
-    sc = scenario(TWO, duration=0.5)
+    """Standbys on threads, observed a tick later: the same ticks and the same events (swaps, invalid answers,
+    a standby that raises and goes silent) as stepping them one after the other."""
+    sc = scenario([*TWO, FAULTY_SHADOW], duration=1.5, events=EVENTS)
     _, seq_dir = run(sc, tmp_path / "seq", fleet="inprocess")
     _, con_dir = run(sc, tmp_path / "con", fleet="inprocess", concurrent_shadows=True)
+    a, b = deterministic_columns(ticks(seq_dir)), deterministic_columns(ticks(con_dir))
+    assert len(a) == 375 and a.equals(b)
+    assert not a["faulty__received"].iloc[30] and a["faulty__received"].iloc[:200].sum() == 198  # NaN, n + 1
+    assert not a["faulty__received"].iloc[200:].any()  # raised at 200: silent from then on, in both runs
+    story = _story(seq_dir)
+    assert story == _story(con_dir)
+    assert ("controller_unresponsive", 200, "faulty") in story and ("swap", 125, None) in story
+
+
+def test_concurrent_shadows_cover_an_active_that_raises(tmp_path: Path) -> None:
+    """The active controller raises: its standby's command (fallback) is needed in the same tick, so the
+    standbys are stepped at once; the log equals the sequential one, failover included."""
+    active = {"name": "bad", "module": "controllers.faulty", "active": True, "params": {"raise_ticks": [50]}}
+    sc = scenario([active, TWO[1]], duration=0.6, timing={"overrun_policy": "fallback", "fallback": "soft"})
+    m_seq, seq_dir = run(sc, tmp_path / "seq", fleet="inprocess")
+    m_con, con_dir = run(sc, tmp_path / "con", fleet="inprocess", concurrent_shadows=True)
     assert deterministic_columns(ticks(seq_dir)).equals(deterministic_columns(ticks(con_dir)))
+    assert _story(seq_dir) == _story(con_dir)
+    assert ("controller_unresponsive", 50, "bad") in _story(seq_dir) and ("swap", 50, None) in _story(seq_dir)
+    fallback = ticks(con_dir).iloc[50]  # the raising tick flew the standby's command, stepped at once
+    assert fallback["f1"] == fallback["soft__f1"] and not fallback["bad__received"]
+    assert m_seq["status"] == m_con["status"] == "completed"
 
 
 def test_the_scenario_selects_the_fleet_and_realtime_is_refused(tmp_path: Path) -> None:

@@ -24,6 +24,14 @@ import numpy as np
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors, the same products and differences as ``np.cross`` (bit for bit) at a tenth of its
+    cost: it runs every tick on the controller's critical path."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 class WrenchObserver:
     def __init__(self, vehicle: Vehicle, allocation: np.ndarray, force_gain: float, torque_gain: float) -> None:
         self.m = vehicle.mass
@@ -34,6 +42,7 @@ class WrenchObserver:
         self._started = False
         self.force_world = np.zeros(3)
         self.torque_body = np.zeros(3)
+        self._weight = np.array([0.0, 0.0, self.m * STANDARD_GRAVITY])
 
     def update(self, R: np.ndarray, v: np.ndarray, w: np.ndarray, gamma: np.ndarray, h: float,
                known: np.ndarray | None = None) -> None:
@@ -46,9 +55,8 @@ class WrenchObserver:
             self._p0, self._l0 = momentum.copy(), angular.copy()
             self._int_f, self._int_t = np.zeros(3), np.zeros(3)
             self._started = True
-        weight = np.array([0.0, 0.0, self.m * STANDARD_GRAVITY])
-        self._int_f += (R @ wrench[0:3] - weight + self.force_world) * h
-        self._int_t += (wrench[3:6] - np.cross(w, angular) + self.torque_body) * h
+        self._int_f += (R @ wrench[0:3] - self._weight + self.force_world) * h
+        self._int_t += (wrench[3:6] - _cross(w, angular) + self.torque_body) * h
         self.force_world = self.L * (momentum - self._p0 - self._int_f)
         self.torque_body = self.K * (angular - self._l0 - self._int_t)
 

@@ -50,7 +50,15 @@ class ControllerFleet(Protocol):
         """This tick's state to every controller (``active`` names whose command flies)."""
         ...
     def collect(self, k: int, got: Got, wanted: set[str], until_ns: int) -> None:
-        """Answers for tick k into ``got`` until every ``wanted`` one is there or ``until_ns`` passed."""
+        """Answers for tick k into ``got`` until every ``wanted`` one is there or ``until_ns`` passed (a fleet
+        may leave standbys to :meth:`launch`, never the active controller)."""
+        ...
+    def launch(self, k: int, got: Got, wanted: set[str]) -> bool:
+        """Start what ``collect`` left of ``wanted`` (standbys); True if their answers come by :meth:`settle`
+        later: the kernel then observes tick k after the next tick's active answer (they overlap it)."""
+        ...
+    def settle(self, k: int, got: Got) -> None:
+        """The answers ``launch`` started for tick k, into ``got``."""
         ...
     def set_status(self, status: bytes) -> None: ...
     def counters(self) -> dict[str, int]: ...
@@ -215,6 +223,12 @@ class ZenohFleet:
         self._seq += 1
         budget = self.accounting.run.deadline
         self._state_pub.put(encode(StateMsg(self.setup.run_id, k, t, self._seq, pose, ref, budget, active, applied)))
+
+    def launch(self, k: int, got: Got, wanted: set[str]) -> bool:
+        return False  # the processes answer in parallel: collect already waited for what the clock wants
+
+    def settle(self, k: int, got: Got) -> None:
+        pass
 
     def collect(self, k: int, got: Got, wanted: set[str], until_ns: int) -> None:
         commands, roles = self.inbox.commands, self.accounting.run.roles

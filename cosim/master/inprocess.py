@@ -4,15 +4,16 @@ For sweeps, CI and closed loops inside other tools (identify). Each controller g
 process would: the state message's Measurement, and its answer goes through the wire format (encode, decode),
 so validation (NaN, wrong length, a ``raw_payload``) and hence the tick log are those of a Zenoh lockstep run
 with the same seed (tests/test_master_inprocess.py). A step that raises publishes nothing, as in the process
-runtime; its traceback goes to ``controllers/<name>.log``. Standbys may be stepped on a thread pool next to
-the active controller (``concurrent``); that only pays where their solver releases the GIL.
+runtime; its traceback goes to ``controllers/<name>.log``. Standbys may be stepped on a thread pool
+(``concurrent``), overlapping the plant step and the next tick's active step; that only pays where their
+solver releases the GIL (the NMPC family's HPIPM call does, a pure-Python controller does not).
 """
 
 from __future__ import annotations
 
 import time
 import traceback
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +42,13 @@ class InProcessFleet:
         self._errors: dict[str, set[str]] = {}
         self.garbage = 0
         self._pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="shadow") if concurrent else None
+        self._pending: dict[str, Future[tuple[int, Any] | None]] = {}  # standbys still stepping for this tick
 
     def start(self, run: RunState) -> None:
         sc = self.scenario
         if sc.timing.mode != "lockstep":
             raise RunError("the in-process fleet runs lockstep only (timing.mode = 'lockstep')", "invalid_input")
+        self.n_rotors = run.n_rotors
         for c in sc.controllers:
             if c.attach:
                 raise RunError(f"controller {c.name!r}: attach needs the Zenoh fleet", "invalid_input")
@@ -77,10 +80,9 @@ class InProcessFleet:
         self._state = StateMsg(self.run_id, k, t, self._seq, pose, ref, self.accounting.run.deadline, active,
                                applied)
 
-    def _answer(self, name: str) -> tuple[int, Any] | None:
-        """Step one controller on the current state: (arrival ns, its decoded answer), None if it raised."""
-        state, c = self._state, self.controllers[name]
-        assert state is not None
+    def _answer(self, name: str, state: StateMsg) -> tuple[int, Any] | None:
+        """Step one controller on ``state``: (arrival ns, its decoded answer), None if it raised."""
+        c = self.controllers[name]
         c.status, c.raw_payload = 0, None
         m = Measurement.from_state(state, name)  # outside the timed step, as the controller runtime times it
         t0 = time.perf_counter_ns()
@@ -94,11 +96,11 @@ class InProcessFleet:
         if f is not None and f.ndim == 1 and len(f) <= MAX_FORCES and bool(np.isfinite(f).all()):
             # What decode(encode(...)) would give, without the round trip (float64 survives it exactly).
             sent = time.perf_counter_ns()
-            return sent, CommandMsg(self.run_id, state.tick, state.t, self._seq, name, f.copy(), solve_ms,
+            return sent, CommandMsg(self.run_id, state.tick, state.t, state.seq, name, f.copy(), solve_ms,
                                     c.status if c.status in (0, 1, 2) else 2, sent)
         try:  # anything else takes the wire's path, so its rejection is the wire's
             data = bytes(c.raw_payload) if c.raw_payload is not None else encode(CommandMsg(
-                self.run_id, state.tick, state.t, self._seq, name, np.asarray(forces, dtype=float), solve_ms,
+                self.run_id, state.tick, state.t, state.seq, name, np.asarray(forces, dtype=float), solve_ms,
                 c.status if c.status in (0, 1, 2) else 2, time.perf_counter_ns()))
         except (ValueError, TypeError) as err:
             self._log(name, state.tick, err)
@@ -111,12 +113,35 @@ class InProcessFleet:
             return arrival, InvalidAnswer(name, str(err))
 
     def collect(self, k: int, got: Got, wanted: set[str], until_ns: int) -> None:
-        names = sorted(wanted - got.keys(), key=lambda n: n != self.accounting.run.roles.active)
-        if self._pool is not None and len(names) > 1:
-            shadows = {n: self._pool.submit(self._answer, n) for n in names[1:]}
-            answers = {names[0]: self._answer(names[0])} | {n: f.result() for n, f in shadows.items()}
-        else:
-            answers = {n: self._answer(n) for n in names}
+        """Every wanted controller stepped here, or with ``concurrent`` only the active one: :meth:`launch`
+        then starts the standbys on the pool, where they overlap the plant step and the next tick's active step
+        (the kernel observes the tick once :meth:`settle` has their answers)."""
+        state, active = self._state, self.accounting.run.roles.active
+        assert state is not None
+        names = sorted(wanted - got.keys(), key=lambda n: n != active)
+        if self._pool is not None:
+            names = [n for n in names if n == active]
+            if active in self._pending:
+                self._pending[active].result()  # a standby last tick (a swap): never stepped twice at once
+        self._take({n: self._answer(n, state) for n in names}, got)
+
+    def launch(self, k: int, got: Got, wanted: set[str]) -> bool:
+        names, state = sorted(wanted - got.keys()), self._state
+        assert state is not None
+        if self._pool is None or not names:
+            return False
+        entry = got.get(self.accounting.run.roles.active)
+        if entry is None or not isinstance(entry[1], CommandMsg) or len(entry[1].forces) != self.n_rotors:
+            self._take({n: self._answer(n, state) for n in names}, got)  # hold / fallback may need one now
+            return False
+        self._pending = {n: self._pool.submit(self._answer, n, state) for n in names}
+        return True
+
+    def settle(self, k: int, got: Got) -> None:
+        pending, self._pending = self._pending, {}
+        self._take({n: f.result() for n, f in pending.items()}, got)
+
+    def _take(self, answers: dict[str, tuple[int, Any] | None], got: Got) -> None:
         roles = self.accounting.run.roles
         for name in sorted(answers):
             answer = answers[name]

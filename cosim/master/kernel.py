@@ -2,8 +2,9 @@
 
 Per tick: manipulators change the run (scenario events, operator requests) → the clock says when the tick
 starts → the fleet gets the measured state → answers are collected until the clock says stop waiting → the
-active controller's command (or the overrun policy's replacement) steps the plant by exactly h → observers
-watch the finished tick (recorder, accounting, live status, trace, divergence check).
+active controller's command (or the overrun policy's replacement) steps the plant by exactly h → answers still
+being computed (standbys on the in-process fleet's threads) are joined → observers watch the finished tick
+(recorder, accounting, live status, trace, divergence check).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class TickRecord:
     publish_ns: int
     published_ns: int
     waited_ns: int
+    done_ns: int = 0  # when its own work ended, if it is observed a tick later (standbys still stepping)
 
 
 class Observer(Protocol):
@@ -66,12 +68,17 @@ class Execution:
         self.accounting, self.manipulators, self.observers = accounting, manipulators, observers
         self.applied = np.asarray(initial_command, dtype=float)
         self.ticks_done = 0
+        self._unsettled: tuple[TickRecord, set[str]] | None = None  # a tick whose standbys are still stepping
 
     def run_ticks(self, ticks: int) -> None:
         self.clock.start()
-        for k in range(ticks):
-            if not self.step(k):
-                break
+        try:
+            for k in range(ticks):
+                if not self.step(k):
+                    break
+        finally:
+            if self._unsettled is not None:  # the last tick's standbys (or a tick before an error): logged too
+                self._settle_previous()
 
     def step(self, k: int) -> bool:
         """One tick; False once the run has ended."""
@@ -94,19 +101,42 @@ class Execution:
         wanted = clock.wanted(run)
         fleet.collect(k, got, wanted, clock.wait_until(base))
         waited = time.perf_counter_ns() - published
+        if self._unsettled is not None:  # tick k-1's standbys stepped on while this tick's active one did
+            if not self._settle_previous():
+                return False
+            run.tick, wanted = k, clock.wanted(run)  # what tick k-1's answers changed (a standby gone silent)
+        pending = fleet.launch(k, got, wanted)
         active = run.roles.active
         applied, solve_ms, latency_ms, late = self._decide(k, t, got, publish_ns)
-        clock.missing(k, wanted, got, run)
         true_pose, extras = plant.true_state(), plant.record()
         self.applied = applied
         plant.step(applied, run.period)
         waited += clock.after_step(k, t, fleet, got, run)
         tick = TickRecord(k, t, pose, true_pose, extras, ref, applied, active, got, solve_ms, latency_ms, late,
                           clock.wall_lag_ms(t, publish_ns), start, prepared, base, publish_ns, published, waited)
+        self.ticks_done = k + 1
+        if pending:
+            tick.done_ns = time.perf_counter_ns()
+            self._unsettled = (tick, wanted)
+            return True
+        return self._observe(tick, wanted)
+
+    def _settle_previous(self) -> bool:
+        """The deferred tick: its standbys' answers joined (waiting counted to it), then observed as it was."""
+        assert self._unsettled is not None
+        tick, wanted = self._unsettled
+        self._unsettled = None
+        self.run.tick = tick.k  # events from its misses and observers carry its own tick
+        settling = time.perf_counter_ns()
+        self.fleet.settle(tick.k, tick.got)
+        tick.waited_ns += time.perf_counter_ns() - settling
+        return self._observe(tick, wanted)
+
+    def _observe(self, tick: TickRecord, wanted: set[str]) -> bool:
+        self.clock.missing(tick.k, wanted, tick.got, self.run)
         for o in self.observers:
             o.step_complete(tick)
-        self.ticks_done = k + 1
-        return not run.stop_reason
+        return not self.run.stop_reason
 
     def _decide(self, k: int, t: float, got: Got, publish_ns: int) -> tuple[np.ndarray, float, float, bool]:
         """What reaches the plant: the active command, or hold / fallback when it is missing, invalid, or (when

@@ -64,7 +64,7 @@ class RunOptions:
     progress: Callable[[int, int, dict[str, Any]], None] | None = None
     rt_priority: bool = True  # realtime mode: SCHED_FIFO for the master and its controllers where permitted
     fleet: str | None = None  # "zenoh" | "inprocess"; overrides the scenario's timing.fleet
-    concurrent_shadows: bool = False  # in-process fleet: step standbys on threads next to the active one
+    concurrent_shadows: bool = False  # in-process fleet: standbys on threads, overlapping the next tick (kernel)
     instances: dict[str, Any] | None = None  # in-process fleet: prebuilt controller objects by name
     fmu: Path | None = None  # another plant FMU (with its mapping file beside it); default the multirotor's
     plant: str = "fmu"  # "fmu" | "casadi" (the in-process reference model)

@@ -74,7 +74,8 @@ class TickLog:
         i[0] = tick.k
         b[0] = tick.late
         # The master's own work this tick (everything but waiting for commands and pacing), µs.
-        f[col["master_us"]] = (tick.prepared_ns - tick.start_ns + time.perf_counter_ns() - tick.publish_ns
+        done = tick.done_ns or time.perf_counter_ns()
+        f[col["master_us"]] = (tick.prepared_ns - tick.start_ns + done - tick.publish_ns
                                - tick.waited_ns) / 1e3
         self.recorder.commit([tick.active])
 
