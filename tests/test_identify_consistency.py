@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from benchmarks.identify_data import SPECS, dataset_dir, make
@@ -42,23 +43,23 @@ def test_a_steady_log_is_not(name: str, fmu_path: Path, data: Path, tmp_path: Pa
     assert _drift(name, fmu_path, data, tmp_path) == []
 
 
-def test_a_hover_cannot_tell_a_mass_error_from_a_bias(fmu_path: Path, data: Path, tmp_path: Path) -> None:
+def test_rotor_force_offsets_in_a_hover_are_a_force_bias(fmu_path: Path, data: Path, tmp_path: Path) -> None:
     """Constant force offsets on rotors 3 and 6 (the demo's disturbance) in a 20 s hover: a constant body force,
-    and in a hover also a mass error with a steady wind's drag. Either the bias is chosen or the tool says it
-    cannot tell — never a confident mass error."""
+    which in a hover a mass error with a steady wind's drag imitates. The bias fits it significantly better in
+    their place, so it is chosen (never a confident mass error), and it explains the force axes."""
     ds = make("hover_offset", fmu_path, data)
     ident = run_identification(ds.log, ds.vehicle, ds.environment, out_dir=tmp_path, gp=False).identification
     keys = {e.candidate.key for e in ident.effects}
-    said = [w for w in ident.warnings if w.startswith("indistinguishable on this log") and "force_bias" in w]
-    assert keys == {"force_bias"} or ("mass_error" in keys and said), (keys, ident.warnings)
-    if said:
-        assert "fly a climb" in said[0]  # what would separate them
+    assert keys == {"force_bias"}, (keys, ident.warnings)
+    assert not ident.warnings, ident.warnings
+    rest = np.array([ident.rmse_after[a] / ident.rmse_before[a] for a in ("fx", "fy", "fz")])
+    assert (rest < 0.1).all(), rest
 
 
-def test_the_demos_own_log_after_its_offsets_is_not_a_confident_mass_error(tmp_path: Path) -> None:
+def test_the_demos_own_log_after_its_offsets_is_a_constant_force(tmp_path: Path) -> None:
     """scenarios/demo.toml flown in lockstep (NMPC, then DO-NMPC; force offsets on rotors 3 and 6 from 4 s), the
-    part after the offsets: a hover near the wall whose residual a constant force explains, or a mass error with
-    a steady wind's drag. The tool must say it cannot tell them apart, not pick the mass error silently."""
+    part after the offsets: a hover near the wall whose residual a constant force explains, which a mass error
+    with a steady wind's drag only imitates (the library has no additive rotor-force term)."""
     from cosim.master.closed_loop import fly
     from cosim.scenario.schema import load_scenario
     from tests.master_helpers import REPO
@@ -70,6 +71,8 @@ def test_the_demos_own_log_after_its_offsets_is_not_a_confident_mass_error(tmp_p
                                REPO / "scenarios" / "environments" / "wall.toml", out_dir=tmp_path / "out",
                                gp=False).identification
     keys = {e.candidate.key for e in ident.effects}
-    said = [w for w in ident.warnings if w.startswith("indistinguishable on this log") and "force_bias" in w]
-    assert keys == {"force_bias"} or said, (keys, ident.warnings)
-    assert not said or "fly a climb" in said[0]
+    # The bias in place of mass_error + drag_wind fits it far better (68 % on this log), so it is chosen: the
+    # physical reading is taken on ties only.
+    assert keys == {"force_bias"}, (keys, ident.warnings)
+    rest = np.array([ident.rmse_after[a] / ident.rmse_before[a] for a in ("fx", "fy", "fz")])
+    assert (rest < 0.1).all(), rest

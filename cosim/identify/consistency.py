@@ -8,6 +8,9 @@ that describe neither part (on the demo's log, force offsets switched on after a
 time blocks and each block's mean is compared with the others: a difference far beyond the noise (its standard
 error from the block's effective sample count, one per differentiation window) and large against the residual
 itself is reported, naming the axis, the blocks' times and the size of the step.
+
+Second check: does the identified model predict any axis worse than the declared one? The selection scores all
+axes together, so on such a log it may trade a small axis for large gains on another; that is reported too.
 """
 
 from __future__ import annotations
@@ -71,3 +74,25 @@ def drift_warnings(ident: Identification) -> list[str]:
             f"(noise ±{np.hypot(errs[i, a], errs[j, a]):.2g} {unit}){f'; also {others}' if others else ''}. "
             "Something changed in flight (an event, a payload, a rotor) that no time-invariant effect explains: "
             "the effects found fit its average; identify the parts separately"]
+
+
+#: An axis counts as made worse when its held-out RMS grows by this factor ...
+WORSE_FACTOR = 1.25
+#: ... and by this share of the largest held-out RMS of its kind (forces, torques) before identification.
+WORSE_SHARE = 0.10
+
+
+def worse_axes(before: dict[str, float], after: dict[str, float]) -> list[str]:
+    """Axes the identified model predicts worse than the declared one, by a margin that matters: the selection
+    scores all axes together, so it can trade a small axis for a large one (on a log no time-invariant set fits,
+    e.g. the demo's, torques 10× worse for forces halved). A user flying the model must know."""
+    out = []
+    for group in (AXES[:3], AXES[3:]):
+        largest = max(before[a] for a in group)
+        for a in group:
+            if after[a] > WORSE_FACTOR * before[a] and after[a] - before[a] > WORSE_SHARE * largest:
+                unit = "N" if a in AXES[:3] else "N m"
+                out.append(f"the identified effects predict the held-out {a} residual worse than the declared model: "
+                           f"RMS {before[a]:.3g} -> {after[a]:.3g} {unit}; they trade it for the other axes "
+                           "(effects standing in for one another, or a residual that changes during the log)")
+    return out

@@ -13,7 +13,9 @@ the simpler set (removals first) and to physical effects over constant biases.
 
 Moves: remove (a term whose loss is not significant goes), swap (a term for a look-alike candidate), add.
 Physical candidates are offered first; a constant force or torque bias only when no physical move is taken, and a
-bias is swapped for a physical effect whenever the swap is not significantly worse. Visited sets are not revisited.
+bias is swapped for a physical effect whenever the swap is neither significantly nor by ``min_relative`` worse.
+The other way round only when the bias in place of the physical terms it resembles is significantly better: then
+the log does not show what they model. Visited sets are not revisited.
 After the search: ``drop_one_gain`` per term (relative increase of the CV error without it) and the pairs the
 log cannot tell apart (a look-alike whose swap is within one standard error either way).
 """
@@ -171,9 +173,16 @@ class Search:
                 if frozenset(c.key for c in swapped) in visited:
                     continue
                 sc = self.cv(swapped)
-                if not self._significant(sc, score)[0] and not self._significant(score, sc)[0]:
+                # not significantly worse, and not worse by more than min_relative in total either: on a log
+                # whose folds disagree (a change in flight) one standard error is wide enough to hide a lot
+                near = float(sc.sum()) <= (1.0 + self.min_relative) * float(score.sum())
+                if near and not self._significant(sc, score)[0] and not self._significant(score, sc)[0]:
                     return swapped, sc, ("swap", f"{a.key} -> {b.key} (physical first)", _gain(score, sc)[1])
-        # 3. the best significant add or swap among physical candidates; biases only when none
+        # 3. physical terms give way to a bias that does their work significantly better
+        taken = self._bias_in_their_place(S, score, visited)
+        if taken is not None:
+            return taken
+        # 4. the best significant add or swap among physical candidates; biases only when none
         for group in (physical, [c for c in free if c.is_bias]):
             sets = [("add", b.key, [*S, b]) for b in group] if len(S) < self.max_terms else []
             sets += [("swap", f"{a.key} -> {b.key}", [c for c in S if c is not a] + [b]) for a in S for b in group
@@ -187,6 +196,24 @@ class Search:
                     best = (kind, detail, cands, sc, z)
             if best is not None:
                 return best[2], best[3], (best[0], best[1], best[4])
+        return None
+
+    def _bias_in_their_place(self, S: list[Candidate], score: np.ndarray, visited: set[frozenset[str]]
+                             ) -> tuple[list[Candidate], np.ndarray, tuple[str, str, float]] | None:
+        """The chosen physical terms a bias resembles, replaced by it when that is significantly better: their
+        fit is then not what the log shows (a hover with constant rotor-force offsets read as a mass error plus
+        a steady wind). Ties keep the physical terms."""
+        keys = {c.key for c in S}
+        for b in (b for b in self.pool if b.is_bias and b.key not in keys):
+            alike = [a for a in S if not a.is_bias and self.resemblance(a, b) >= 0.5]
+            swapped = [c for c in S if c not in alike] + [b]
+            if not alike or frozenset(c.key for c in swapped) in visited:
+                continue
+            sc = self.cv(swapped)
+            ok, z = self._significant(score, sc)
+            if ok:
+                detail = f"{' + '.join(a.key for a in alike)} -> {b.key} (the bias fits significantly better)"
+                return swapped, sc, ("swap", detail, z)
         return None
 
     def _diagnose(self, S: list[Candidate], score: np.ndarray, result: SearchResult) -> None:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from cosim.identify import shapes
-from cosim.identify.consistency import drift_warnings
+from cosim.identify.consistency import drift_warnings, worse_axes
 from cosim.identify.fitting import levenberg_marquardt, stride
 from cosim.identify.library import Candidate
 from cosim.identify.ranges import violations
@@ -337,6 +337,7 @@ def _summarise(ident: Identification, w: np.ndarray) -> None:
     ident.rmse_before = rms(before)
     ident.rmse_after = rms(current)
     ident.unexplained_fraction = _weighted_ss(current, w) / ss_before if ss_before > 0 else 0.0
+    ident.warnings.extend(worse_axes(ident.rmse_before, ident.rmse_after))
 
 
 def _evidence(ident: Identification, evaluate: _Evaluator) -> None:
