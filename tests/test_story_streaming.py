@@ -1,9 +1,9 @@
-"""The end-of-run story and the headline table are computed by streaming the tick log (issue 16: bounded memory),
-and tell the same numbers as a plain pandas computation over the whole table (the one they replaced, kept here
-as the reference): phase spans, controllers, tick and overrun counts, maxima, medians and percentiles exactly,
-RMS to 1e-12 relative (a sum taken batch by batch rounds differently). Checked on a real run log (the PID shadow
-scenario: an effect switch and a swap), read from ticks.parquet, from its raw parts (a run killed hard) and from
-a DataFrame, with the default bounds and with bounds so small that every median takes several histogram passes.
+"""The end-of-run story and the headline table read only the few tick columns they need (issue 16: bounded
+memory), and tell the same numbers as a plain pandas computation over the whole table (kept here as the
+reference): phase spans, controllers, tick and overrun counts, maxima, medians and percentiles exactly, RMS to
+1e-12 relative. Checked on a real run log (the PID shadow scenario: an effect switch and a swap), read from
+ticks.parquet, from its raw parts (a run killed hard) and from a DataFrame; and on hard value sets (ties, infinities,
+subnormals, adjacent floats), which must reach numpy bit for bit from each of the three.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ import pytest
 
 from cosim.analysis.report import load_run
 from cosim.analysis.story import BUMP_WINDOW_S, bumps, headline, marks, phases, story, story_column
-from cosim.log import parts, streaming
-from cosim.log.streaming import Passes, TickSource, order_statistics
+from cosim.log import parts
+from cosim.log.streaming import TickSource
 from cosim.master.summary import position_error_mm, tracking_error
 from cosim.scenario import load_scenario
 from tests.master_helpers import REPO, run
@@ -121,17 +121,7 @@ def _sources(run_dir: Path, tmp: Path) -> dict[str, Any]:
             "parts": load_run(parts_dir, only=story_column).ticks, "frame": load_run(run_dir).ticks}
 
 
-@pytest.fixture(params=["default bounds", "tiny bounds"])
-def bounds(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    if request.param == "tiny bounds":  # a 12 s run's medians then take several histogram passes each
-        monkeypatch.setattr(streaming, "KEEP_MAX", 40)
-        monkeypatch.setattr(streaming, "BINS", 8)
-        monkeypatch.setattr(streaming, "BATCH_ROWS", 700)
-    return str(request.param)
-
-
-def test_the_streamed_story_tells_the_numbers_of_the_whole_table(shadow_run: Path, tmp_path: Path,
-                                                                 bounds: str) -> None:
+def test_the_streamed_story_tells_the_numbers_of_the_whole_table(shadow_run: Path, tmp_path: Path) -> None:
     full = load_run(shadow_run)
     ref, ref_bumps = _ref_phases(full.ticks, full.events), _ref_bumps(full.ticks, full.events, 0.004)
     assert len(ref) == 3 and [p["active"] for p in ref] == ["pid", "pid", "pid_stiff"] and len(ref_bumps) == 1
@@ -141,14 +131,14 @@ def test_the_streamed_story_tells_the_numbers_of_the_whole_table(shadow_run: Pat
         for p, r in zip(got, ref, strict=True):
             assert (p.t0, p.t1, p.active, p.overruns, p.ticks) == (r["t0"], r["t1"], r["active"], r["overruns"],
                                                                    r["ticks"]), name
-            assert p.settled_mm == r["settled"] and p.max_mm == r["max"], (name, bounds)  # exact
+            assert p.settled_mm == r["settled"] and p.max_mm == r["max"], name  # exact
             for a in "xyz":
                 assert math.isclose(p.rms_mm[a], r["rms"][a], rel_tol=RMS_RTOL), (name, a)
         assert [(b.step_n, b.typical_n) for b in bumps(ticks, full.events, 0.004)] == ref_bumps, name
         assert story(ticks, full.events, full.manifest) == story(full.ticks, full.events, full.manifest), name
 
 
-def test_the_streamed_headline_is_the_whole_table_s(shadow_run: Path, tmp_path: Path, bounds: str) -> None:
+def test_the_streamed_headline_is_the_whole_table_s(shadow_run: Path, tmp_path: Path) -> None:
     full = load_run(shadow_run)
     ref = _ref_headline(full.ticks, 1.0)
     assert list(ref) == ["pid", "pid_stiff"]
@@ -161,41 +151,65 @@ def test_the_streamed_headline_is_the_whole_table_s(shadow_run: Path, tmp_path: 
             assert math.isclose(g["rms"], r["rms"], rel_tol=RMS_RTOL), (name, ctrl, a)
 
 
-# --- the order statistics themselves: exact, and bounded ------------------------------------------------------
+# --- hard values: read bit for bit from each source, so numpy's statistics of them are the reference's ------
 HARD = {
     "ties": np.repeat([3.0, -1.0, 7.5], [20_000, 15_000, 30_001]),
     "wide range": np.r_[np.linspace(-1e300, 1e300, 7), np.full(50_000, 1e-300), np.arange(30_000) * 1e-310],
     "infinities": np.r_[np.full(10, -np.inf), np.random.default_rng(1).normal(size=40_000), np.full(7, np.inf)],
     "heavy tails": np.random.default_rng(2).standard_cauchy(90_001),
     "adjacent floats": np.r_[np.ones(40_000), np.full(40_001, np.nextafter(1.0, 2.0))],
+    "signed zeros and a NaN": np.r_[np.zeros(500), -np.zeros(501), np.nan],
 }
 
 
+def _hard_log(tmp: Path, x: np.ndarray) -> dict[str, Any]:
+    """A tick log whose x error is ``x`` (mm), as ticks.parquet (several row groups), raw parts and a frame."""
+    n = len(x)
+    cols: dict[str, Any] = {"t": np.arange(n) * 0.004, **{f"{w}_p{a}": np.zeros(n) for w in ("true", "ref")
+                                                          for a in "xyz"}}
+    cols["true_px"] = np.random.default_rng(0).permutation(x) / 1e3
+    cols["active"] = np.where(np.arange(n) < n // 3, "pid", "pid_stiff")  # row groups differ in dictionary
+    merged = tmp / "merged"
+    merged.mkdir()
+    pq.write_table(pa.table(cols), merged / "ticks.parquet", row_group_size=7_000)
+    return {"parquet": merged, "parts": _as_parts(merged, tmp / "killed"), "frame": pd.DataFrame(cols)}
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # 1e300 squared: inf, as meant
 @pytest.mark.parametrize("name", sorted(HARD))
-def test_order_statistics_are_exact_and_hold_at_most_keep_max_values(name: str) -> None:
-    x = np.random.default_rng(0).permutation(HARD[name])
-    src = TickSource(frame=pd.DataFrame({"v": x}))
-    ranks = [0, 1, len(x) // 3, (len(x) - 1) // 2, len(x) // 2, len(x) - 2, len(x) - 1]
-    passes = Passes()
-    (found,), (st,) = order_statistics(src, ["v"], [lambda b: b.cols["v"]], lambda n: ranks, passes)
-    assert found == [float(v) for v in np.sort(x)[ranks]]
-    assert st.n == len(x) and passes.peak_kept <= streaming.KEEP_MAX * len(ranks)
-    print(name, passes)
-    assert passes.count <= 1 + 7 + 1, passes  # counts; ≤ 7 histogram passes (2^64 keys / 4096 per pass); keep
+def test_hard_values_reach_numpy_bit_for_bit_from_every_source(name: str, tmp_path: Path) -> None:
+    logs = _hard_log(tmp_path, HARD[name])
+    frame = logs["frame"]
+    ref = _ref_tracking_error(frame, -1.0)
+    for kind, log in logs.items():
+        src = TickSource(frame=log) if kind == "frame" else TickSource(log)
+        got = src.read(["true_px", "active", "no such column"])
+        assert list(got) == ["true_px", "active"], kind
+        assert got["true_px"].dtype == np.float64 and got["true_px"].tobytes() == frame["true_px"].to_numpy().tobytes()
+        assert got["active"].tolist() == frame["active"].tolist(), kind
+        summary = tracking_error(log, -1.0)
+        for a, k in itertools.product("xyz", ("median_mm", "iqr_mm", "rms_mm", "max_abs_mm")):
+            assert np.array_equal(summary[a][k], ref[a][k], equal_nan=True), (kind, a, k)
 
 
 def test_a_nan_makes_the_median_nan_as_numpy_does() -> None:
-    src = TickSource(frame=pd.DataFrame({"v": [1.0, np.nan, 3.0]}))
-    (found,), _ = order_statistics(src, ["v"], [lambda b: b.cols["v"]], streaming.median_ranks)
-    assert all(math.isnan(v) for v in found) and math.isnan(float(np.median([1.0, np.nan, 3.0])))
+    n = 5
+    zeros = {f"{w}_p{a}": np.zeros(n) for w in ("true", "ref") for a in "xyz"}
+    ticks = pd.DataFrame({"t": np.arange(n) * 0.004, **zeros})
+    ticks.loc[2, "true_py"] = np.nan
+    got = tracking_error(ticks, 0.0)
+    assert math.isnan(got["y"]["median_mm"]) and math.isnan(float(np.median([0.0, np.nan, 0.0])))
+    assert got["x"]["median_mm"] == 0.0
 
 
-def test_a_long_log_is_read_one_batch_at_a_time(tmp_path: Path) -> None:
-    n = 3 * streaming.BATCH_ROWS + 17
+def test_a_long_log_s_columns_are_read_whole_and_only_those_asked(tmp_path: Path) -> None:
+    n = 3 * parts.ROWS_PER_GROUP + 17
     table = pa.table({"t": np.arange(n) * 0.004, "x": np.ones(n)})
-    pq.write_table(table, tmp_path / "ticks.parquet", row_group_size=n)  # one row group, larger than a batch
-    sizes = [len(b) for b in TickSource(tmp_path).batches(["t"])]
-    assert sum(sizes) == n and max(sizes) <= streaming.BATCH_ROWS
+    pq.write_table(table, tmp_path / "ticks.parquet", row_group_size=parts.ROWS_PER_GROUP)
+    src = TickSource(tmp_path)
+    assert len(src) == n and src.columns == ["t", "x"]
+    got = src.read(["t"])
+    assert list(got) == ["t"] and np.array_equal(got["t"], np.arange(n) * 0.004)
 
 
 def _ref_tracking_error(ticks: pd.DataFrame, skip_s: float = 1.0) -> dict[str, dict[str, float]]:
@@ -205,7 +219,7 @@ def _ref_tracking_error(ticks: pd.DataFrame, skip_s: float = 1.0) -> dict[str, d
             for i, a in enumerate("xyz")}
 
 
-def test_the_streamed_run_summary_is_the_whole_table_s(shadow_run: Path, tmp_path: Path, bounds: str) -> None:
+def test_the_streamed_run_summary_is_the_whole_table_s(shadow_run: Path, tmp_path: Path) -> None:
     """``cosim run``'s tracking-error table (cosim.master.summary), from the run directory or a DataFrame."""
     full = load_run(shadow_run).ticks
     for skip in (1.0, 99.0):  # 99 s: longer than the run, so every tick counts
@@ -214,5 +228,5 @@ def test_the_streamed_run_summary_is_the_whole_table_s(shadow_run: Path, tmp_pat
         for got in (tracking_error(shadow_run, skip), tracking_error(killed, skip), tracking_error(full, skip)):
             for a in "xyz":
                 assert {k: got[a][k] for k in ("median_mm", "iqr_mm", "max_abs_mm")} == \
-                    {k: ref[a][k] for k in ("median_mm", "iqr_mm", "max_abs_mm")}, (bounds, skip, a)
+                    {k: ref[a][k] for k in ("median_mm", "iqr_mm", "max_abs_mm")}, (skip, a)
                 assert math.isclose(got[a]["rms_mm"], ref[a]["rms_mm"], rel_tol=RMS_RTOL)

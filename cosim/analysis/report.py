@@ -86,7 +86,7 @@ class Run:
 def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run:
     """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise.
     ``only``: for the end-of-run story, which must not hold a long run's log (issue 16): just the tick columns
-    it accepts, streamed (``ticks`` is a :class:`~cosim.log.streaming.TickSource` read batch by batch),
+    it accepts, read on demand (``ticks`` is a :class:`~cosim.log.streaming.TickSource`: a few columns at a time),
     and just the events the story reads (:func:`~cosim.analysis.story.story_event`)."""
     from cosim.log import column_names
     from cosim.master.recorder import load_ticks

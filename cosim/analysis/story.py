@@ -6,33 +6,25 @@ Phases are cut at every effect switch, reference change, swap and failover (even
 the ``active`` column (ticks.parquet). A phase's *settled* error is the median over its second half, so a
 transient after a switch does not hide the level the controller settles to.
 
-Everything here reads the log by streaming (:mod:`cosim.log.streaming`: a few passes over a handful of
-columns, batch by batch; medians and percentiles exact), so the story of a 600 s run costs the ``cosim run``
-process no more memory than a 60 s run's (issue 16). A DataFrame already in memory (the report's) is read the
-same way.
+Everything here reads the log a few whole columns at a time (:mod:`cosim.log.streaming`: ``t``, ``active``,
+``overrun`` and one error axis or rotor force; ~1.2 MB per column for a 600 s run), never the whole table, so
+the story of a long run costs the ``cosim run`` process little more memory than a short run's (issue 16). A
+DataFrame already in memory (the report's) is read the same way.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Sequence
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from cosim.analysis.stats import REQUIRED_COLUMNS, rotor_columns
-from cosim.log.streaming import (
-    Batch,
-    TickSource,
-    Values,
-    as_source,
-    median_of,
-    median_ranks,
-    order_statistics,
-    percentile_of,
-    percentile_ranks,
-)
+from cosim.log.streaming import TickSource, as_source
+from cosim.master.summary import axis_error_mm
 
 #: Events that cut the run into phases and that the time-series figures mark, with their label.
 MARKED = {"set_effect": "effect", "set_reference": "reference", "swap": "swap", "failover": "failover",
@@ -105,139 +97,84 @@ def marks(events: list[dict[str, Any]]) -> list[Mark]:
     return sorted(out, key=lambda m: m.t)
 
 
-#: The columns of the position error (cosim.master.summary.position_error_mm: true − reference, mm).
-ERROR_COLUMNS = ("t", *(f"true_p{a}" for a in "xyz"), *(f"ref_p{a}" for a in "xyz"))
-
-
-def _error_mm(b: Batch) -> np.ndarray:
-    """(rows, 3) true position minus reference, mm, of one batch (computed once per batch)."""
-    if "err" not in b.cache:
-        b.cache["err"] = np.column_stack([b.cols[f"true_p{a}"].astype(float) - b.cols[f"ref_p{a}"].astype(float)
-                                          for a in "xyz"]) * 1e3
-    return np.asarray(b.cache["err"])
-
-
-def _active(b: Batch) -> np.ndarray:
-    return b.cols["active"] if "active" in b.cols else np.full(len(b), "?", dtype=object)
-
-
 def story_column(name: str) -> bool:
     """The tick columns the story reads (the rest of a long run's table is not loaded for it)."""
     return name in REQUIRED_COLUMNS or name in ("active", "overrun") or bool(rotor_columns([name], "f"))
 
 
 @dataclass
-class _Layout:
-    """What one pass over ``t`` and ``active`` tells: the rows, the first and last time, the times at which the
-    active controller changed, and how many rows lie before each of some given times."""
+class _Ticks:
+    """The columns the story cuts the run by: time (checked sorted, so a time span is a row range), the active
+    controller ("?" where not logged) and the overrun flags."""
 
-    rows: int = 0
-    t0: float = np.nan
-    t_end: float = np.nan
-    changes: list[float] = field(default_factory=list)
-    before: list[int] = field(default_factory=list)
+    t: np.ndarray
+    active: np.ndarray
+    overrun: np.ndarray
 
 
-def _layout(src: TickSource, times: Sequence[float] = ()) -> _Layout:
-    out, last = _Layout(before=[0] * len(times)), None
-    x = np.asarray(times, dtype=float)
-    for b in src.batches(["t", "active"]):
-        t, act = b.cols["t"].astype(float), _active(b)
-        if np.any(np.diff(t) < 0) or t[0] < out.t_end:
-            raise ValueError("ticks are not in time order")
-        out.t0 = float(t[0]) if out.rows == 0 else out.t0
-        changed = np.r_[last is not None and act[0] != last, act[1:] != act[:-1]]
-        out.changes += [float(v) for v in t[changed]]
-        out.before = [n + int(k) for n, k in zip(out.before, np.searchsorted(t, x, "left"), strict=True)]
-        out.rows, out.t_end, last = out.rows + len(t), float(t[-1]), act[-1]
-    return out
+def _ticks(src: TickSource) -> _Ticks:
+    cols = src.read(["t", "active", "overrun"])
+    t = cols["t"].astype(float)
+    if np.any(np.diff(t) < 0):
+        raise ValueError("ticks are not in time order")
+    return _Ticks(t, cols["active"] if "active" in cols else np.full(len(t), "?", dtype=object),
+                  cols["overrun"].astype(bool) if "overrun" in cols else np.zeros(len(t), dtype=bool))
 
 
-def _medians(src: TickSource, ranges: list[tuple[int, int]]) -> list[dict[str, float]]:
-    """Exact per-axis medians of the position error over row ranges [r0, r1), streamed."""
-    def values(r0: int, r1: int, i: int) -> Values:
-        return lambda b: _error_mm(b)[max(0, r0 - b.start):max(0, r1 - b.start), i]
-
-    streams = [values(r0, r1, i) for r0, r1 in ranges for i in range(3)]
-    found, _ = order_statistics(src, ERROR_COLUMNS, streams, median_ranks)
-    return [{a: median_of(found[3 * k + i]) for i, a in enumerate("xyz")} for k in range(len(ranges))]
-
-
-@dataclass
-class _Sums:
-    """One phase's accumulators over its rows (sel: after take-off; all: the phase's whole span)."""
-
-    lo: float
-    a: float
-    b: float
-    n: int = 0
-    first: int = -1
-    sumsq: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    absmax: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
-    names: dict[str, int] = field(default_factory=dict)
-    overruns: int = 0
-    ticks: int = 0
-
-    def add(self, b: Batch) -> None:
-        t = b.cols["t"].astype(float)
-        sel, span = (t >= self.lo) & (t < self.b), (t >= self.a) & (t < self.b)
-        if sel.any():
-            e = _error_mm(b)[sel]
-            self.first = b.start + int(np.argmax(sel)) if self.first < 0 else self.first
-            self.n += int(sel.sum())
-            self.sumsq += np.sum(e**2, axis=0)
-            self.absmax = np.maximum(self.absmax, np.max(np.abs(e), axis=0))
-            for name, count in zip(*np.unique(_active(b)[sel].astype(str), return_counts=True), strict=True):
-                self.names[str(name)] = self.names.get(str(name), 0) + int(count)
-        overrun = b.cols["overrun"].astype(bool) if "overrun" in b.cols else np.zeros(len(b), bool)
-        self.overruns += int(overrun[span].sum())
-        self.ticks += int(span.sum())
+def _most_common(active: np.ndarray) -> str:
+    """The name on most rows (the first in sorted order of a tie, as np.unique's argmax takes)."""
+    counts = Counter(str(n) for n in active)
+    return max(sorted(counts), key=counts.__getitem__)
 
 
 def phases(ticks: Any, events: list[dict[str, Any]], skip_s: float = 1.0) -> list[Phase]:
     """The run cut at its marked events and active-controller changes; the first ``skip_s`` is take-off.
 
-    Streamed (a few passes over the log's story columns, :mod:`cosim.log.streaming`); the numbers are those
-    of the whole-table computation (the medians exactly; RMS to rounding)."""
+    Only ``t``, ``active``, ``overrun`` and one axis's error are held at a time (issue 16)."""
     src = as_source(ticks)
-    lay = _layout(src)
-    cuts = {lay.t0, *(m.t for m in marks(events)), *lay.changes}
-    edges = [*sorted(c for c in cuts if lay.t0 <= c <= lay.t_end), lay.t_end + 1e-9]
-    sums = [_Sums(max(a, skip_s if a <= lay.t0 else a), a, b) for a, b in itertools.pairwise(edges)]
-    for batch in src.batches([*ERROR_COLUMNS, "active", "overrun"]):
-        for s in sums:
-            s.add(batch)
-    kept = [s for s in sums if s.n >= 2]
-    settled = _medians(src, [(s.first + s.n // 2, s.first + s.n) for s in kept])  # the second half (t sorted)
-    return [Phase(s.a, min(s.b, lay.t_end), max(sorted(s.names), key=lambda k: s.names[k]), med,
-                  {a: float(np.sqrt(s.sumsq[i] / s.n)) for i, a in enumerate("xyz")},
-                  {a: float(s.absmax[i]) for i, a in enumerate("xyz")}, s.overruns, s.ticks)
-            for s, med in zip(kept, settled, strict=True)]
+    tk = _ticks(src)
+    if not len(tk.t):
+        return []
+    t0, t_end = float(tk.t[0]), float(tk.t[-1])
+    cuts = {t0, *(m.t for m in marks(events)), *(float(c) for c in tk.t[1:][tk.active[1:] != tk.active[:-1]])}
+    edges = [*sorted(c for c in cuts if t0 <= c <= t_end), t_end + 1e-9]
+    out, rows = [], []
+    for a, b in itertools.pairwise(edges):
+        # rows [i0, i1) are the span after take-off, [j0, i1) the whole span
+        i0, i1, j0 = (int(k) for k in np.searchsorted(tk.t, [max(a, skip_s if a <= t0 else a), b, a], "left"))
+        if i1 - i0 >= 2:
+            out.append(Phase(a, min(b, t_end), _most_common(tk.active[i0:i1]),
+                             overruns=int(tk.overrun[j0:i1].sum()), ticks=i1 - j0))
+            rows.append((i0, i1))
+    for axis in "xyz":
+        e = axis_error_mm(src, axis)
+        for ph, (i0, i1) in zip(out, rows, strict=True):
+            x = e[i0:i1]
+            ph.settled_mm[axis] = float(np.median(x[len(x) // 2:]))  # the second half
+            ph.rms_mm[axis] = float(np.sqrt(np.mean(x**2)))
+            ph.max_mm[axis] = float(np.max(np.abs(x)))
+    return out
 
 
 def bumps(ticks: Any, events: list[dict[str, Any]], period_s: float) -> list[Bump]:
-    """Per swap or failover: the largest |Δf| of any rotor from the tick before to the two after (the rows
-    around each change are read, not the whole log)."""
+    """Per swap or failover: the largest |Δf| of any rotor from the tick before to the two after, against the
+    median step over the ``BUMP_WINDOW_S`` before (one rotor column held at a time)."""
     src = as_source(ticks)
     cols = rotor_columns(list(src.columns), "f")
     changes = [m for m in marks(events) if m.kind in ("swap", "failover")]
     if not cols or not changes:
         return []
-    lay = _layout(src, [m.t - 1e-9 for m in changes])
+    t = _ticks(src).t
+    # step[i]: the largest rotor-force step from tick i to tick i + 1
+    step = functools.reduce(np.maximum, (np.abs(np.diff(src.column(c).astype(float))) for c in cols))
     width = int(BUMP_WINDOW_S / period_s)
-    wanted = [(m, k, max(0, k - 1 - width)) for m, k in zip(changes, lay.before, strict=True)
-              if k >= 1 and k + 2 <= lay.rows - 1]
-    rows: list[list[np.ndarray]] = [[] for _ in wanted]
-    for b in src.batches(cols):
-        f = np.column_stack([b.cols[c].astype(float) for c in cols])
-        for got, (_, k, j0) in zip(rows, wanted, strict=True):
-            got.append(f[max(0, j0 - b.start):max(0, k + 3 - b.start)].copy())  # not a view: the batch goes
     out = []
-    for got, (m, k, j0) in zip(rows, wanted, strict=True):
-        step = np.max(np.abs(np.diff(np.concatenate(got), axis=0)), axis=1)  # step[i] is the log's step j0 + i
-        before = step[:k - 1 - j0]
-        out.append(Bump(m.t, m.text, float(np.max(step[k - 1 - j0:k + 2 - j0])),
-                        float(np.median(before)) if before.size else float("nan")))
+    for m in changes:
+        k = int(np.searchsorted(t, m.t - 1e-9, "left"))  # the first tick of the new controller
+        if k >= 1 and k + 2 <= len(t) - 1:
+            before = step[max(0, k - 1 - width):k - 1]
+            out.append(Bump(m.t, m.text, float(np.max(step[k - 1:k + 2])),
+                            float(np.median(before)) if before.size else float("nan")))
     return out
 
 
@@ -287,27 +224,21 @@ def overrun_lines(manifest: dict[str, Any], events: list[dict[str, Any]]) -> lis
 
 def headline(ticks: Any, skip_s: float) -> dict[str, dict[str, dict[str, float]]]:
     """Position error (mm) per controller — over the ticks it flew, after ``skip_s`` — and axis: median, IQR,
-    RMS, max |e|. One row per controller, so a swap's two halves are not pooled. Streamed; percentiles exact."""
+    RMS, max |e|. One row per controller, so a swap's two halves are not pooled. One axis's error held at a
+    time."""
     src = as_source(ticks)
-    t0 = _layout(src).t0
-    names: dict[str, None] = {}
-    for b in src.batches(["t", "active"]):
-        names |= dict.fromkeys(str(n) for n in _active(b)[b.cols["t"].astype(float) - t0 >= skip_s - 1e-9])
-
-    def values(name: str, i: int) -> Values:
-        return lambda b: _error_mm(b)[(b.cols["t"].astype(float) - t0 >= skip_s - 1e-9)
-                                      & (_active(b).astype(str) == name), i]
-
-    def ranks(n: int) -> list[int]:
-        return [r for q in (25, 50, 75) for r in percentile_ranks(n, q)[0]]
-
-    streams = [values(name, i) for name in names for i in range(3)]
-    found, stats = order_statistics(src, [*ERROR_COLUMNS, "active"], streams, ranks)
+    tk = _ticks(src)
+    if not len(tk.t):
+        return {}
+    keep = tk.t - tk.t[0] >= skip_s - 1e-9
+    flew = {name: keep & (tk.active == name) for name in dict.fromkeys(tk.active[keep])}
     out: dict[str, dict[str, dict[str, float]]] = {}
-    for k, (v, st) in enumerate(zip(found, stats, strict=True)):
-        name, axis = list(names)[k // 3], "xyz"[k % 3]
-        p25, p50, p75 = (percentile_of(v[2 * j:2 * j + 2], percentile_ranks(st.n, q)[1])
-                         for j, q in enumerate((25, 50, 75)))
-        out.setdefault(name, {})[axis] = {"median": p50, "iqr": p75 - p25, "rms": float(np.sqrt(st.sumsq / st.n)),
-                                          "max": st.absmax, "n": st.n}
+    for axis in "xyz":
+        e = axis_error_mm(src, axis)
+        for name, rows in flew.items():
+            x = e[rows]
+            p25, p50, p75 = np.percentile(x, [25, 50, 75])
+            out.setdefault(str(name), {})[axis] = {"median": float(p50), "iqr": float(p75 - p25),
+                                                   "rms": float(np.sqrt(np.mean(x**2))),
+                                                   "max": float(np.max(np.abs(x))), "n": int(x.size)}
     return out

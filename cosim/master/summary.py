@@ -4,9 +4,13 @@ CLI, sweeps, identify, benchmarks and tests."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
+
+if TYPE_CHECKING:
+    from cosim.log.streaming import TickSource
 
 _TRACKING_COLUMNS = ["t", *(f"{w}_p{a}" for w in ("true", "ref") for a in "xyz")]
 
@@ -18,26 +22,26 @@ def position_error_mm(ticks: pd.DataFrame, skip_s: float = 0.0) -> np.ndarray:
                             for a in "xyz"]) * 1e3
 
 
+def axis_error_mm(src: TickSource, axis: str) -> np.ndarray:
+    """True minus reference position along ``axis``, mm, every tick: :func:`position_error_mm`'s definition on
+    just the two columns it needs, read whole (a long run's other columns are not loaded)."""
+    cols = src.read([f"true_p{axis}", f"ref_p{axis}"])
+    return (cols[f"true_p{axis}"].astype(float) - cols[f"ref_p{axis}"].astype(float)) * 1e3
+
+
 def tracking_error(run: Path | str | pd.DataFrame, skip_s: float = 1.0) -> dict[str, dict[str, float]]:
     """Median, IQR, RMS and max |e| (mm) per axis after ``skip_s`` of settling (all ticks if the run is shorter);
-    ``run`` is a run directory or its ticks. Streamed (:mod:`cosim.log.streaming`; the percentiles exact), so the
-    summary of a long run holds none of its columns (issue 16)."""
-    from cosim.log import streaming as st
+    ``run`` is a run directory or its ticks. From a directory only ``t`` and one axis's two columns are held
+    at a time, so the summary of a long run costs little memory (issue 16)."""
+    from cosim.log.streaming import TickSource, as_source
 
-    src = st.as_source(run) if isinstance(run, pd.DataFrame) else st.TickSource(Path(run), columns=_TRACKING_COLUMNS)
-    skip = skip_s if any(bool((b.cols["t"] >= skip_s).any()) for b in src.batches(["t"])) else -np.inf
-
-    def values(a: str) -> st.Values:  # position_error_mm's definition, batch by batch
-        return lambda b: ((b.cols[f"true_p{a}"].astype(float) - b.cols[f"ref_p{a}"].astype(float))
-                          [b.cols["t"] >= skip] * 1e3)
-
-    def ranks(n: int) -> list[int]:
-        return [*st.median_ranks(n), *st.percentile_ranks(n, 75)[0], *st.percentile_ranks(n, 25)[0]]
-
-    found, stats = st.order_statistics(src, _TRACKING_COLUMNS, [values(a) for a in "xyz"], ranks)
+    src = as_source(run) if isinstance(run, pd.DataFrame) else TickSource(Path(run), columns=_TRACKING_COLUMNS)
+    t = src.column("t")
+    keep = t >= (skip_s if (t >= skip_s).any() else -np.inf)
     out = {}
-    for axis, v, s in zip("xyz", found, stats, strict=True):
-        p75, p25 = (st.percentile_of(v[k:k + 2], st.percentile_ranks(s.n, q)[1]) for k, q in ((2, 75), (4, 25)))
-        out[axis] = {"median_mm": st.median_of(v[:2]), "iqr_mm": p75 - p25, "rms_mm": float(np.sqrt(s.sumsq / s.n)),
-                     "max_abs_mm": s.absmax}
+    for axis in "xyz":
+        e = axis_error_mm(src, axis)[keep]
+        p75, p25 = np.percentile(e, [75, 25])
+        out[axis] = {"median_mm": float(np.median(e)), "iqr_mm": float(p75 - p25),
+                     "rms_mm": float(np.sqrt(np.mean(e**2))), "max_abs_mm": float(np.max(np.abs(e)))}
     return out
