@@ -14,7 +14,6 @@ DataFrame already in memory (the report's) is read the same way.
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections import Counter
 from dataclasses import dataclass, field
@@ -114,7 +113,7 @@ class _Ticks:
 
 def _ticks(src: TickSource) -> _Ticks:
     cols = src.read(["t", "active", "overrun"])
-    t = cols["t"].astype(float)
+    t = cols["t"].astype(float, copy=False)
     if np.any(np.diff(t) < 0):
         raise ValueError("ticks are not in time order")
     return _Ticks(t, cols["active"] if "active" in cols else np.full(len(t), "?", dtype=object),
@@ -156,6 +155,17 @@ def phases(ticks: Any, events: list[dict[str, Any]], skip_s: float = 1.0) -> lis
     return out
 
 
+def _largest_step(src: TickSource, cols: list[str]) -> np.ndarray:
+    """step[i]: the largest |Δf| of any rotor from tick i to tick i + 1, one rotor column read at a time."""
+    step: np.ndarray | None = None
+    for c in cols:
+        d = np.diff(src.column(c).astype(float, copy=False))
+        np.abs(d, out=d)
+        step = d if step is None else np.maximum(step, d, out=step)
+    assert step is not None
+    return step
+
+
 def bumps(ticks: Any, events: list[dict[str, Any]], period_s: float) -> list[Bump]:
     """Per swap or failover: the largest |Δf| of any rotor from the tick before to the two after, against the
     median step over the ``BUMP_WINDOW_S`` before (one rotor column held at a time)."""
@@ -165,8 +175,7 @@ def bumps(ticks: Any, events: list[dict[str, Any]], period_s: float) -> list[Bum
     if not cols or not changes:
         return []
     t = _ticks(src).t
-    # step[i]: the largest rotor-force step from tick i to tick i + 1
-    step = functools.reduce(np.maximum, (np.abs(np.diff(src.column(c).astype(float))) for c in cols))
+    step = _largest_step(src, cols)
     width = int(BUMP_WINDOW_S / period_s)
     out = []
     for m in changes:

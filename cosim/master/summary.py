@@ -26,7 +26,9 @@ def axis_error_mm(src: TickSource, axis: str) -> np.ndarray:
     """True minus reference position along ``axis``, mm, every tick: :func:`position_error_mm`'s definition on
     just the two columns it needs, read whole (a long run's other columns are not loaded)."""
     cols = src.read([f"true_p{axis}", f"ref_p{axis}"])
-    return (cols[f"true_p{axis}"].astype(float) - cols[f"ref_p{axis}"].astype(float)) * 1e3
+    e = cols.pop(f"true_p{axis}").astype(float, copy=False) - cols.pop(f"ref_p{axis}").astype(float, copy=False)
+    e *= 1e3  # in place: one array of the run's length less at the peak, the same floats
+    return e
 
 
 def tracking_error(run: Path | str | pd.DataFrame, skip_s: float = 1.0) -> dict[str, dict[str, float]]:
