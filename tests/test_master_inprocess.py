@@ -55,11 +55,28 @@ def test_inprocess_concurrent_shadows_give_the_same_log(tmp_path: Path) -> None:
     assert ("controller_unresponsive", 200, "faulty") in story and ("swap", 125, None) in story
 
 
+def test_a_slow_standby_chains_its_ticks_and_logs_the_same(tmp_path: Path) -> None:
+    """A standby slower than the rest of the tick (1 ms per step) finishes tick k after state k + 1 is out and
+    goes straight on with it on its thread (the chain); until a swap makes it active, and again after it is a
+    standby once more. The log equals the sequential one."""
+    slow = {"name": "slow", "module": "controllers.faulty",
+            "params": {"slow_ticks": list(range(250)), "slow_ms": 1.0, "nan_ticks": [40]}}
+    swaps = [{"at": 0.4, "action": "swap", "controller": "slow"}, {"at": 0.6, "action": "swap", "controller": "pid"}]
+    sc = scenario([TWO[0], slow], duration=1.0, events=swaps)
+    _, seq_dir = run(sc, tmp_path / "seq", fleet="inprocess")
+    manifest, con_dir = run(sc, tmp_path / "con", fleet="inprocess", concurrent_shadows=True)
+    assert deterministic_columns(ticks(seq_dir)).equals(deterministic_columns(ticks(con_dir)))
+    assert _story(seq_dir) == _story(con_dir)
+    assert manifest["bus"]["chained_steps"] > 100, manifest["bus"]  # most of its 200 standby ticks
+
+
 def test_concurrent_shadows_cover_an_active_that_raises(tmp_path: Path) -> None:
     """The active controller raises: its standby's command (fallback) is needed in the same tick, so the
     standbys are stepped at once; the log equals the sequential one, failover included."""
     active = {"name": "bad", "module": "controllers.faulty", "active": True, "params": {"raise_ticks": [50]}}
-    sc = scenario([active, TWO[1]], duration=0.6, timing={"overrun_policy": "fallback", "fallback": "soft"})
+    soft = {"name": "soft", "module": "controllers.faulty",  # slow: its steps chain (running when bad raises)
+            "params": {"slow_ticks": list(range(150)), "slow_ms": 1.0}}
+    sc = scenario([active, soft], duration=0.6, timing={"overrun_policy": "fallback", "fallback": "soft"})
     m_seq, seq_dir = run(sc, tmp_path / "seq", fleet="inprocess")
     m_con, con_dir = run(sc, tmp_path / "con", fleet="inprocess", concurrent_shadows=True)
     assert deterministic_columns(ticks(seq_dir)).equals(deterministic_columns(ticks(con_dir)))

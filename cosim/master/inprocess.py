@@ -11,6 +11,7 @@ solver releases the GIL (the NMPC family's HPIPM call does, a pure-Python contro
 
 from __future__ import annotations
 
+import threading
 import time
 import traceback
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -42,7 +43,11 @@ class InProcessFleet:
         self._errors: dict[str, set[str]] = {}
         self.garbage = 0
         self._pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="shadow") if concurrent else None
-        self._pending: dict[str, Future[tuple[int, Any] | None]] = {}  # standbys still stepping for this tick
+        # Standbys' answers still to come, by tick and name. A standby that finishes tick k after state k + 1 is out
+        # goes straight on with it on its thread (a chain), saving the two thread hand-offs of a join and a launch.
+        self._answers: dict[int, dict[str, Future[tuple[int, Any] | None]]] = {}
+        self._lock = threading.Lock()
+        self.chained = 0  # standby steps started by a chain (manifest bus.chained_steps)
 
     def start(self, run: RunState) -> None:
         sc = self.scenario
@@ -121,8 +126,9 @@ class InProcessFleet:
         names = sorted(wanted - got.keys(), key=lambda n: n != active)
         if self._pool is not None:
             names = [n for n in names if n == active]
-            if active in self._pending:
-                self._pending[active].result()  # a standby last tick (a swap): never stepped twice at once
+            last = self._answers.get(state.tick - 1, {}).get(active)
+            if last is not None:
+                last.result()  # a standby last tick (a swap): never stepped twice at once
         self._take({n: self._answer(n, state) for n in names}, got)
 
     def launch(self, k: int, got: Got, wanted: set[str]) -> bool:
@@ -132,14 +138,48 @@ class InProcessFleet:
             return False
         entry = got.get(self.accounting.run.roles.active)
         if entry is None or not isinstance(entry[1], CommandMsg) or len(entry[1].forces) != self.n_rotors:
-            self._take({n: self._answer(n, state) for n in names}, got)  # hold / fallback may need one now
+            with self._lock:  # hold / fallback may need one now: all of them stepped (or chained ones joined)
+                running = self._answers.pop(k, {})
+            self._take({n: running[n].result() if n in running else self._answer(n, state) for n in names}, got)
             return False
-        self._pending = {n: self._pool.submit(self._answer, n, state) for n in names}
+        with self._lock:
+            started = self._answers.setdefault(k, {})  # those chained from tick k - 1 are running already
+            for n in names:
+                if n not in started:
+                    started[n] = Future()
+                    self._pool.submit(self._chain, n, state, started[n])
         return True
 
     def settle(self, k: int, got: Got) -> None:
-        pending, self._pending = self._pending, {}
-        self._take({n: f.result() for n, f in pending.items()}, got)
+        with self._lock:
+            answers = self._answers.pop(k, {})
+        self._take({n: f.result() for n, f in answers.items()}, got)
+
+    def _chain(self, name: str, state: StateMsg, answer: Future[tuple[int, Any] | None]) -> None:
+        """Step a standby on ``state``, then on each next state already published while it stays a standby that
+        answered (so the kernel will want it again: see Roles.answering): the same steps, in the same order,
+        as launching each tick; a chained tick is registered before the previous one's answer is set, so
+        :meth:`launch` (which runs after :meth:`settle`) never starts it twice."""
+        while True:
+            try:
+                result = self._answer(name, state)
+            except BaseException as err:  # never leave the kernel waiting on a future nobody sets
+                answer.set_exception(err)
+                return
+            with self._lock:
+                nxt = self._state
+                follow = (result is not None and nxt is not None and nxt.tick == state.tick + 1
+                          and nxt.active != name)
+                if follow:
+                    assert nxt is not None
+                    upcoming: Future[tuple[int, Any] | None] = Future()
+                    self._answers.setdefault(nxt.tick, {})[name] = upcoming
+                    self.chained += 1
+            answer.set_result(result)
+            if not follow:
+                return
+            assert nxt is not None
+            state, answer = nxt, upcoming
 
     def _take(self, answers: dict[str, tuple[int, Any] | None], got: Got) -> None:
         roles = self.accounting.run.roles
@@ -165,7 +205,7 @@ class InProcessFleet:
         pass
 
     def counters(self) -> dict[str, int]:
-        return {"garbage": self.garbage, "foreign": 0}
+        return {"garbage": self.garbage, "foreign": 0, **({"chained_steps": self.chained} if self._pool else {})}
 
     def close(self) -> None:
         if self._pool is not None:
