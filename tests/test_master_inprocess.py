@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -70,15 +71,28 @@ def test_a_slow_standby_chains_its_ticks_and_logs_the_same(tmp_path: Path) -> No
     assert manifest["bus"]["chained_steps"] > 100, manifest["bus"]  # most of its 200 standby ticks
 
 
-def test_concurrent_shadows_cover_an_active_that_raises(tmp_path: Path) -> None:
+def test_concurrent_shadows_cover_an_active_that_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The active controller raises: its standby's command (fallback) is needed in the same tick, so the
-    standbys are stepped at once; the log equals the sequential one, failover included."""
+    standbys are stepped at once; the log equals the sequential one, failover included, and no controller is
+    stepped twice on one state."""
+    from controllers.faulty import FaultyController
+
+    steps: list[tuple[int, int]] = []
+    original = FaultyController.step
+
+    def counted(self: FaultyController, m: Any) -> Any:
+        steps.append((id(self), m.tick))
+        return original(self, m)
+
+    monkeypatch.setattr(FaultyController, "step", counted)
     active = {"name": "bad", "module": "controllers.faulty", "active": True, "params": {"raise_ticks": [50]}}
     soft = {"name": "soft", "module": "controllers.faulty",  # slow: its steps chain (running when bad raises)
             "params": {"slow_ticks": list(range(150)), "slow_ms": 1.0}}
     sc = scenario([active, soft], duration=0.6, timing={"overrun_policy": "fallback", "fallback": "soft"})
     m_seq, seq_dir = run(sc, tmp_path / "seq", fleet="inprocess")
+    steps.clear()
     m_con, con_dir = run(sc, tmp_path / "con", fleet="inprocess", concurrent_shadows=True)
+    assert len(steps) == len(set(steps)), "a controller stepped twice on one tick"
     assert deterministic_columns(ticks(seq_dir)).equals(deterministic_columns(ticks(con_dir)))
     assert _story(seq_dir) == _story(con_dir)
     assert ("controller_unresponsive", 50, "bad") in _story(seq_dir) and ("swap", 50, None) in _story(seq_dir)

@@ -132,11 +132,12 @@ class InProcessFleet:
         self._take({n: self._answer(n, state) for n in names}, got)
 
     def launch(self, k: int, got: Got, wanted: set[str]) -> bool:
-        names, state = sorted(wanted - got.keys()), self._state
+        active, state = self.accounting.run.roles.active, self._state
+        names = sorted(wanted - got.keys() - {active})  # the active one was stepped in collect (maybe raising)
         assert state is not None
         if self._pool is None or not names:
             return False
-        entry = got.get(self.accounting.run.roles.active)
+        entry = got.get(active)
         if entry is None or not isinstance(entry[1], CommandMsg) or len(entry[1].forces) != self.n_rotors:
             with self._lock:  # hold / fallback may need one now: all of them stepped (or chained ones joined)
                 running = self._answers.pop(k, {})
