@@ -198,16 +198,22 @@ class Search:
                 return best[2], best[3], (best[0], best[1], best[4])
         return None
 
+    def _biases_for_alike(self, S: list[Candidate]) -> list[tuple[Candidate, list[Candidate], list[Candidate]]]:
+        """(bias b, the chosen physical terms b resembles, S with b in their place) for each bias not in S."""
+        keys, out = {c.key for c in S}, []
+        for b in (b for b in self.pool if b.is_bias and b.key not in keys):
+            alike = [a for a in S if not a.is_bias and self.resemblance(a, b) >= 0.5]
+            if alike:
+                out.append((b, alike, [c for c in S if c not in alike] + [b]))
+        return out
+
     def _bias_in_their_place(self, S: list[Candidate], score: np.ndarray, visited: set[frozenset[str]]
                              ) -> tuple[list[Candidate], np.ndarray, tuple[str, str, float]] | None:
         """The chosen physical terms a bias resembles, replaced by it when that is significantly better: their
         fit is then not what the log shows (a hover with constant rotor-force offsets read as a mass error plus
         a steady wind). Ties keep the physical terms."""
-        keys = {c.key for c in S}
-        for b in (b for b in self.pool if b.is_bias and b.key not in keys):
-            alike = [a for a in S if not a.is_bias and self.resemblance(a, b) >= 0.5]
-            swapped = [c for c in S if c not in alike] + [b]
-            if not alike or frozenset(c.key for c in swapped) in visited:
+        for b, alike, swapped in self._biases_for_alike(S):
+            if frozenset(c.key for c in swapped) in visited:
                 continue
             sc = self.cv(swapped)
             ok, z = self._significant(score, sc)
@@ -235,12 +241,8 @@ class Search:
         steady wind's drag too). Physical effects are searched first, so the bias never competed with them: when
         it does as well in their place (a tie) or significantly better, the log does not support the physical
         reading, and it says so."""
-        keys = {c.key for c in S}
-        for b in (b for b in self.pool if b.is_bias and b.key not in keys):
-            alike = [a for a in S if not a.is_bias and self.resemblance(a, b) >= 0.5]
-            if not alike:
-                continue
-            sc = self.cv([c for c in S if c not in alike] + [b])
+        for b, alike, swapped in self._biases_for_alike(S):
+            sc = self.cv(swapped)
             better = self._significant(score, sc)[0] or (_gain(score, sc)[1] > self.z
                                                          and sc.sum() < (1 - self.min_relative) * score.sum())
             if not (better or self._tie(score, sc)):

@@ -16,14 +16,17 @@ _TRACKING_COLUMNS = ["t", *(f"{w}_p{a}" for w in ("true", "ref") for a in "xyz")
 
 
 def position_error_mm(ticks: pd.DataFrame, skip_s: float = 0.0) -> np.ndarray:
-    """(n, 3) true position minus reference, mm, for the ticks at t ≥ ``skip_s``."""
-    keep = (ticks["t"] >= skip_s).to_numpy()  # column by column, not a filtered copy of the frame (long runs)
-    return np.column_stack([(ticks[f"true_p{a}"].to_numpy(dtype=float) - ticks[f"ref_p{a}"].to_numpy(dtype=float))[keep]
-                            for a in "xyz"]) * 1e3
+    """(n, 3) true position minus reference, mm, for the ticks at t ≥ ``skip_s`` (:func:`axis_error_mm` per axis:
+    column by column, not a filtered copy of the frame)."""
+    from cosim.log.streaming import as_source
+
+    src = as_source(ticks)
+    keep = src.column("t") >= skip_s
+    return np.column_stack([axis_error_mm(src, a)[keep] for a in "xyz"])
 
 
 def axis_error_mm(src: TickSource, axis: str) -> np.ndarray:
-    """True minus reference position along ``axis``, mm, every tick: :func:`position_error_mm`'s definition on
+    """True minus reference position along ``axis``, mm, every tick: the one definition of the tracking error, on
     just the two columns it needs, read whole (a long run's other columns are not loaded)."""
     cols = src.read([f"true_p{axis}", f"ref_p{axis}"])
     e = cols.pop(f"true_p{axis}").astype(float, copy=False) - cols.pop(f"ref_p{axis}").astype(float, copy=False)
