@@ -3,7 +3,8 @@
 Pairs: the thesis NMPC pair (nominal NMPC active, DO-NMPC in shadow; scenarios/thesis_nmpc.toml) and the
 geometric pair (scenarios/pid_shadow.toml). Runs alternate between the fleets, ``repeats`` times each; the
 JSON holds medians. Targets (issue 15 item 3): thesis pair in-process ≥ 1.5× faster than over Zenoh with the
-fleet's own overhead (wall per tick beyond plant + controller compute) ≤ 10 %; geometric pair ≥ 20× real time
+fleet's own overhead (wall per tick beyond plant + the controllers' compute on the tick's critical path:
+their sum when stepped in turn, the slowest one's when they run side by side) ≤ 10 %; geometric pair ≥ 20× real time
 in-process. ``concurrent`` steps the shadow on a thread next to the active one: faster only where the solver
 releases the GIL, so ``concurrent_speedup`` measures whether casadi's call does.
 """
@@ -48,10 +49,16 @@ def fly(sc: Scenario, fleet: str, runs: Path, concurrent: bool = False) -> dict[
     manifest = master.run()
     df = load_ticks(master.run_dir)
     names = [c.name for c in sc.controllers]
-    compute_ms = sum(np.nan_to_num(df[f"{c}__solve_ms"].to_numpy()) for c in names)
+    solve_ms = np.vstack([np.nan_to_num(df[f"{c}__solve_ms"].to_numpy()) for c in names])
     wall_per_tick_us = manifest["wall_time_s"] / len(df) * 1e6
+    # The controllers' compute on the tick's critical path: all of it when they are stepped one after the
+    # other, the slowest one's when they run side by side (Zenoh processes, standbys on threads).
+    parallel = fleet == "zenoh" or concurrent
+    critical_ms = solve_ms.max(axis=0) if parallel else solve_ms.sum(axis=0)
     return {"real_time_factor": manifest["real_time_factor"], "wall_per_tick_us": wall_per_tick_us,
-            "controllers_us": float(np.mean(compute_ms) * 1e3), "ticks": len(df), "status": manifest["status"]}
+            "controllers_us": float(np.mean(solve_ms.sum(axis=0)) * 1e3),
+            "critical_compute_us": float(np.mean(critical_ms) * 1e3), "ticks": len(df),
+            "status": manifest["status"]}
 
 
 def gil_release(steps: int = 300) -> dict[str, float]:
@@ -97,10 +104,10 @@ def bench_pair(name: str, duration: float, repeats: int, runs: Path) -> dict[str
     out: dict[str, Any] = {"scenario": PAIRS[name].name, "duration_s": duration, "repeats": repeats,
                            "plant_step_us_p50": plant_us}
     for v, r in rows.items():
-        wall, ctrl = _median(r, "wall_per_tick_us"), _median(r, "controllers_us")
+        wall, critical = _median(r, "wall_per_tick_us"), _median(r, "critical_compute_us")
         out[v] = {"real_time_factor": _median(r, "real_time_factor"), "wall_per_tick_us": wall,
-                  "controllers_us": ctrl, "overhead_fraction": (wall - plant_us - ctrl) / wall,
-                  "runs": r}
+                  "controllers_us": _median(r, "controllers_us"), "critical_compute_us": critical,
+                  "overhead_fraction": (wall - plant_us - critical) / wall, "runs": r}
     # Ratios per repeat (the runs next to each other), then their median: host load drifts between repeats.
     zen = [r["wall_per_tick_us"] for r in rows["zenoh"]]
     seq = [r["wall_per_tick_us"] for r in rows["inprocess"]]
@@ -127,8 +134,11 @@ def main(duration: float = 4.0, repeats: int = 3) -> dict[str, Any]:
         print(f"{name}: zenoh ×{r['zenoh']['real_time_factor']:.2f} real time, in-process "
               f"×{r['inprocess']['real_time_factor']:.2f} sequential / "
               f"×{r['inprocess_concurrent']['real_time_factor']:.2f} shadows on threads; speed-up over Zenoh "
-              f"{r['inprocess_speedup_vs_zenoh']:.2f} ({r['inprocess_best']}, median of per-repeat ratios), "
-              f"sequential overhead {r['inprocess']['overhead_fraction']:.1%}")
+              f"{r['inprocess_speedup_vs_zenoh']:.2f} ({r['inprocess_best']}, median of per-repeat ratios); "
+              f"fleet overhead (wall beyond plant + compute on the critical path) in-process "
+              f"{r['inprocess']['overhead_fraction']:.1%} sequential / "
+              f"{r['inprocess_concurrent']['overhead_fraction']:.1%} on threads, Zenoh "
+              f"{r['zenoh']['overhead_fraction']:.1%}")
     g = result["gil_release"]
     print(f"NMPC pair steps: sequential {g['sequential_pair_us']:.0f} us, shadow on a thread "
           f"{g['concurrent_pair_us']:.0f} us (x{g['concurrent_speedup']:.2f}) -> {path}")

@@ -7,6 +7,7 @@ and acceleration), one call of the compiled RTI step, and the command γ + h·γ
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any
 
@@ -60,6 +61,10 @@ class NMPCController(Controller):
         self.z[self.s_in["bounds"]] = [lo, hi, -cfg.force_rate_limit, cfg.force_rate_limit]
         self.gamma = self.hover.copy()
         self._tau = np.arange(N + 1) * cfg.dt
+        self._tau2 = self._tau**2
+        # Views into z, filled in place every tick: x0, and y_ref with node k's reference in column k.
+        self._x0 = self.z[self.s_in["x0"]]
+        self._yref = self.z[self.s_in["Yref"]].reshape(N + 1, self.layout.ny or nx).T
         self._initialised = False
         self._warm_up()
 
@@ -137,19 +142,19 @@ class NMPCController(Controller):
                                           self.cache_key())
         return conic
 
-    def _references(self, m: Measurement, yaw: float) -> np.ndarray:
-        """y_ref over the horizon: the master's reference extrapolated with its velocity and acceleration."""
-        tau = self._tau[None, :]
-        p = m.ref_p[:, None] + m.ref_v[:, None] * tau + 0.5 * m.ref_a[:, None] * tau**2
-        v = m.ref_v[:, None] + m.ref_a[:, None] * tau
-        ref_yaw = yaw + np.angle(np.exp(1j * (m.ref_yaw - yaw)))  # nearest equivalent of the reference yaw
-        Yref = np.zeros((self.layout.ny or self.dims.nx, len(self._tau)))
-        Yref[0:3], Yref[5], Yref[6:9] = p, ref_yaw, v
+    def _references(self, m: Measurement, yaw: float) -> None:
+        """y_ref over the horizon, written into z: the master's reference extrapolated with its velocity and
+        acceleration. Rows other than p, yaw, ṗ (and p̈ or γ) stay as the first call left them."""
+        tau, tau2, Yref = self._tau, self._tau2, self._yref
+        v, a = m.ref_v[:, None], m.ref_a[:, None]
+        Yref[0:3] = m.ref_p[:, None] + v * tau + 0.5 * a * tau2
+        Yref[6:9] = v + a * tau
+        gap = m.ref_yaw - yaw
+        Yref[5] = yaw + math.atan2(math.sin(gap), math.cos(gap))  # nearest equivalent of the reference yaw
         if self.cfg.output == "thesis":
             Yref[9:12] = m.ref_a[:, None]  # p̈ (ω and ω̇ references 0)
         else:
             Yref[12:] = self.hover[:, None]
-        return Yref
 
     def step(self, m: Measurement) -> np.ndarray:
         z, s = self.z, self.s_in
@@ -161,12 +166,12 @@ class NMPCController(Controller):
             # active controller, it is its own last command anyway.
             self.gamma = np.array(m.applied, dtype=float)
         eta = quaternion_to_euler(m.q)
-        x0 = np.concatenate([m.p, eta, m.v, m.w, self.gamma])
+        x0 = self._x0
+        x0[0:3], x0[3:6], x0[6:9], x0[9:12], x0[12:] = m.p, eta, m.v, m.w, self.gamma
         if not self._initialised:
             z[s["X"]] = np.tile(x0, self.cfg.horizon + 1)
             self._initialised = True
-        z[s["x0"]] = x0
-        z[s["Yref"]] = self._references(m, eta[2]).ravel(order="F")
+        self._references(m, float(eta[2]))
         z[s["d"]] = self.model_params(m, eta)
         o = self.s_out
         if isinstance(self.rti, DirectRti):
@@ -188,7 +193,7 @@ class NMPCController(Controller):
         z[s["X"]], z[s["U"]] = out[o["X"]], out[o["U"]]
         u0 = out[o["U"]][: self.dims.nu]
         lo, hi = self.vehicle.force_limits
-        self.gamma = np.clip(self.gamma + self.period * u0, lo, hi)
+        self.gamma = np.minimum(np.maximum(self.gamma + self.period * u0, lo), hi)  # np.clip's result, cheaper
         self.status = STATUS_OK
         return self.gamma.copy()
 

@@ -76,11 +76,12 @@ class DirectRti:
         self._handle = ctypes.c_void_p(handle)
         self.out = np.zeros(layout.n_out)
         self._out_ptr = ctypes.c_void_p(self.out.ctypes.data)
+        self._n_in = layout.n_in
         self._step = self._lib.rti_step
         self._free = self._lib.rti_free
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
-        if z.dtype != np.float64 or not z.flags.c_contiguous or z.size != self.layout.n_in:
+        if z.dtype != np.float64 or not z.flags.c_contiguous or z.size != self._n_in:
             raise ValueError(f"rti: z must be a contiguous float64 vector of {self.layout.n_in}")
         self._step(self._handle, z.ctypes.data, self._out_ptr)
         return self.out

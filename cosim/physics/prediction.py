@@ -15,6 +15,7 @@ and the motor lag. Two hooks make the same model serve the other controllers:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
@@ -217,8 +218,8 @@ def discrete_model(f: ca.Function, dt: float, substeps: int = 1) -> ca.Function:
 
 def quaternion_to_euler(q: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (roll, pitch, yaw) of a unit quaternion (w, x, y, z), body -> world."""
-    w, x, y, z = q
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    w, x, y, z = np.asarray(q, dtype=float).tolist()  # Python floats and math: a tenth of numpy's scalar cost
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.array([roll, pitch, yaw])
