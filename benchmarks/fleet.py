@@ -124,7 +124,7 @@ def bench_pair(name: str, duration: float, repeats: int, runs: Path) -> dict[str
     return out
 
 
-def main(duration: float = 4.0, repeats: int = 3) -> dict[str, Any]:
+def main(duration: float = 6.0, repeats: int = 7) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="cosim-bench-fleet-") as tmp:
         result = {"description": __doc__.strip().splitlines()[0],
                   "pairs": {name: bench_pair(name, duration, repeats, Path(tmp)) for name in PAIRS},

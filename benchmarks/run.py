@@ -3,7 +3,7 @@ headline figures is appended to benchmarks/history.jsonl (`cosim bench history` 
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, curves, fmu_tick, identify, master, memory, nmpc, sweep
+from benchmarks import bus_roundtrip, curves, fleet, fmu_tick, identify, master, memory, nmpc, sweep
 from benchmarks.common import stats_with_samples, write_result
 
 
@@ -11,6 +11,7 @@ def main() -> None:
     fmu_tick.main()
     bus_roundtrip.main()
     master.main()
+    fleet.main()
     memory.main()
     nmpc.main()
     identify.main()
