@@ -30,6 +30,8 @@ BLOCKS = 5
 Z_MIN = 8.0
 #: ... and this share of the residual's RMS on that axis before identification.
 SHARE_MIN = 0.25
+#: The parts suggested around a change leave out at least this much on either side of it, s.
+SPLIT_MARGIN_S = 0.25
 
 
 def block_means(values: np.ndarray, t: np.ndarray, window: int, blocks: int = BLOCKS
@@ -42,6 +44,21 @@ def block_means(values: np.ndarray, t: np.ndarray, window: int, blocks: int = BL
     errs = np.array([values[p].std(axis=0) for p in parts]) / np.sqrt(n_eff)[:, None]
     spans = np.array([(t[p[0]], t[p[-1]]) for p in parts])
     return means, errs, spans
+
+
+def change_time(left: np.ndarray, t: np.ndarray, scale: np.ndarray, edge: int) -> float:
+    """The one time that best cuts ``left`` (M, 6) into two parts of constant mean: the split maximising the
+    between-part sum of squares of every axis scaled by ``scale`` (a CUSUM change-point estimate), at least
+    ``edge`` samples from either end."""
+    x = left / np.maximum(scale, 1e-300)
+    m = len(x)
+    k = np.arange(1, m)
+    cum = np.cumsum(x, axis=0)[:-1]
+    gap = cum - k[:, None] / m * cum[-1] - k[:, None] / m * x[-1]  # S_k - (k / M) S_M
+    stat = np.sum(gap**2, axis=1) / (k * (m - k) / m)
+    inside = (k >= edge) & (k <= m - edge)
+    best = int(k[inside][np.argmax(stat[inside])]) if inside.any() else m // 2
+    return float(0.5 * (t[best - 1] + t[best]))
 
 
 def drift_warnings(ident: Identification) -> list[str]:
@@ -68,12 +85,17 @@ def drift_warnings(ident: Identification) -> list[str]:
     _, a, i, j = steps[0]
     unit = "N" if a < 3 else "N m"
     others = ", ".join(AXES[s[1]] for s in steps[1:])
+    t = r.samples.t[idx]
+    window_s = max(r.samples.window, 1) * float(np.median(np.diff(t)))
+    at = change_time(left, t, scale, edge=max(r.samples.window, 1))
+    margin = max(2.0 * window_s, SPLIT_MARGIN_S)  # the smoothing window's reach, and the loop's first reaction
     return [f"the residual left changes during the log: {AXES[a]} {means[i, a]:+.3g} {unit} at "
             f"{spans[i, 0]:.1f}-{spans[i, 1]:.1f} s, {means[j, a]:+.3g} {unit} at "
             f"{spans[j, 0]:.1f}-{spans[j, 1]:.1f} s "
             f"(noise ±{np.hypot(errs[i, a], errs[j, a]):.2g} {unit}){f'; also {others}' if others else ''}. "
             "Something changed in flight (an event, a payload, a rotor) that no time-invariant effect explains: "
-            "the effects found fit its average; identify the parts separately"]
+            f"the effects found fit its average. The largest change is near {at:.1f} s: identify the parts "
+            f"separately (--to {max(at - margin, t[0]):.1f}, --from {min(at + margin, t[-1]):.1f})"]
 
 
 #: An axis counts as made worse when its held-out RMS grows by this factor ...
@@ -83,16 +105,19 @@ WORSE_SHARE = 0.10
 
 
 def worse_axes(before: dict[str, float], after: dict[str, float]) -> list[str]:
-    """Axes the identified model predicts worse than the declared one, by a margin that matters: the selection
-    scores all axes together, so it can trade a small axis for a large one (on a log no time-invariant set fits,
-    e.g. the demo's, torques 10× worse for forces halved). A user flying the model must know."""
-    out = []
+    """One warning naming the axes the identified model predicts worse than the declared one, by a margin that
+    matters: the selection scores all axes together, so it can trade a small axis for a large one (on a log no
+    time-invariant set fits, e.g. the demo's, torques 10× worse for forces halved). A user flying the model must
+    know."""
+    worse = []
     for group in (AXES[:3], AXES[3:]):
         largest = max(before[a] for a in group)
         for a in group:
             if after[a] > WORSE_FACTOR * before[a] and after[a] - before[a] > WORSE_SHARE * largest:
                 unit = "N" if a in AXES[:3] else "N m"
-                out.append(f"the identified effects predict the held-out {a} residual worse than the declared model: "
-                           f"RMS {before[a]:.3g} -> {after[a]:.3g} {unit}; they trade it for the other axes "
-                           "(effects standing in for one another, or a residual that changes during the log)")
-    return out
+                worse.append(f"{a} {before[a]:.3g} -> {after[a]:.3g} {unit}")
+    if not worse:
+        return []
+    return [f"the identified effects predict the held-out residual worse than the declared model on "
+            f"{', '.join(w.split()[0] for w in worse)} (RMS {'; '.join(worse)}): the fit trades them for the other "
+            "axes (effects standing in for one another, or a residual that changes during the log)"]

@@ -288,7 +288,7 @@ def _identify(residual: Residual, options: SelectOptions) -> Identification:
                       "min_explained": options.min_explained, **describe(result)}
     _summarise(ident, residual.weights)
     _evidence(ident, evaluate)
-    ident.warnings += drift_warnings(ident)
+    ident.warnings[:0] = drift_warnings(ident)  # first: a change in flight explains most other warnings
     return ident
 
 
