@@ -48,17 +48,17 @@ class RtiShape:
     backend: str = "hpipm_direct"  # or "casadi_conic": CasADi's conic hpipm plugin (see hpipm_direct.py)
 
 
+BIG = 1e3  # HPIPM's "infinity" for unbounded boxes (pitfall 3)
+
+
 def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int) -> ca.Function:
     """rti(z) -> z⁺ with z = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a, lam_x] packed (see RtiLayout).
 
     ``q``, ``qN`` (nx) and ``r`` (nu) are diagonal weights; ``bounds`` = [γ_min, γ_max, γ̇_min, γ̇_max];
     ``d`` (n_params) the model parameters (the per-rotor disturbance of the DO-NMPC).
     """
-    N, nx, nu, n = shape.horizon, dims.nx, dims.nu, dims.n
-    xs, us, ds = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", n_params)
-    xn = phi(xs, us, ds)
-    lin = ca.Function("lin", [xs, us, ds], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)], {"cse": True})
-    lin_map = lin.map(N, "serial")
+    N, nx, nu = shape.horizon, dims.nx, dims.nu
+    lin_map = _linearisation(phi, nx, nu, n_params).map(N, "serial")
 
     x0 = ca.MX.sym("x0", nx)
     X = ca.MX.sym("X", nx, N + 1)
@@ -68,11 +68,38 @@ def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int)
     d = ca.MX.sym("d", n_params)
     bounds = ca.MX.sym("bounds", 4)
     n_w = N * (nx + nu) + nx
-    n_g = N * nx
-    lam_a0, lam_x0 = ca.MX.sym("lam_a", n_g), ca.MX.sym("lam_x", n_w)
+    lam_a0, lam_x0 = ca.MX.sym("lam_a", N * nx), ca.MX.sym("lam_x", n_w)
 
+    A, g_rhs = _gap_constraints(lin_map, X, U, d)
+    H, g = _tracking_cost(q, qN, r, Xref, nu)
+    lbx, ubx = _boxes(x0, bounds, N, dims)
+
+    w_guess = ca.vertcat(*[ca.vertcat(X[:, k], U[:, k]) for k in range(N)], X[:, N])
+    solver = ca.conic("qp", "hpipm", {"h": H.sparsity(), "a": A.sparsity()}, _qp_options(shape, nx, nu))
+    sol = solver(h=H, g=g, a=A, lba=g_rhs, uba=g_rhs, lbx=lbx, ubx=ubx, x0=w_guess, lam_a0=lam_a0, lam_x0=lam_x0)
+    w = sol["x"]
+    X_new = ca.horzcat(*[w[k * (nx + nu) : k * (nx + nu) + nx] for k in range(N + 1)])
+    U_new = ca.horzcat(*[w[k * (nx + nu) + nx : (k + 1) * (nx + nu)] for k in range(N)])
+    inputs = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a0, lam_x0]
+    return _packed(inputs, [X_new, U_new, sol["lam_a"], sol["lam_x"]])
+
+
+def _linearisation(phi: ca.Function, nx: int, nu: int, n_params: int) -> ca.Function:
+    """lin(x, u, d) -> (φ, ∂φ/∂x, ∂φ/∂u) on SX, mapped over the horizon by the caller."""
+    xs, us, ds = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", n_params)
+    xn = phi(xs, us, ds)
+    return ca.Function("lin", [xs, us, ds], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)], {"cse": True})
+
+
+def _gap_constraints(lin_map: ca.Function, X: ca.MX, U: ca.MX, d: ca.MX) -> tuple[ca.MX, ca.MX]:
+    """The equality rows (A, rhs) of the QP: the dynamics linearised along the previous solution (X̄, Ū).
+
+    Linearised gap rows: A_k x_k + B_k u_k − x_{k+1} = −c_k with c_k = φ(X̄_k, Ū_k) − A_k X̄_k − B_k Ū_k.
+    """
+    (nx, n_nodes), nu = X.shape, U.shape[0]
+    N = n_nodes - 1
+    n_w = N * (nx + nu) + nx
     Xn, As, Bs = lin_map(X[:, :N], U, ca.repmat(d, 1, N))
-    # Linearised gap rows: A_k x_k + B_k u_k − x_{k+1} = −c_k with c_k = φ(X̄_k, Ū_k) − A_k X̄_k − B_k Ū_k.
     blocks = []
     rhs = []
     eye = ca.MX(ca.DM.eye(nx))
@@ -89,38 +116,45 @@ def build_rti(phi: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int)
         blocks.append(ca.horzcat(*row))
         c_k = Xn[:, k] - A_k @ X[:, k] - B_k @ U[:, k]
         rhs.append(-c_k)
-    A = ca.vertcat(*blocks)
-    g_rhs = ca.vertcat(*rhs)
+    return ca.vertcat(*blocks), ca.vertcat(*rhs)
 
-    # Cost ½ Σ ‖x_k − xref_k‖²_q + ½ ‖x_N − xref_N‖²_qN + ½ Σ ‖u_k‖²_r  →  H diagonal, g = −H w_ref.
+
+def _tracking_cost(q: ca.MX, qN: ca.MX, r: ca.MX, Xref: ca.MX, nu: int) -> tuple[ca.MX, ca.MX]:
+    """Cost ½ Σ ‖x_k − xref_k‖²_q + ½ ‖x_N − xref_N‖²_qN + ½ Σ ‖u_k‖²_r  →  H diagonal, g = −H w_ref."""
+    N = Xref.shape[1] - 1
     h_diag = ca.vertcat(*([ca.vertcat(q, r)] * N), qN)
     w_ref = ca.vertcat(*[ca.vertcat(Xref[:, k], ca.MX.zeros(nu)) for k in range(N)], Xref[:, N])
-    H = ca.diag(h_diag)
-    g = -h_diag * w_ref
+    return ca.diag(h_diag), -h_diag * w_ref
 
-    big = 1e3  # HPIPM's "infinity" for unbounded boxes (pitfall 3)
-    inf_x = ca.MX(ca.DM.ones(12) * big)
+
+def _boxes(x0: ca.MX, bounds: ca.MX, N: int, dims: ModelDims) -> tuple[ca.MX, ca.MX]:
+    """Bounds on w: x0 fixed to the measurement, γ and γ̇ boxed, the other states free (±BIG)."""
+    nx, nu, n = dims.nx, dims.nu, dims.n
+    inf_x = ca.MX(ca.DM.ones(12) * BIG)
     stage_lb = ca.vertcat(-inf_x, ca.repmat(bounds[0], n, 1), ca.repmat(bounds[2], nu, 1))
     stage_ub = ca.vertcat(inf_x, ca.repmat(bounds[1], n, 1), ca.repmat(bounds[3], nu, 1))
     lbx = ca.vertcat(x0, bounds[2] * ca.MX.ones(nu), *([stage_lb] * (N - 1)), stage_lb[:nx])
     ubx = ca.vertcat(x0, bounds[3] * ca.MX.ones(nu), *([stage_ub] * (N - 1)), stage_ub[:nx])
+    return lbx, ubx
 
-    w_guess = ca.vertcat(*[ca.vertcat(X[:, k], U[:, k]) for k in range(N)], X[:, N])
-    opts: dict[str, Any] = {
-        "N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [0] * (N + 1), "inf": big,
+
+def _qp_options(shape: RtiShape, nx: int, nu: int) -> dict[str, Any]:
+    """Options of CasADi's hpipm conic plugin: the OCP structure and the IPM's mode, budget and tolerances."""
+    N, tol = shape.horizon, shape.tol
+    return {
+        "N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [0] * (N + 1), "inf": BIG,
         "error_on_fail": False,
         "hpipm": {"mode": shape.hpipm_mode, "warm_start": 1, "iter_max": shape.max_iter,
-                  "res_g_max": shape.tol, "res_b_max": shape.tol, "res_d_max": shape.tol, "res_m_max": shape.tol,
+                  "res_g_max": tol, "res_b_max": tol, "res_d_max": tol, "res_m_max": tol,
                   **dict(shape.extra_hpipm)},
     }
-    solver = ca.conic("qp", "hpipm", {"h": H.sparsity(), "a": A.sparsity()}, opts)
-    sol = solver(h=H, g=g, a=A, lba=g_rhs, uba=g_rhs, lbx=lbx, ubx=ubx, x0=w_guess, lam_a0=lam_a0, lam_x0=lam_x0)
-    w = sol["x"]
-    X_new = ca.horzcat(*[w[k * (nx + nu) : k * (nx + nu) + nx] for k in range(N + 1)])
-    U_new = ca.horzcat(*[w[k * (nx + nu) + nx : (k + 1) * (nx + nu)] for k in range(N)])
-    inputs = [x0, X, U, Xref, q, qN, r, d, bounds, lam_a0, lam_x0]
-    outputs = [X_new, U_new, sol["lam_a"], sol["lam_x"]]
-    # One packed vector in, one out: a single Python -> C crossing per tick (each numpy argument costs µs).
+
+
+def _packed(inputs: list[ca.MX], outputs: list[ca.MX]) -> ca.Function:
+    """nmpc_rti(z) -> z_next over the concatenated ``inputs`` and ``outputs``.
+
+    One packed vector in, one out: a single Python -> C crossing per tick (each numpy argument costs µs).
+    """
     z = ca.MX.sym("z", sum(v.numel() for v in inputs))
     pieces, offset = [], 0
     for v in inputs:
