@@ -131,70 +131,16 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
         lines += ["## Warnings", "", *(f"- **{w}**" for w in ident.warnings), ""]
     facts = _facts(ident, inputs)
     lines += [f"- {f}" for f in facts] + [""]
-    lines += ["## Effects found", ""]
-    if not ident.effects:
-        lines += ["No candidate effect is significant: none explains ≥ the threshold share of the held-out residual "
-                  "(see the selection rounds below). The declared model stands; the residual is left to the GP.", ""]
-    else:
-        lines += ["| effect | rotor / surface | parameters (± standard error) | share of held-out residual | "
-                  "drop-one gain | named law (R² to the shape) |", "|---|---|---|---|---|---|"]
-        for e in ident.effects:
-            where = e.candidate.surface or (f"rotor {e.candidate.rotor}" if e.candidate.rotor else "")
-            params = ", ".join(f"{k} = {_fmt(v)} ± {_fmt(se, 2)}" for (k, v), se in zip(e.params.items(), e.stderr))
-            law = e.evidence.get("named_law") or {}
-            law_text = (f"{law['law']}: " + ", ".join(f"{k} = {_fmt(v, 3)}" for k, v in law["params"].items())
-                        + f" ({law['r2']:.3f})") if law else "–"
-            lines.append(f"| {e.name} | {where} | {params} | {e.explained_fraction:.1%} | {e.drop_one_gain:.3g} | "
-                         f"{law_text} |")
-        lines.append("")
-    lines += ["## Residual before and after (held-out RMS)", "",
-              "| axis | declared model | augmented model | reduction |", "|---|---|---|---|"]
-    for a in AXES:
-        b, af = ident.rmse_before[a], ident.rmse_after[a]
-        red = f"{1 - af / b:.0%}" if b > 0 else "–"
-        lines.append(f"| {a} [{UNITS[a]}] | {_fmt(b)} | {_fmt(af)} | {red} |")
-    lines += ["", f"Unexplained share of the held-out residual (force and torque / arm length, squared): "
-                  f"{ident.unexplained_fraction:.1%}.", "", "![held-out residual](residual_time.png)", ""]
+    lines += _effects_lines(ident)
+    lines += _residual_lines(ident)
     time_figure(ident, out_dir / "residual_time.png")
     if inputs.prediction:
-        lines += ["## Open-loop prediction (from measured states, held-out part)", "",
-                  "| model | attitude | starts | final error x / y / z [mm] | RMS over horizon x / y / z [mm] |",
-                  "|---|---|---|---|---|"]
-        for model, per in inputs.prediction.items():
-            for att, err in per.items():
-                f = " / ".join(f"{1000 * v:.1f}" for v in err.final)
-                mn = " / ".join(f"{1000 * v:.1f}" for v in err.mean)
-                lines.append(f"| {model} | {att} | {err.starts} | {f} | {mn} |")
-        lines += ["", "*simulated*: the whole rigid body integrated open loop; *measured*: attitude and rates reset to "
-                      "the log's at every sample (judges the force model alone).", ""]
+        lines += _prediction_lines(inputs.prediction)
     if ident.effects:
-        lines += ["## Evidence", ""]
-        for e in ident.effects:
-            key = e.candidate.key.replace("[", "").replace("]", "").replace("@", "_").replace("~", "_")
-            name = f"evidence_{key}.png"
-            info = evidence_figure(ident, e, out_dir / name)
-            lines += [f"### {e.candidate.key}", "",
-                      f"Residual {info['axis']} against {info['variable']} (other chosen effects removed): "
-                      "points are samples, lines binned means.", "", f"![{e.candidate.key}]({name})", ""]
-    lines += ["## Selection moves", "",
-              "Stepwise add / remove / swap over effect sets, scored by 5-fold blocked cross-validation; a move is "
-              "taken when it beats one standard error of the per-fold differences (docs/identify.md).", ""]
-    for k, rd in enumerate(ident.rounds, start=1):
-        lines += [f"{k}. {rd.chosen}: CV error {-share:+.1%}, z = {z:.1f}" for _, share, z in rd.scores]
-    if not ident.rounds:
-        lines.append("No move beat the declared model.")
-    lines.append("")
+        lines += _evidence_lines(ident, out_dir)
+    lines += _selection_lines(ident)
     if inputs.gp is not None:
-        gp, units = inputs.gp, inputs.gp.get("units", {})
-        lines += ["## What is left: residual GP", "",
-                  f"SGPR, {gp['inducing']} inducing points, ARD RBF, features {', '.join(gp['features'])}, "
-                  f"trained on {gp['train']} samples; the residual as the accelerations the model lacks.", "",
-                  "| output | held-out RMS after the effects | after effects + GP mean | used by the GP-NMPC |",
-                  "|---|---|---|---|"]
-        for name, before in gp["rmse_before"].items():
-            lines.append(f"| {name} [{units.get(name, '')}] | {_fmt(before)} | {_fmt(gp['rmse_after'][name])} | "
-                         f"{'yes' if name in gp['used'] else 'no (no gain)'} |")
-        lines.append("")
+        lines += _gp_lines(inputs.gp)
     if inputs.closed_loop is not None:
         lines += _closed_loop_lines(inputs.closed_loop)
     if inputs.files:
@@ -204,6 +150,91 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
     if (out_dir / "result.json").exists() and (out_dir / "residual.parquet").exists():
         write_html_report(out_dir, r.vehicle.rotor_radius, inputs, facts)
     return path
+
+
+def _effects_lines(ident: Identification) -> list[str]:
+    """The chosen effects with their parameters, shares, drop-one gains and named laws (or why there are none)."""
+    lines = ["## Effects found", ""]
+    if not ident.effects:
+        return [*lines, "No candidate effect is significant: none explains ≥ the threshold share of the held-out "
+                "residual (see the selection rounds below). The declared model stands; the residual is left to "
+                "the GP.", ""]
+    lines += ["| effect | rotor / surface | parameters (± standard error) | share of held-out residual | "
+              "drop-one gain | named law (R² to the shape) |", "|---|---|---|---|---|---|"]
+    for e in ident.effects:
+        where = e.candidate.surface or (f"rotor {e.candidate.rotor}" if e.candidate.rotor else "")
+        params = ", ".join(f"{k} = {_fmt(v)} ± {_fmt(se, 2)}" for (k, v), se in zip(e.params.items(), e.stderr))
+        law = e.evidence.get("named_law") or {}
+        law_text = (f"{law['law']}: " + ", ".join(f"{k} = {_fmt(v, 3)}" for k, v in law["params"].items())
+                    + f" ({law['r2']:.3f})") if law else "–"
+        lines.append(f"| {e.name} | {where} | {params} | {e.explained_fraction:.1%} | {e.drop_one_gain:.3g} | "
+                     f"{law_text} |")
+    return [*lines, ""]
+
+
+def _residual_lines(ident: Identification) -> list[str]:
+    """Held-out RMS per axis before and after the effects, the unexplained share and the time figure's link."""
+    lines = ["## Residual before and after (held-out RMS)", "",
+             "| axis | declared model | augmented model | reduction |", "|---|---|---|---|"]
+    for a in AXES:
+        b, af = ident.rmse_before[a], ident.rmse_after[a]
+        red = f"{1 - af / b:.0%}" if b > 0 else "–"
+        lines.append(f"| {a} [{UNITS[a]}] | {_fmt(b)} | {_fmt(af)} | {red} |")
+    return [*lines, "", f"Unexplained share of the held-out residual (force and torque / arm length, squared): "
+                f"{ident.unexplained_fraction:.1%}.", "", "![held-out residual](residual_time.png)", ""]
+
+
+def _prediction_lines(prediction: dict[str, dict[str, PredictionError]]) -> list[str]:
+    """Open-loop prediction errors per model and attitude handling."""
+    lines = ["## Open-loop prediction (from measured states, held-out part)", "",
+             "| model | attitude | starts | final error x / y / z [mm] | RMS over horizon x / y / z [mm] |",
+             "|---|---|---|---|---|"]
+    for model, per in prediction.items():
+        for att, err in per.items():
+            f = " / ".join(f"{1000 * v:.1f}" for v in err.final)
+            mn = " / ".join(f"{1000 * v:.1f}" for v in err.mean)
+            lines.append(f"| {model} | {att} | {err.starts} | {f} | {mn} |")
+    return [*lines, "", "*simulated*: the whole rigid body integrated open loop; *measured*: attitude and rates "
+                "reset to the log's at every sample (judges the force model alone).", ""]
+
+
+def _evidence_lines(ident: Identification, out_dir: Path) -> list[str]:
+    """One evidence figure per chosen effect, written to ``out_dir``, and its section."""
+    lines = ["## Evidence", ""]
+    for e in ident.effects:
+        key = e.candidate.key.replace("[", "").replace("]", "").replace("@", "_").replace("~", "_")
+        name = f"evidence_{key}.png"
+        info = evidence_figure(ident, e, out_dir / name)
+        lines += [f"### {e.candidate.key}", "",
+                  f"Residual {info['axis']} against {info['variable']} (other chosen effects removed): "
+                  "points are samples, lines binned means.", "", f"![{e.candidate.key}]({name})", ""]
+    return lines
+
+
+def _selection_lines(ident: Identification) -> list[str]:
+    """The stepwise selection's moves with their cross-validated gains."""
+    lines = ["## Selection moves", "",
+             "Stepwise add / remove / swap over effect sets, scored by 5-fold blocked cross-validation; a move is "
+             "taken when it beats one standard error of the per-fold differences (docs/identify.md).", ""]
+    for k, rd in enumerate(ident.rounds, start=1):
+        lines += [f"{k}. {rd.chosen}: CV error {-share:+.1%}, z = {z:.1f}" for _, share, z in rd.scores]
+    if not ident.rounds:
+        lines.append("No move beat the declared model.")
+    return [*lines, ""]
+
+
+def _gp_lines(gp: dict[str, Any]) -> list[str]:
+    """The residual GP: its setup and the held-out RMS per output with and without its mean."""
+    units = gp.get("units", {})
+    lines = ["## What is left: residual GP", "",
+             f"SGPR, {gp['inducing']} inducing points, ARD RBF, features {', '.join(gp['features'])}, "
+             f"trained on {gp['train']} samples; the residual as the accelerations the model lacks.", "",
+             "| output | held-out RMS after the effects | after effects + GP mean | used by the GP-NMPC |",
+             "|---|---|---|---|"]
+    for name, before in gp["rmse_before"].items():
+        lines.append(f"| {name} [{units.get(name, '')}] | {_fmt(before)} | {_fmt(gp['rmse_after'][name])} | "
+                     f"{'yes' if name in gp['used'] else 'no (no gain)'} |")
+    return [*lines, ""]
 
 
 def _closed_loop_lines(loop: dict[str, Any]) -> list[str]:
