@@ -51,25 +51,12 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
     x_mean, x_std = X[:split].mean(0), X[:split].std(0) + 1e-6
     y_std = Y[:split].std(0) + 1e-9
     Xn = torch.tensor((X - x_mean) / x_std, dtype=torch.float64)
-    in_subset = np.zeros(n, dtype=bool)
-    in_subset[data.decorrelated(hyper_spacing_s)] = True
-    hyper_rows = torch.tensor(np.flatnonzero(in_subset[order][:split]))
-    if len(hyper_rows) < 20:
-        raise ValueError(f"only {len(hyper_rows)} training samples {hyper_spacing_s} s apart for the "
-                         "hyperparameters: fly longer runs or lower the spacing")
+    hyper_rows = _hyper_rows(data, order, split, hyper_spacing_s)
     floor = np.array([min_position_lengthscale if name in ("px", "py", "pz") else 0.0
                       for name in data.feature_names]) / x_std  # in the normalised features' units
+    tick = _ticker(len(data.target_names) * iters, progress)
     outputs: list[OutputGP] = []
     rmse_before, rmse_after = {}, {}
-    total = len(data.target_names) * iters
-    done = 0
-
-    def tick() -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(done, total)
-
     for k, name in enumerate(data.target_names):
         y = torch.tensor(Y[:, k] / y_std[k], dtype=torch.float64)
         xt, yt = Xn[:split], y[:split]
@@ -89,6 +76,32 @@ def train_gp(data: Dataset, inducing: int = 100, iters: int = 150, heldout_fract
               "hyper_spacing_s": hyper_spacing_s,
               "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **report}
     return GPModel(header, outputs, x_mean, x_std, y_std), report
+
+
+def _hyper_rows(data: Dataset, order: np.ndarray, split: int, hyper_spacing_s: float) -> Any:
+    """Indices (into the time-ordered training rows) of the samples the hyperparameters are fitted on."""
+    import torch
+
+    in_subset = np.zeros(len(data.features), dtype=bool)
+    in_subset[data.decorrelated(hyper_spacing_s)] = True
+    hyper_rows = torch.tensor(np.flatnonzero(in_subset[order][:split]))
+    if len(hyper_rows) < 20:
+        raise ValueError(f"only {len(hyper_rows)} training samples {hyper_spacing_s} s apart for the "
+                         "hyperparameters: fly longer runs or lower the spacing")
+    return hyper_rows
+
+
+def _ticker(total: int, progress: Callable[[int, int], None] | None) -> Callable[[], None]:
+    """One call per optimiser iteration, reported to ``progress`` as (done, total) over all outputs."""
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    return tick
 
 
 def _fit_output(xt: Any, yt: Any, z0: Any, x_eval: Any, iters: int, tick: Callable[[], None],
