@@ -77,8 +77,6 @@ def _csd_summary(c: dict[str, Any]) -> dict[str, float]:
 def write_compare(run_a: Path | str, run_b: Path | str, out: Path | None = None, skip_s: float = 2.0,
                   progress: Progress | None = None) -> Path:
     """Write report.md, report.json and the PNGs comparing run A (the baseline) with run B; returns the dir."""
-    from cosim.analysis import plots
-
     step = progress or (lambda _msg: None)
     check_skip(skip_s)
     runs: list[Run] = []
@@ -98,9 +96,27 @@ def write_compare(run_a: Path | str, run_b: Path | str, out: Path | None = None,
     bands = {lab: {g: {a: {name: band_fraction(x, fs[lab], lo, hi) for name, (lo, hi) in BANDS.items()}
                        for a, x in sig[g].items()} for g in groups} for lab, sig in signals.items()}
     out = make_out_dir(out if out is not None else default_out(runs))
-    figures: dict[str, str] = {}
     (norm_a, raw), (norm_b, _) = normalised(sig_a, res_a["stats"]), normalised(sig_b, res_a["stats"])
-    norm = {la: norm_a, lb: norm_b}
+    figures = _distribution_figures(out, {la: norm_a, lb: norm_b}, raw, signals, fs, groups, step)
+    step("cross-spectral densities")
+    csd = _error_cross_spectra(out, signals, fs, groups, figures)
+    csd["thrust"] = _thrust_cross_spectra(out, signals, fs, figures)
+    report = {"kind": "compare", "skip_s": skip_s, "a": res_a, "b": res_b, "normalisation_iqr_a": scale,
+              "not_normalised": raw, "mann_whitney": tests, "alpha": ALPHA, "band_variance_fraction": bands,
+              "cross_spectra": csd, "figures": figures}
+    write_json(out / "report.json", report)
+    (out / "report.md").write_text(compare_markdown(report), encoding="utf-8")
+    return out
+
+
+def _distribution_figures(out: Path, norm: dict[str, Signals], raw: list[str], signals: dict[str, Signals],
+                          fs: dict[str, float], groups: list[str], step: Progress) -> dict[str, str]:
+    """Box plots of the normalised signals (``raw``: the ones left in SI units) and the amplitude spectra;
+    figure key -> file name."""
+    from cosim.analysis import plots
+
+    la = next(iter(norm))
+    figures: dict[str, str] = {}
     for g in groups:
         step(f"box plot {g}")
         unit = f"[{GROUPS[g]}]" if any(r.startswith(g + ".") for r in raw) else f"/ IQR({la})"
@@ -110,7 +126,15 @@ def write_compare(run_a: Path | str, run_b: Path | str, out: Path | None = None,
         step(f"spectra {g}")
         figures[f"fft_{g}"] = plots.spectra(out / f"fft_{g}.png", TITLES[g], GROUPS[g],
                                             spectra_data(signals, g, fs)).name
-    step("cross-spectral densities")
+    return figures
+
+
+def _error_cross_spectra(out: Path, signals: dict[str, Signals], fs: dict[str, float], groups: list[str],
+                         figures: dict[str, str]) -> dict[str, dict[str, dict[str, Any]]]:
+    """CSD between the axes of each error signal (fig 3.11): summaries per pair, the plot added to ``figures``."""
+    from cosim.analysis import plots
+
+    sig_a = next(iter(signals.values()))
     csd: dict[str, dict[str, dict[str, Any]]] = {}
     error_plot: dict[str, dict[str, tuple[Any, Any]]] = {}
     for g in (g for g in CSD_GROUPS if g in groups):
@@ -122,23 +146,28 @@ def write_compare(run_a: Path | str, run_b: Path | str, out: Path | None = None,
             error_plot[f"{TITLES[g]} {pair}"] = {lab: (c["f"], np.abs(c["pxy"])) for lab, c in cs.items()}
     figures["csd_errors"] = plots.cross_spectra(out / "csd_errors.png", "Cross-spectral density of errors",
                                                 error_plot).name
+    return csd
+
+
+def _thrust_cross_spectra(out: Path, signals: dict[str, Signals], fs: dict[str, float],
+                          figures: dict[str, str]) -> dict[str, dict[str, Any]]:
+    """CSD between rotor thrusts (fig 3.12) for every pair both runs have; the adjacent pairs are plotted."""
+    from cosim.analysis import plots
+
+    sig_a, sig_b = signals.values()
     rotors = [r for r in sig_a.get("thrust", {}) if r in sig_b.get("thrust", {})]
-    csd["thrust"], thrust_plot = {}, {}
+    csd: dict[str, dict[str, Any]] = {}
+    thrust_plot: dict[str, dict[str, tuple[Any, Any]]] = {}
     pairs = rotor_pairs(rotors) if len(rotors) >= 2 else []
     for k, (x, y) in enumerate(pairs):
         cs = {lab: cross_spectrum(sig["thrust"][x], sig["thrust"][y], fs[lab]) for lab, sig in signals.items()}
-        csd["thrust"][f"{x}–{y}"] = {lab: _csd_summary(c) for lab, c in cs.items()}
+        csd[f"{x}–{y}"] = {lab: _csd_summary(c) for lab, c in cs.items()}
         if k < len(rotors):
             thrust_plot[f"{x}–{y}"] = {lab: (c["f"], np.abs(c["pxy"])) for lab, c in cs.items()}
     if thrust_plot:
         figures["csd_thrust"] = plots.cross_spectra(out / "csd_thrust.png", "Cross-spectral density of rotor "
                                                     "thrust (adjacent rotors)", thrust_plot).name
-    report = {"kind": "compare", "skip_s": skip_s, "a": res_a, "b": res_b, "normalisation_iqr_a": scale,
-              "not_normalised": raw, "mann_whitney": tests, "alpha": ALPHA, "band_variance_fraction": bands,
-              "cross_spectra": csd, "figures": figures}
-    write_json(out / "report.json", report)
-    (out / "report.md").write_text(compare_markdown(report), encoding="utf-8")
-    return out
+    return csd
 
 
 def compare_markdown(rep: dict[str, Any]) -> str:
