@@ -20,7 +20,8 @@ from cosim.config.environment import load_environment
 from cosim.config.vehicle import load_vehicle
 from cosim.fmu.build import ensure_fmu
 from cosim.identify.model_file import vehicle_toml
-from cosim.scenario.schema import Scenario, load_scenario, scenario_from_dict
+from cosim.scenario.loading import load_scenario, scenario_from_dict
+from cosim.scenario.schema import Scenario
 
 #: Small steps at 100 Hz; ``{effect}`` is the log's undeclared effect, ``{points}`` the waypoints, ``{noise}``
 #: the sensor noise switch.

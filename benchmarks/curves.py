@@ -64,7 +64,7 @@ def _run(controllers: list[dict[str, Any]], out: Path, mode: str | None = None, 
          ) -> tuple[dict[str, Any], Path]:
     """One master run of the fiberthex (seed 3) with these controllers and scenario fields; (manifest, run dir)."""
     from cosim.master.loop import Master, RunOptions
-    from cosim.scenario.schema import scenario_from_dict
+    from cosim.scenario.loading import scenario_from_dict
 
     data = {"name": "curve", "seed": 3, "vehicle": "vehicles/fiberthex.toml", "controllers": controllers, **fields}
     master = Master(scenario_from_dict(data, base_dir=SCENARIOS), RunOptions(runs_dir=out, mode=mode))

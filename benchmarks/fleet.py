@@ -25,7 +25,8 @@ from cosim.fmu.build import ensure_fmu
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.plant.build import build_plant
-from cosim.scenario.schema import Scenario, load_scenario
+from cosim.scenario.loading import load_scenario
+from cosim.scenario.schema import Scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 PAIRS = {"thesis_nmpc": SCENARIOS / "thesis_nmpc.toml", "geometric": SCENARIOS / "pid_shadow.toml"}

@@ -121,7 +121,7 @@ def scenario_for(name: str, controller: str, mode: str, duration: float | None, 
                  overrides: dict[str, Any] | None = None) -> Any:
     """The scenario ``scenarios/<name>.toml`` with ``controller`` its only (active) controller; GP model paths
     are taken relative to ``models_dir`` (by file name), so a test can point them at its own models."""
-    from cosim.scenario.schema import scenario_from_dict
+    from cosim.scenario.loading import scenario_from_dict
 
     path = SCENARIOS / f"{name}.toml"
     data = tomllib.loads(path.read_text())

@@ -13,7 +13,7 @@ import numpy as np
 from benchmarks.common import write_result
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
-from cosim.scenario.schema import load_scenario
+from cosim.scenario.loading import load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "pid_shadow.toml"
 

@@ -25,7 +25,7 @@ from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
 from cosim.master.summary import position_error_mm
 from cosim.master.timing import format_causes
-from cosim.scenario.schema import load_scenario, scenario_from_dict
+from cosim.scenario.loading import load_scenario, scenario_from_dict
 from cosim.sdk import Controller, trace
 from cosim.timing.jitter import PlatformProbes
 

@@ -14,7 +14,7 @@ import numpy as np
 from cosim.config.effects import Effects
 from cosim.master.closed_loop import fly
 from cosim.physics.plant import EFFECTS, POSE_NAMES, WRENCH_NAMES
-from cosim.scenario.schema import scenario_from_dict
+from cosim.scenario.loading import scenario_from_dict
 
 #: The baseline controller, named by module (nothing in cosim/ imports controllers/).
 CONTROLLER = "controllers.geometric"

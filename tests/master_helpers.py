@@ -11,7 +11,8 @@ import pandas as pd
 
 from cosim.master.loop import Master, RunOptions
 from cosim.master.recorder import load_ticks
-from cosim.scenario.schema import Scenario, scenario_from_dict
+from cosim.scenario.loading import scenario_from_dict
+from cosim.scenario.schema import Scenario
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"

@@ -22,7 +22,7 @@ from cosim.bus import keys
 from cosim.bus.credentials import CLI, RunCredentials, load_credentials, make_private_dir
 from cosim.bus.session import free_port, open_session
 from cosim.config.errors import ConfigError
-from cosim.scenario.schema import load_scenario
+from cosim.scenario.loading import load_scenario
 from tests.master_helpers import REPO, SCENARIOS, deterministic_columns, events, run, run_in_thread, ticks
 
 RUN = "acl"

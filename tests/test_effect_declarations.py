@@ -19,7 +19,7 @@ DECLARATIONS = COSIM / "physics" / "effects"
 #: Literals equal to an effect name that mean something else there (file -> words), and why.
 NOT_EFFECT_NAMES = {
     "cosim/config/environment.py": {"ceiling", "wall"},  # the geometry: the ceiling field, surface kinds/labels
-    "cosim/scenario/schema.py": {"ceiling"},  # a surface label of the geometry
+    "cosim/scenario/room.py": {"ceiling"},  # a surface label of the geometry
     "cosim/fmu/build.py": {"wall"},  # ParamSpec.wall: which wall a geometry parameter belongs to
     "cosim/timing/benchmark.py": {"wall"},  # wall-clock timing
     "cosim/timing/history.py": {"wall"},  # wall-clock timing

@@ -22,7 +22,7 @@ from cosim.config.environment import load_environment
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import load_vehicle
 from cosim.identify.logs import load_log_map, read_log
-from cosim.scenario.schema import load_scenario
+from cosim.scenario.loading import load_scenario
 
 FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 FILES = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -16,7 +16,7 @@ from cosim.closure.closed_loop import true_model
 from cosim.closure.commands import run_closure
 from cosim.config.errors import ConfigError
 from cosim.config.vehicle import load_vehicle
-from cosim.scenario.schema import load_scenario
+from cosim.scenario.loading import load_scenario
 from tests.master_helpers import REPO
 
 

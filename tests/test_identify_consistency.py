@@ -74,7 +74,7 @@ def test_rotor_force_offsets_in_a_hover_are_a_force_bias(fmu_path: Path, data: P
 def demo_ticks(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
     """scenarios/demo.toml flown in lockstep (NMPC, then DO-NMPC; force offsets on rotors 3 and 6 from 4 s)."""
     from cosim.master.closed_loop import fly
-    from cosim.scenario.schema import load_scenario
+    from cosim.scenario.loading import load_scenario
 
     return fly(load_scenario(REPO / "scenarios" / "demo.toml"), tmp_path_factory.mktemp("demo") / "runs").ticks
 

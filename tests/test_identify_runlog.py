@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from cosim.identify.commands import run_identification
-from cosim.scenario.schema import load_scenario
+from cosim.scenario.loading import load_scenario
 from tests.master_helpers import REPO, run
 
 SCENARIO = """

@@ -26,7 +26,7 @@ from cosim.scenario.reference import (
     switch_reference,
     wrap_angle,
 )
-from cosim.scenario.schema import CircleSpec, HoverSpec, LemniscateSpec, WaypointsSpec
+from cosim.scenario.reference_specs import CircleSpec, HoverSpec, LemniscateSpec, WaypointsSpec
 
 H = 1e-5
 TOL = 1e-7

@@ -252,7 +252,8 @@ def test_reference_is_built_at_start() -> None:
 
 def test_controller_names_fit_the_bus() -> None:
     keys = pytest.importorskip("cosim.bus.keys")
-    from cosim.scenario.schema import NAME_PATTERN, RESERVED_CONTROLLER_NAMES
+    from cosim.scenario.controllers import RESERVED_CONTROLLER_NAMES
+    from cosim.scenario.fields import NAME_PATTERN
 
     assert keys.NAME_PATTERN.pattern == NAME_PATTERN.pattern
     assert keys.MASTER in RESERVED_CONTROLLER_NAMES

@@ -213,8 +213,8 @@ module = "controllers.geometric"
 
 
 def test_the_key_follows_the_plant_vehicle_files_contents(tmp_path: Path) -> None:
-    from cosim.scenario.schema import load_scenario
-    from cosim.sweep.spec import variant_key
+    from cosim.scenario.loading import load_scenario
+    from cosim.sweep.variants import variant_key
 
     vehicle = (REPO / "scenarios" / "vehicles" / "fiberthex.toml").read_text()
     heavy = tmp_path / "heavy.toml"

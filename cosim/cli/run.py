@@ -84,7 +84,7 @@ def _load(scenario: Path, tls_config: Path | None, listen: str | None, out: Path
           run_id: str | None) -> tuple[Scenario, dict | None]:
     """The scenario, the TLS settings and the preflight checks (controllers, params, model files, --out)."""
     from cosim.master.preflight import preflight
-    from cosim.scenario.schema import load_scenario
+    from cosim.scenario.loading import load_scenario
 
     try:
         sc = load_scenario(scenario)

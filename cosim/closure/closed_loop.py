@@ -99,7 +99,7 @@ def true_model(scenario: Scenario, vehicle: Vehicle) -> tuple[AugmentedModel | N
 
 def _variant(scenario: Scenario, name: str, model_file: Path | None) -> Scenario:
     """The scenario flown by the nominal NMPC alone, predicting with ``model_file`` (None: the bare model)."""
-    from cosim.scenario.schema import scenario_from_dict
+    from cosim.scenario.loading import scenario_from_dict
 
     data = scenario.model_dump(mode="json")
     nmpc = next((c for c in data["controllers"] if c["module"] == NMPC_MODULE), None)
@@ -124,7 +124,8 @@ def fly_closed_loop(scenario_path: Path | Scenario, vehicle: Vehicle, env: Envir
     beside the tracking figures."""
     from cosim.identify.model_file import FORMAT, AugmentedModel, write_model_file
     from cosim.master.closed_loop import fly
-    from cosim.scenario.schema import Scenario, load_scenario
+    from cosim.scenario.loading import load_scenario
+    from cosim.scenario.schema import Scenario
 
     scenario = scenario_path if isinstance(scenario_path, Scenario) else load_scenario(scenario_path)
     runs_dir = out / "closed_loop"

@@ -35,7 +35,7 @@ def _field(p: Param) -> tuple[Any, Any]:
     if p.shape == "vec3":
         item = Annotated[float, Field(**bounds)]
         return tuple[item, item, item], Field(default=p.default, description=description)
-    # Per-rotor lists: length and range are checked against the vehicle by the scenario (cosim.scenario.schema),
+    # Per-rotor lists: length and range are checked against the vehicle by the scenario (cosim.scenario.room),
     # which names the rotor in its message.
     return list[float], Field(default_factory=list, description=description + ", per rotor")
 

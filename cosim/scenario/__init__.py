@@ -5,6 +5,9 @@
 fast ``Reference.at(t)`` for the master loop. The file format is documented in :mod:`cosim.scenario.schema`.
 """
 
+from cosim.scenario.controllers import ControllerSpec
+from cosim.scenario.events import Event, SetEffectEvent, SetReferenceEvent, StopEvent, SwapEvent
+from cosim.scenario.loading import load_scenario, scenario_from_dict
 from cosim.scenario.reference import (
     Circle,
     Hover,
@@ -17,24 +20,9 @@ from cosim.scenario.reference import (
     minimum_jerk,
     switch_reference,
 )
-from cosim.scenario.schema import (
-    CircleSpec,
-    ControllerSpec,
-    Event,
-    HoverSpec,
-    Initial,
-    LemniscateSpec,
-    ReferenceSpec,
-    Scenario,
-    SetEffectEvent,
-    SetReferenceEvent,
-    StopEvent,
-    SwapEvent,
-    Timing,
-    WaypointsSpec,
-    load_scenario,
-    scenario_from_dict,
-)
+from cosim.scenario.reference_specs import CircleSpec, HoverSpec, LemniscateSpec, ReferenceSpec, WaypointsSpec
+from cosim.scenario.schema import Initial, Scenario
+from cosim.scenario.timing import Timing
 
 __all__ = [
     "Circle",

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 if TYPE_CHECKING:
-    from cosim.scenario.schema import ReferenceSpec
+    from cosim.scenario.reference_specs import ReferenceSpec
 
 __all__ = [
     "Circle",

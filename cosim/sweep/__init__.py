@@ -18,16 +18,18 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from cosim.sweep.driver import SweepResult, default_out, run_sweep
     from cosim.sweep.engines import ENGINES, default_workers, ray_available
+    from cosim.sweep.paths import parse_path
     from cosim.sweep.results import DETERMINISTIC, build_table, deterministic_columns
     from cosim.sweep.runner import COMPLETED, run_variant
-    from cosim.sweep.spec import Sweep, SweepFile, Variant, load_sweep, parse_path
+    from cosim.sweep.spec import SweepFile
+    from cosim.sweep.variants import Sweep, Variant, load_sweep
 
 _WHERE = {
     "SweepResult": "driver", "default_out": "driver", "run_sweep": "driver",
     "ENGINES": "engines", "default_workers": "engines", "ray_available": "engines",
     "DETERMINISTIC": "results", "build_table": "results", "deterministic_columns": "results",
     "COMPLETED": "runner", "run_variant": "runner",
-    "Sweep": "spec", "SweepFile": "spec", "Variant": "spec", "load_sweep": "spec", "parse_path": "spec",
+    "Sweep": "variants", "SweepFile": "spec", "Variant": "variants", "load_sweep": "variants", "parse_path": "paths",
 }
 
 __all__ = [

@@ -36,7 +36,7 @@ def sweep_cmd(
     """Fly every variant of a sweep (resumable), then write one table (parquet) and summary plots."""
     from cosim.config.errors import ConfigError
     from cosim.sweep.engines import ENGINES, ray_available
-    from cosim.sweep.spec import load_sweep
+    from cosim.sweep.variants import load_sweep
 
     if engine not in ENGINES:
         raise _fail(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")

@@ -19,7 +19,7 @@ import pandas as pd
 from cosim.sweep.engines import run_engine
 from cosim.sweep.results import TABLE, ResultStore, build_table, plot_summary, variants_manifest, write_table
 from cosim.sweep.runner import COMPLETED
-from cosim.sweep.spec import Sweep
+from cosim.sweep.variants import Sweep
 
 #: ``progress(row, done, total)`` after each run of this invocation.
 Progress = Callable[[dict[str, Any], int, int], None]

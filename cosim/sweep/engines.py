@@ -28,7 +28,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from cosim.sweep.runner import failed_row, run_variant
-from cosim.sweep.spec import Variant
+from cosim.sweep.variants import Variant
 
 OnResult = Callable[[dict[str, Any]], None]
 ENGINES = ("local", "ray")

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from cosim.sweep.runner import AXES, COMPLETED, STATS, identity
-from cosim.sweep.spec import Sweep, Variant
+from cosim.sweep.variants import Sweep, Variant
 
 RESULTS_DIR = "results"
 TABLE = "results.parquet"

@@ -16,7 +16,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from cosim.sweep.spec import Variant
+from cosim.sweep.variants import Variant
 
 #: The one status that counts as finished (a resumed sweep skips these variants).
 COMPLETED = "completed"
@@ -76,7 +76,7 @@ def run_variant(variant: Variant, out_dir: str) -> dict[str, Any]:
     row = {**identity(variant), "host": platform.node()}
     try:
         from cosim.master.loop import Master, RunError, RunOptions
-        from cosim.scenario.schema import scenario_from_dict
+        from cosim.scenario.loading import scenario_from_dict
 
         runs = Path(out_dir) / "runs"
         run_dir = runs / variant.run_id

@@ -125,7 +125,7 @@ def run_realtime(scenario: str | Path | dict[str, Any], controller: str, duratio
     """Fly ``scenario`` (a file, or scenario data relative to ``scenarios/``) in realtime for ``duration`` s."""
     from cosim.master.loop import Master, RunOptions
     from cosim.master.recorder import load_ticks
-    from cosim.scenario.schema import load_scenario, scenario_from_dict
+    from cosim.scenario.loading import load_scenario, scenario_from_dict
 
     if isinstance(scenario, dict):
         sc = scenario_from_dict(scenario, base_dir=resolve("scenarios"))

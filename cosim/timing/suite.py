@@ -36,7 +36,7 @@ def prepare(workloads: list[Workload]) -> None:
     """Build the FMU and every controller once natively, so that whatever they compile and cache (the NMPC's
     generated C) is built here at full speed rather than inside the callgrind child."""
     from cosim.fmu.build import ensure_fmu
-    from cosim.scenario.schema import load_scenario
+    from cosim.scenario.loading import load_scenario
     from cosim.sdk.loading import controller_class
     from cosim.timing.workload import resolve
 

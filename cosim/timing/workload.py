@@ -17,7 +17,8 @@ from cosim.config.loading import repo_root
 from cosim.fmu.build import ensure_fmu
 from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
-from cosim.scenario.schema import Scenario, load_scenario
+from cosim.scenario.loading import load_scenario
+from cosim.scenario.schema import Scenario
 from cosim.sdk import Controller, Measurement
 from cosim.sdk.loading import controller_class
 
