@@ -27,7 +27,7 @@ import argparse
 import shutil
 import tomllib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -36,85 +36,22 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from benchmarks.common import write_result
+from benchmarks.gp_beyond_cases import (
+    BOUND,
+    BOUND_DO,
+    CASES,
+    FEATURE_SETS_FILE,
+    REPO,
+    SCENARIOS,
+    SKIP_S,
+    TARGET_REDUCTION,
+    Case,
+    Model,
+)
+from benchmarks.gp_beyond_summary import summary_markdown
 from cosim.physics import registry
 
-REPO = Path(__file__).resolve().parents[1]
-SCENARIOS = REPO / "scenarios"
-FEATURE_SETS_FILE = SCENARIOS / "gp" / "feature_sets.toml"  # sets beyond the built-in ones (e.g. "rotor")
-SKIP_S = 2.0  # s of settling left out of every statistic (the DO-NMPC holds its estimate for 1 s)
-TARGET_REDUCTION = 0.30  # issue #5: GP-NMPC RMS at least 30 % below the nominal NMPC's
-
 Step = Callable[[str, float], None]  # (what, fraction of the current step done)
-
-
-@dataclass(frozen=True)
-class Model:
-    """A GP model file trained on a case's collection runs."""
-
-    file: str  # under build/gp/
-    feature_set: str = "position"
-    # 200 points and 300 Adam steps: the hyperparameters fit on few (spaced) samples, so steps are cheap; at 150
-    # they had not converged (edge pass GP-NMPC, 100 points: 5.72 mm at 150 steps, 5.60 at 300; 200 points: 5.46)
-    inducing: int = 200
-    iters: int = 300
-    stride: int = 100  # control periods per residual window: 0.4 s, the velocity noise / (s h) well below the effects
-    min_lengthscale: float = 0.1  # m: position lengthscales no shorter than about a rotor radius
-    min_gain: float = 0.02  # held-out gain to use an output (cosim/gp/train.py MIN_GAIN: 5 % pruned learned ones)
-    # s between the samples the hyperparameters are fitted on: non-overlapping windows, turbulence (OU, 1 Hz
-    # corner: correlated over 0.16 s) nearly independent between them. On every window the marginal likelihood
-    # took the turbulence met along each path for structure (edge pass: 5 cm lengthscales across the path).
-    hyper_spacing: float = 0.4
-
-
-@dataclass(frozen=True)
-class Case:
-    name: str
-    part: str  # "a" | "b" | "c" | "d"
-    collect: tuple[str, ...]  # collection scenarios (nominal NMPC)
-    evaluate: str  # evaluation scenario, listing every controller flown
-    models: tuple[Model, ...]
-    controllers: tuple[str, ...]  # names in the evaluation scenario, each flown alone
-    mode: str = "lockstep"
-    duration: float | None = None  # s; None: the scenario's
-    title: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-CASES: tuple[Case, ...] = (
-    Case("small_room", "a", ("beyond_small_room_collect",), "beyond_small_room",
-         (Model("beyond_small_room.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
-         title="hover near wall1 and the ceiling of the small room"),
-    Case("wall_hover", "a", ("beyond_wall_hover_collect",), "beyond_wall_hover",
-         (Model("beyond_wall_hover.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
-         title="hover 0.6 m from a wall, then 0.45 m"),
-    Case("circle", "b", ("beyond_circle_collect",), "beyond_circle",
-         (Model("beyond_circle.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
-         title="slow circle past the four walls of the small room"),
-    Case("wall_pass", "b", ("beyond_wall_pass_collect",), "beyond_wall_pass",
-         (Model("beyond_wall_pass.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
-         title="pass along a wall and back"),
-    Case("edge_pass", "b", ("beyond_edge_pass_collect",), "beyond_edge_pass",
-         (Model("beyond_edge_pass.safetensors"),), ("nmpc", "do_nmpc", "gp_nmpc", "gp_do_nmpc"),
-         title="low passes across a platform edge: ground effect switching on and off"),
-    # (c) is about a GP flown outside its data: the same recipe as (a), (b). Measured with 0.1 s windows, no
-    # lengthscale floor and the same 0.4 s spacing: raw 2.78, blended 2.84 mm (the raw mean hardly extrapolates,
-    # so blending buys little); with the 0.3 m floor and hyperparameters on every window the raw GP
-    # extrapolated the wall's pull 0.7 m out (raw 7.87 mm, blended 5.43, nominal 3.74 mm 3-D RMS).
-    Case("blend", "c", ("beyond_blend_collect",), "beyond_blend",
-         (Model("beyond_blend.safetensors"),), ("nmpc", "gp_nmpc", "gp_blend"),
-         title="GP with data near the wall only, flown 1.2 m out and back"),
-    Case("full_rate", "d", ("beyond_small_room_collect",), "beyond_small_room",
-         # 40 inducing points: with the one-step residual all six outputs pass (held-out gains 15-79 %), and six
-         # outputs x 100 points x 15 features ran p50 2.25 ms, p99 3.26 ms, 618 overruns in 60 s (with 0.4 s
-         # windows and the 0.3 m floor: p50 2.05 ms, 5 overruns). 6 x 40 kernel rows cost what 2 x 100 did.
-         # "rotor" = extended without u: in this closed-loop data u is the controller's reaction to the
-         # turbulence, and a GP on it flew worse than the nominal (lockstep 7.16 mm against 6.22; rotor 4.56).
-         # Models and controllers pair up in order; the nominal NMPC is flown the same 60 s in realtime.
-         (Model("beyond_small_room_extended.safetensors", feature_set="extended", inducing=40),
-          Model("beyond_small_room_rotor.safetensors", feature_set="rotor", inducing=40)),
-         ("nmpc", "gp_extended", "gp_rotor"),
-         mode="realtime", duration=60.0, title="extended GP-NMPC, 60 s realtime at 250 Hz, small room"),
-)
 
 
 def scenario_for(name: str, controller: str, mode: str, duration: float | None, models_dir: Path,
@@ -141,12 +78,6 @@ def scenario_for(name: str, controller: str, mode: str, duration: float | None, 
     return scenario_from_dict(data, base_dir=SCENARIOS, path=path)
 
 
-#: The run that bounds what a learned model of the state-dependent effects can reach (see run_case).
-BOUND = "bound_perfect_model"
-#: The same for the observer: the DO-NMPC where the deterministic effects are not there. What a GP + observer
-#: with a perfect GP would still leave; if it is no lower than the DO-NMPC's, no model of the effects can help
-#: the observer in that case.
-BOUND_DO = "bound_observer"
 DETERMINISTIC_EFFECTS = tuple(e.name for e in registry.stage("proximity"))
 
 
@@ -254,27 +185,64 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
              eval_duration: float | None = None, inducing: int | None = None, iters: int | None = None,
              trained: dict[str, Path] | None = None, report: bool = True) -> dict[str, Any]:
     """Collect, train and evaluate one case; returns its JSON entry. The keyword arguments shorten it (tests)."""
-    from controllers.gp_nmpc import prebuild
-
     out = runs_root / case.name
     out.mkdir(parents=True, exist_ok=True)
     trained = trained if trained is not None else {}
+    collected = _collect(case, out, models_dir, step, collect_duration, trained)
+    models = _train_models(case, collected, models_dir, step, inducing, iters)
+    duration = eval_duration if eval_duration is not None else case.duration
+    runs = _evaluate(case, out, models_dir, step, duration)
+    result: dict[str, Any] = {"part": case.part, "title": case.title, "evaluate": case.evaluate,
+                              "mode": case.mode, "collect": [str(c) for c in collected], "models": models,
+                              "runs": runs}
+    if "nmpc" in runs:
+        nominal = runs["nmpc"]["rms3d_mm"]
+        for r in runs.values():
+            r["reduction_vs_nominal"] = 1.0 - r["rms3d_mm"] / nominal
+    if "gp_nmpc" in runs and "nmpc" in runs:
+        result["meets"] = _meets(runs)
+    if case.part == "c":
+        result["blend"] = _blend_part(case, runs, models_dir)
+    if report:
+        step(f"report {case.name}", 0.0)
+        from cosim.analysis.report import write_report  # `cosim report RUN… --out DIR --skip S`
+
+        write_report([out / c for c in case.controllers], out / "report", SKIP_S)
+        result["report"] = str(out / "report" / "report.md")
+    return result
+
+
+def _collect(case: Case, out: Path, models_dir: Path, step: Step, duration: float | None,
+             trained: dict[str, Path]) -> list[Path]:
+    """The case's collection runs under the nominal NMPC; ``trained`` (scenario -> run) is shared by the cases."""
     collected = []
     for name in case.collect:
         if name in trained:  # the same collection run serves several cases
             collected.append(trained[name])
             continue
-        sc = scenario_for(name, "nmpc", "lockstep", collect_duration, models_dir)
+        sc = scenario_for(name, "nmpc", "lockstep", duration, models_dir)
         _, run_dir = fly(sc, out, f"collect_{name.removeprefix('beyond_').removesuffix('_collect')}", step)
         trained[name] = run_dir
         collected.append(run_dir)
+    return collected
+
+
+def _train_models(case: Case, collected: list[Path], models_dir: Path, step: Step, inducing: int | None,
+                  iters: int | None) -> list[dict[str, Any]]:
+    """Train each of the case's GP models on the collection runs and compile its GP-NMPC code."""
+    from controllers.gp_nmpc import prebuild
+
     models = []
     for m in case.models:
         m = replace(m, inducing=inducing or m.inducing, iters=iters or m.iters)
         models.append(train(collected, m, models_dir / m.file, step))
         step(f"compile {m.file}", 0.0)
         prebuild([str(models_dir / m.file)])  # gcc of a large GP can exceed the master's start-up timeout
-    duration = eval_duration if eval_duration is not None else case.duration
+    return models
+
+
+def _evaluate(case: Case, out: Path, models_dir: Path, step: Step, duration: float | None) -> dict[str, Any]:
+    """The evaluation scenario flown once per controller, and in (a), (b) the bounding runs; name -> entry."""
     runs: dict[str, Any] = {}
     for ctrl in case.controllers:
         sc = scenario_for(case.evaluate, ctrl, case.mode, duration, models_dir)
@@ -290,105 +258,35 @@ def run_case(case: Case, runs_root: Path, models_dir: Path, step: Step, *, colle
                 sc = scenario_for(case.evaluate, ctrl, case.mode, duration, models_dir, overrides=effects)
                 manifest, run_dir = fly(sc, out, bound, step)
                 runs[bound] = {"run": str(run_dir), **errors(run_dir), "timing": timing(manifest, ctrl)}
-    result: dict[str, Any] = {"part": case.part, "title": case.title, "evaluate": case.evaluate,
-                              "mode": case.mode, "collect": [str(c) for c in collected], "models": models,
-                              "runs": runs}
-    if "nmpc" in runs:
-        nominal = runs["nmpc"]["rms3d_mm"]
-        for r in runs.values():
-            r["reduction_vs_nominal"] = 1.0 - r["rms3d_mm"] / nominal
-    if "gp_nmpc" in runs and "nmpc" in runs:
-        gp = runs["gp_nmpc"]["rms3d_mm"]
-        result["meets"] = {"gp_30pct_below_nominal": gp <= (1 - TARGET_REDUCTION) * runs["nmpc"]["rms3d_mm"]}
-        if "do_nmpc" in runs:
-            do = runs["do_nmpc"]["rms3d_mm"]
-            result["meets"]["gp_below_do"] = gp < do
-            if "gp_do_nmpc" in runs:
-                result["meets"]["gp_do_below_do"] = runs["gp_do_nmpc"]["rms3d_mm"] < do
-            if BOUND in runs:  # could a perfect state model have gone below the DO-NMPC at all?
-                result["meets"]["bound_below_do"] = runs[BOUND]["rms3d_mm"] < do
-            if BOUND_DO in runs:  # could a perfect model help the observer at all?
-                result["meets"]["bound_observer_below_do"] = runs[BOUND_DO]["rms3d_mm"] < do
-    if case.part == "c":
-        ctrl_params = {c["name"]: c.get("params", {}) for c in
-                       tomllib.loads((SCENARIOS / f"{case.evaluate}.toml").read_text())["controllers"]}
-        near_x = 0.9
-        for ctrl in runs:
-            runs[ctrl] |= region_errors(Path(runs[ctrl]["run"]), near_x)
-        ratio = float(ctrl_params["gp_blend"]["blend_ratio"])
-        result["blend"] = {"blend_ratio": ratio, "near_x": near_x,
-                           **blend_weights(Path(runs["gp_blend"]["run"]), models_dir / case.models[0].file, ratio,
-                                           near_x)}
-    if report:
-        step(f"report {case.name}", 0.0)
-        from cosim.analysis.report import write_report  # `cosim report RUN… --out DIR --skip S`
-
-        write_report([out / c for c in case.controllers], out / "report", SKIP_S)
-        result["report"] = str(out / "report" / "report.md")
-    return result
+    return runs
 
 
-def _f(v: float, digits: int = 2) -> str:
-    return f"{v:.{digits}f}"
+def _meets(runs: dict[str, Any]) -> dict[str, bool]:
+    """The issue's targets for a case flown with the nominal and the GP-NMPC (and the DO-NMPC, the bounds)."""
+    gp = runs["gp_nmpc"]["rms3d_mm"]
+    meets = {"gp_30pct_below_nominal": gp <= (1 - TARGET_REDUCTION) * runs["nmpc"]["rms3d_mm"]}
+    if "do_nmpc" in runs:
+        do = runs["do_nmpc"]["rms3d_mm"]
+        meets["gp_below_do"] = gp < do
+        if "gp_do_nmpc" in runs:
+            meets["gp_do_below_do"] = runs["gp_do_nmpc"]["rms3d_mm"] < do
+        if BOUND in runs:  # could a perfect state model have gone below the DO-NMPC at all?
+            meets["bound_below_do"] = runs[BOUND]["rms3d_mm"] < do
+        if BOUND_DO in runs:  # could a perfect model help the observer at all?
+            meets["bound_observer_below_do"] = runs[BOUND_DO]["rms3d_mm"] < do
+    return meets
 
 
-def summary_markdown(results: dict[str, Any]) -> str:
-    """The summary table: RMS per axis and 3-D per case and controller, % vs nominal, the blend and timing."""
-    lines = ["# GP-NMPC past the thesis (issue #5 deliverable 4)", "",
-             f"Position error = true − reference, after the first {SKIP_S:g} s; RMS in mm. Reduction: of the 3-D "
-             "RMS against the nominal NMPC's. Lockstep runs are deterministic (seeded plant).", "",
-             "| part | case | controller | RMS x | RMS y | RMS z | RMS 3-D | vs nominal | solve p50 ms | p99 ms |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, case in results["cases"].items():
-        for ctrl, r in case["runs"].items():
-            red = r.get("reduction_vs_nominal")
-            lines.append(f"| {case['part']} | {name} | {ctrl} | " + " | ".join(_f(v) for v in r["rms_mm"])
-                         + f" | {_f(r['rms3d_mm'])} | {'-' if red is None else f'{-100 * red:+.0f} %'}"
-                         f" | {_f(r['timing']['p50_ms'], 3)} | {_f(r['timing']['p99_ms'], 3)} |")
-    lines += ["", f"`{BOUND}`: the nominal NMPC with the ground, ceiling and wall effects switched off (turbulence "
-                  "and sensor noise unchanged) — the error a GP-NMPC with a perfect model of every state-dependent "
-                  "effect would still leave. "
-                  f"`{BOUND_DO}`: the DO-NMPC with the same effects switched off — what the GP + observer with a "
-                  "perfect GP would still leave.", "",
-              "| case | GP 3-D RMS ≥ 30 % below nominal | GP below DO-NMPC | GP+DO below DO-NMPC "
-              "| perfect-model bound below DO-NMPC | observer bound below DO-NMPC |", "|---|---|---|---|---|---|"]
-
-    def yes(m: dict[str, Any], key: str) -> str:
-        return "-" if key not in m else "yes" if m[key] else "no"
-
-    for name, case in results["cases"].items():
-        if "meets" in case:
-            m = case["meets"]
-            lines.append(f"| {name} | {yes(m, 'gp_30pct_below_nominal')} | {yes(m, 'gp_below_do')} | "
-                         f"{yes(m, 'gp_do_below_do')} | {yes(m, 'bound_below_do')} | "
-                         f"{yes(m, 'bound_observer_below_do')} |")
-    if "blend" in results["cases"]:
-        c = results["cases"]["blend"]
-        b = c["blend"]
-        lines += ["", f"(c) variance blending (blend_ratio = {b['blend_ratio']:g}): mean weight w near the wall "
-                      f"(x ≥ {b['near_x']:g} m) {b['near_wall_mean_w']:.2f}, away from it {b['away_mean_w']:.2f}.", "",
-                  "| controller | 3-D RMS near the wall | 3-D RMS away from it | 3-D RMS all |", "|---|---|---|---|"]
-        for ctrl, r in c["runs"].items():
-            lines.append(f"| {ctrl} | {_f(r['near_rms3d_mm'])} | {_f(r['away_rms3d_mm'])} | {_f(r['rms3d_mm'])} |")
-    if "full_rate" in results["cases"]:
-        c = results["cases"]["full_rate"]
-        models = {Path(m["file"]).name: m for m in c["models"]}
-        params = {k["name"]: k.get("params", {}) for k in
-                  tomllib.loads((SCENARIOS / f"{c['evaluate']}.toml").read_text())["controllers"]}
-        for ctrl, r in c["runs"].items():
-            t = r["timing"]
-            m = models.get(Path(params.get(ctrl, {}).get("model", "")).name)
-            what = "nominal" if m is None else (
-                f"{m['feature_set']}: {len(m['features'])} features, outputs used {m['used']}, "
-                f"{m['inducing']} inducing points, trained on {m['train']} samples")
-            lines += ["", f"(d) {ctrl} ({what}), {c['mode']}: solve p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} "
-                          f"ms, max {t['max_ms']:.3f} ms, overruns {t['overruns']}, missed cycles "
-                          f"{t['missed_cycles']}, real-time factor {t['real_time_factor']:.3f}; "
-                          f"3-D RMS {r['rms3d_mm']:.2f} mm."]
-    lines += ["", "Per-case reports (`cosim report`): " + ", ".join(
-        f"[{n}]({Path(c['report']).relative_to(Path(results['runs_dir']))})"
-        for n, c in results["cases"].items() if "report" in c), ""]
-    return "\n".join(lines)
+def _blend_part(case: Case, runs: dict[str, Any], models_dir: Path) -> dict[str, Any]:
+    """(c): each run's error near the wall and away from it (added to ``runs``), and the blending weights."""
+    ctrl_params = {c["name"]: c.get("params", {}) for c in
+                   tomllib.loads((SCENARIOS / f"{case.evaluate}.toml").read_text())["controllers"]}
+    near_x = 0.9
+    for ctrl in runs:
+        runs[ctrl] |= region_errors(Path(runs[ctrl]["run"]), near_x)
+    ratio = float(ctrl_params["gp_blend"]["blend_ratio"])
+    return {"blend_ratio": ratio, "near_x": near_x,
+            **blend_weights(Path(runs["gp_blend"]["run"]), models_dir / case.models[0].file, ratio, near_x)}
 
 
 def _earlier_cases(runs_dir: Path, rerun: set[str]) -> dict[str, Any]:
