@@ -144,7 +144,7 @@ class NMPCController(Controller):
 
     def _references(self, m: Measurement, yaw: float) -> None:
         """y_ref over the horizon, written into z: the master's reference extrapolated with its velocity and
-        acceleration. Rows other than p, yaw, ṗ (and p̈ or γ) stay as the first call left them."""
+        acceleration. The other rows (roll, pitch, rates) are references of zero, as _warm_up leaves them."""
         tau, tau2, Yref = self._tau, self._tau2, self._yref
         v, a = m.ref_v[:, None], m.ref_a[:, None]
         Yref[0:3] = m.ref_p[:, None] + v * tau + 0.5 * a * tau2
