@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.gp_beyond import CASES, errors, main, run_case, scenario_for, summary_markdown
+from benchmarks.gp_beyond import errors, main, run_case, scenario_for
+from benchmarks.gp_beyond_cases import CASES
+from benchmarks.gp_beyond_summary import summary_markdown
 
 
 def test_short_small_room_pipeline_gp_beats_nominal(tmp_path: Path) -> None:
