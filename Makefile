@@ -30,7 +30,7 @@ demo: fmu
 	$(VENV)/bin/cosim run scenarios/demo.toml --mode realtime --report
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check cosim controllers tests benchmarks
+	$(VENV)/bin/ruff check cosim controllers tests benchmarks experiments
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports --no-cache   # import-linter contracts in pyproject.toml: imports point one way
 
@@ -50,11 +50,11 @@ test: fmu lint browser
 thesis: fmu
 	$(PY) -m cosim.pipeline
 
-# Past the thesis's limits (issue #5 deliverable 4): erratic proximity disturbances, moving references, the GP's
+# Past the thesis's limits: erratic proximity disturbances, moving references, the GP's
 # variance, the extended model at full rate — collection, training, evaluation runs and a summary table
-# (runs/beyond/summary.md, benchmarks/results/gp_beyond.json).
+# (runs/beyond/summary.md, benchmarks/results/gp_beyond.json; experiments/gp_beyond.py).
 beyond: fmu
-	$(PY) -m benchmarks.gp_beyond
+	$(PY) -m experiments.gp_beyond
 
 bench: fmu
 	$(PY) -m benchmarks.run

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.gp_beyond import errors, main, run_case, scenario_for
-from benchmarks.gp_beyond_cases import CASES
-from benchmarks.gp_beyond_summary import summary_markdown
+from experiments.gp_beyond import errors, main, run_case, scenario_for
+from experiments.gp_beyond_cases import CASES
+from experiments.gp_beyond_summary import summary_markdown
 
 
 def test_short_small_room_pipeline_gp_beats_nominal(tmp_path: Path) -> None:
@@ -44,7 +44,7 @@ def test_a_subset_rerun_keeps_the_other_cases_whose_runs_exist(tmp_path: Path,
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     import json
 
-    from benchmarks.gp_beyond import _earlier_cases
+    from experiments.gp_beyond import _earlier_cases
 
     monkeypatch.setattr("benchmarks.common.RESULTS", tmp_path)
     runs = tmp_path / "runs"

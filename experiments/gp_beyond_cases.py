@@ -1,4 +1,4 @@
-"""The cases of `make beyond` (benchmarks/gp_beyond.py): what each collects, trains, flies and compares, and the
+"""The cases of `make beyond` (experiments/gp_beyond.py): what each collects, trains, flies and compares, and the
 constants its figures are measured with (settling time, the issue's target, the bounding runs' names)."""
 
 from __future__ import annotations

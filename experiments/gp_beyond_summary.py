@@ -1,4 +1,4 @@
-"""The summary of `make beyond` (benchmarks/gp_beyond.py): runs/beyond/summary.md from its results, a table
+"""The summary of `make beyond` (experiments/gp_beyond.py): runs/beyond/summary.md from its results, a table
 per part so the figures of every case and controller read side by side."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from benchmarks.gp_beyond_cases import BOUND, BOUND_DO, SCENARIOS, SKIP_S
+from experiments.gp_beyond_cases import BOUND, BOUND_DO, SCENARIOS, SKIP_S
 
 
 def _f(v: float, digits: int = 2) -> str:

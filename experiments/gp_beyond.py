@@ -36,7 +36,8 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from benchmarks.common import write_result
-from benchmarks.gp_beyond_cases import (
+from cosim.physics import registry
+from experiments.gp_beyond_cases import (
     BOUND,
     BOUND_DO,
     CASES,
@@ -48,8 +49,7 @@ from benchmarks.gp_beyond_cases import (
     Case,
     Model,
 )
-from benchmarks.gp_beyond_summary import summary_markdown
-from cosim.physics import registry
+from experiments.gp_beyond_summary import summary_markdown
 
 Step = Callable[[str, float], None]  # (what, fraction of the current step done)
 
