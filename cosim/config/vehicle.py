@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal
 
 import casadi as ca
 import numpy as np
-from pydantic import BaseModel, ConfigDict, field_validator
+from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from cosim.config.errors import LocatedValueError
 from cosim.config.loading import (
@@ -25,6 +25,7 @@ from cosim.config.loading import (
     load_toml,
     repo_root,
 )
+from cosim.config.motor import MotorModel
 from cosim.physics.params import MAX_ROTORS
 from cosim.physics.rigid_body import STANDARD_GRAVITY
 from cosim.physics.rotors import allocation_column
@@ -84,6 +85,8 @@ class Vehicle(BaseModel):
     force_limits: Pair
     #: In numbering order (DESIGN.md §2: rotor 1 on the first arm counter-clockwise from +x).
     rotors: list[Rotor]
+    #: How a flight log's motor commands become rotor forces (:mod:`cosim.config.motor`); optional.
+    motor: MotorModel | None = None
 
     @field_validator("name")
     @classmethod
@@ -154,6 +157,14 @@ class Vehicle(BaseModel):
         if not 1 <= len(v) <= MAX_ROTORS:
             raise ValueError(f"a vehicle needs 1 to {MAX_ROTORS} rotors (MAX_ROTORS), this one has {len(v)}")
         return v
+
+    @model_validator(mode="after")
+    def _motor_order(self) -> Vehicle:
+        order = self.motor.order if self.motor is not None else None
+        if order is not None and sorted(order) != list(range(1, len(self.rotors) + 1)):
+            raise LocatedValueError(("motor", "order"), f"must list each firmware motor 1..{len(self.rotors)} "
+                                    f"once, one per rotor (got {order})")
+        return self
 
     @property
     def n_rotors(self) -> int:

@@ -107,8 +107,8 @@ def run_identification(
     begin("reading the log")
     vehicle = load_vehicle(vehicle_file)
     env = load_environment(environment_file)
-    flight = crop(read_log(log_path, map_file, vehicle), *time_range)
-    log_warnings = check_log(flight, vehicle)
+    flight = crop(read_log(log_path, map_file, vehicle, vehicle_file), *time_range)
+    log_warnings = [*flight.warnings, *check_log(flight, vehicle)]
     begin("residual")
     residual = compute_residual(flight, vehicle, env, residual_options)
     lap("residual")
@@ -117,6 +117,8 @@ def run_identification(
     ident.warnings[:0] = log_warnings
     ident.settings["time_range"] = {"from_s": time_range[0], "to_s": time_range[1], "first_s": float(flight.t[0]),
                                     "last_s": float(flight.t[-1]), "samples": len(flight)}
+    if flight.provenance or flight.gaps:  # a native log: how it was read, and what it did not cover
+        ident.settings["log"] = {"provenance": list(flight.provenance), "gaps": [list(g) for g in flight.gaps]}
     lap("selection")
     begin("model file")
     outcome = _write_model(ident, log_path, vehicle, vehicle_file, environment_file, out_dir)

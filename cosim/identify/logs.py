@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictStr, field_validator
 
 from cosim.config.errors import ConfigError
 from cosim.config.loading import FiniteFloat, load_toml
+from cosim.config.motor import coefficient_powers, polynomial_thrust
 from cosim.config.vehicle import Vehicle
 
 POSITION = ("px", "py", "pz")
@@ -36,7 +37,8 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MIN_SAMPLES = 50
 _ROTOR_COLUMN = re.compile(r"^f([1-9][0-9]*)$")
 _PWM_COLUMN = re.compile(r"^(pwm|rpm)[1-9][0-9]*$")
-_COEFFICIENT = re.compile(r"^c([0-9])([0-9])$")
+#: Suffixes read as CSV / Parquet tables; anything else is offered to the native readers first.
+TABLE_SUFFIXES = (".parquet", ".pq", ".csv", ".txt", ".tsv")
 
 
 def _known_target(name: str) -> bool:
@@ -69,8 +71,7 @@ class ThrustMap(BaseModel):
     @classmethod
     def _coefficient_names(cls, v: dict[str, float]) -> dict[str, float]:
         for key in v:
-            if not _COEFFICIENT.match(key):
-                raise ValueError(f"unknown coefficient {key!r} (expected c<i><j>, e.g. c10 for u, c11 for u*v)")
+            coefficient_powers(key)
         if not v:
             raise ValueError("at least one coefficient is needed")
         return v
@@ -86,12 +87,7 @@ class ThrustMap(BaseModel):
         """Rotor forces (N) for PWM columns (N, n) and an optional voltage column (N,)."""
         u = pwm / self.pwm_scale
         v = np.ones(len(u)) if voltage is None else voltage / self.voltage_scale
-        out = np.zeros_like(u, dtype=float)
-        for key, c in self.coefficients.items():
-            m = _COEFFICIENT.match(key)
-            assert m is not None
-            i, j = int(m.group(1)), int(m.group(2))
-            out += c * u**i * (v**j)[:, None]
+        out = np.asarray(polynomial_thrust(u, v[:, None], self.coefficients), dtype=float) + np.zeros_like(u)
         scale = {"N": 1.0, "g": 9.81e-3, "kg": 9.81}[self.unit]
         out = np.clip(out * scale, 0.0, None)
         out[u <= self.off_below] = 0.0
@@ -141,6 +137,12 @@ class FlightLog:
     w: np.ndarray  # (N, 3) body rates
     f: np.ndarray  # (N, n) commanded rotor forces, N
     extras: dict[str, np.ndarray] = field(default_factory=dict)
+    #: (start, end) s of each stretch a signal did not cover (reported, never filled: identify excludes them).
+    gaps: tuple[tuple[float, float], ...] = ()
+    #: One line per choice made turning the file into this log (format, topics, alignment, presets, motor model).
+    provenance: tuple[str, ...] = ()
+    #: Doubts found on the way (numbering, hover thrust), shown with identify's warnings.
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_rotors(self) -> int:
@@ -271,9 +273,34 @@ def _rotor_columns(df: _Table, mapping: LogMap) -> list[str]:
     return [numbers[i] for i in range(1, n + 1)]
 
 
-def read_log(path: str | Path, mapping: LogMap | str | Path | None = None, vehicle: Vehicle | None = None) -> FlightLog:
-    """Read and validate a measured flight log; with ``vehicle``, also check the rotor count against it."""
+def _native(path: Path, mapping: object, vehicle: Vehicle | None, vehicle_path: str | Path | None) -> FlightLog | None:
+    """A native flight log (ULog, DataFlash, bag, Crazyflie uSD) read and assembled; None for a table."""
+    if not path.exists() or (path.is_file() and path.suffix.lower() in TABLE_SUFFIXES):
+        return None
+    if path.is_dir() and ((path / "ticks.parquet").exists() or (path / "ticks.parts").is_dir()):
+        return None  # a run directory
+    from cosim.identify.formats.sniff import NATIVE, detect_format, read_streams
+
+    if detect_format(path) not in NATIVE:
+        return None
+    if mapping is not None:
+        raise ConfigError("a mapping file is for CSV / Parquet logs; a native log is read by its format", path=path)
+    if vehicle is None:
+        raise ConfigError("a native log needs the vehicle (its motor model and rotor geometry)", path=path)
+    from cosim.identify.formats.assemble import assemble
+
+    return assemble(read_streams(path), vehicle, vehicle_path)
+
+
+def read_log(path: str | Path, mapping: LogMap | str | Path | None = None, vehicle: Vehicle | None = None,
+             vehicle_path: str | Path | None = None) -> FlightLog:
+    """Read and validate a measured flight log; with ``vehicle``, also check the rotor count against it. A native
+    format goes through its reader and :func:`~cosim.identify.formats.assemble.assemble` (``vehicle_path`` names
+    the vehicle file in its errors); CSV / Parquet through the mapping file."""
     p = Path(path)
+    native = _native(p, mapping, vehicle, vehicle_path)
+    if native is not None:
+        return native
     map_path = None if mapping is None or isinstance(mapping, LogMap) else Path(mapping)
     if map_path is not None:
         mapping = load_log_map(map_path)

@@ -131,6 +131,7 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
         lines += ["## Warnings", "", *(f"- **{w}**" for w in ident.warnings), ""]
     facts = _facts(ident, inputs)
     lines += [f"- {f}" for f in facts] + [""]
+    lines += _provenance_lines(ident)
     lines += _effects_lines(ident)
     lines += _residual_lines(ident)
     time_figure(ident, out_dir / "residual_time.png")
@@ -150,6 +151,17 @@ def write_report(ident: Identification, inputs: ReportInputs, out_dir: Path) -> 
     if (out_dir / "result.json").exists() and (out_dir / "residual.parquet").exists():
         write_html_report(out_dir, r.vehicle.rotor_radius, inputs, facts)
     return path
+
+
+def _provenance_lines(ident: Identification) -> list[str]:
+    """How a native log became the samples (format, topics, alignment, presets, motor model, gaps, clipping)."""
+    log = ident.settings.get("log") or {}
+    if not log.get("provenance"):
+        return []
+    gaps = log.get("gaps") or []
+    return ["## How the log was read", "", *(f"- {line}" for line in log["provenance"]),
+            f"- gaps excluded: {len(gaps)}" + (" (" + ", ".join(f"{a:.3f}-{b:.3f} s" for a, b in gaps[:8])
+                                               + (", ..." if len(gaps) > 8 else "") + ")" if gaps else ""), ""]
 
 
 def _effects_lines(ident: Identification) -> list[str]:

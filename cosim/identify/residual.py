@@ -10,8 +10,10 @@ frame (where the acceleration is differentiated), torques in the body frame (whe
 
 Samples not in free flight are excluded: the filter's half window at both ends; low thrust (total actual rotor
 force < ``min_thrust_ratio`` · m g: idle on the floor, or thrown); contact (the vehicle resting on the floor: when
-the log has idle samples, their median height + ``contact_margin``, or below the floor); and ``guard_s`` plus half
-a window around every excluded sample (the smoothed derivatives there mix in the impact). The remaining samples are
+the log has idle samples, their median height + ``contact_margin``, or below the floor, or the firmware's landed
+flag); and ``guard_s`` plus half a window around every excluded sample (the smoothed derivatives there mix in the
+impact). Samples inside a gap of the log (:attr:`FlightLog.gaps`: never logged, so interpolated across by the
+resampling) and half a window either side are excluded too. The remaining samples are
 split in time: the first ``fit_fraction`` of the log fits parameters, the rest is held out.
 """
 
@@ -90,8 +92,25 @@ def arm_length(vehicle: Vehicle) -> float:
     return float(max(np.linalg.norm(r.position) for r in vehicle.rotors)) or 1.0
 
 
-def _free_flight(samples: Samples, vehicle: Vehicle, env: Environment, options: ResidualOptions
-                 ) -> tuple[np.ndarray, dict[str, int]]:
+def in_gaps(t: np.ndarray, gaps: tuple[tuple[float, float], ...], margin: float) -> np.ndarray:
+    """Samples inside a logged gap or within ``margin`` s of one (the filter's derivative there mixes both
+    sides of what was never logged)."""
+    out = np.zeros(len(t), dtype=bool)
+    for a, b in gaps:
+        out |= (t >= a - margin) & (t <= b + margin)
+    return out
+
+
+def _landed(log: FlightLog, t: np.ndarray) -> np.ndarray:
+    """Samples the firmware flags as landed (ground contact, whatever the height says)."""
+    flag = log.extras.get("landed")
+    if flag is None:
+        return np.zeros(len(t), dtype=bool)
+    return np.asarray(np.interp(t, log.t, flag) > 0.0)
+
+
+def _free_flight(samples: Samples, vehicle: Vehicle, env: Environment, options: ResidualOptions,
+                 log: FlightLog) -> tuple[np.ndarray, dict[str, int]]:
     n = len(samples)
     half = samples.window // 2
     edge = np.zeros(n, dtype=bool)
@@ -99,7 +118,7 @@ def _free_flight(samples: Samples, vehicle: Vehicle, env: Environment, options: 
     thrust = samples.gamma.sum(axis=1)
     low = thrust < options.min_thrust_ratio * vehicle.mass * STANDARD_GRAVITY
     height = samples.p[:, 2] - env.floor.z
-    contact = height <= 0.0
+    contact = (height <= 0.0) | _landed(log, samples.t)
     if low.any():
         rest = float(np.median(height[low]))
         contact |= height < rest + options.contact_margin
@@ -108,9 +127,13 @@ def _free_flight(samples: Samples, vehicle: Vehicle, env: Environment, options: 
     if bad.any() and guard > 0:
         count = np.concatenate([[0], np.cumsum(bad)])  # bad samples before each index: a dilation by ± guard
         bad = count[np.minimum(np.arange(n) + guard + 1, n)] - count[np.maximum(np.arange(n) - guard, 0)] > 0
-    valid = ~(bad | edge)
-    return valid, {"edges": int(edge.sum()), "low_thrust": int(low.sum()), "contact": int(contact.sum()),
-                   "guard": int((bad & ~(low | contact)).sum())}
+    gap = in_gaps(samples.t, log.gaps, half * samples.h)
+    valid = ~(bad | edge | gap)
+    excluded = {"edges": int(edge.sum()), "low_thrust": int(low.sum()), "contact": int(contact.sum()),
+                "guard": int((bad & ~(low | contact)).sum())}
+    if log.gaps:
+        excluded["gaps"] = int((gap & ~(bad | edge)).sum())
+    return valid, excluded
 
 
 def compute_residual(log: FlightLog, vehicle: Vehicle, env: Environment,
@@ -134,7 +157,7 @@ def compute_residual(log: FlightLog, vehicle: Vehicle, env: Environment,
     w = samples.w
     t_res = samples.wdot @ J.T + np.cross(w, w @ J.T) - samples.smooth(model[:, 3:6])
     residual = np.hstack([f_res, t_res])
-    valid, excluded = _free_flight(samples, vehicle, env, options)
+    valid, excluded = _free_flight(samples, vehicle, env, options, log)
     t = samples.t
     t_split = float(t[0] + options.fit_fraction * (t[-1] - t[0]))
     fit, held = valid & (t < t_split), valid & (t >= t_split)

@@ -23,6 +23,7 @@ held over each sample interval), started at the first command.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from typing import Literal
@@ -214,8 +215,9 @@ def _resample(log: FlightLog) -> FlightLog:
     q = interp(log.q)
     q /= np.linalg.norm(q, axis=1)[:, None]
     extras = {k: np.interp(t, log.t, x) for k, x in log.extras.items()}
-    return FlightLog(log.path, t, interp(log.p), q, None if log.v is None else interp(log.v), interp(log.w),
-                     interp(log.f), extras)
+    # gaps, provenance and warnings carry over: a gap interpolated across here is still excluded by the residual
+    return dataclasses.replace(log, t=t, p=interp(log.p), q=q, v=None if log.v is None else interp(log.v),
+                               w=interp(log.w), f=interp(log.f), extras=extras)
 
 
 def build_samples(log: FlightLog, vehicle: Vehicle, window_s: float = 0.2, polyorder: int = 2,
