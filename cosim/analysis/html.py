@@ -23,8 +23,6 @@ from cosim.htmlpage import figure_div, page, table
 from cosim.master.summary import position_error_mm
 
 MAX_POINTS = 3000  # per trace: a 30 s run at 250 Hz is shown at every 3rd tick (the tables use every tick)
-MARK_COLORS = {"effect": "#7b3294", "reference": "#008837", "swap": "#0571b0", "failover": "#ca0020",
-               "lost": "#ca0020", "unresponsive": "#ca0020", "diverged": "#000000"}
 FIGURES = ("position_error", "attitude", "rotor_forces", "solve_times")
 
 
@@ -95,7 +93,7 @@ def _add_solve_extras(fig: Any, go: Any, run: Any, t: np.ndarray, top: float, ro
 
 def _add_marks(fig: Any, found: list[Mark], row: int) -> None:
     for m in found:
-        fig.add_vline(x=m.t, line={"color": MARK_COLORS.get(m.kind, "#444"), "dash": "dot", "width": 1.2},
+        fig.add_vline(x=m.t, line={"color": m.color, "dash": "dot", "width": 1.2},
                       row=row, col=1, annotation_text=m.text, annotation_position="top left",
                       annotation_font_size=10)
 

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cosim.log.events import EventKind
+
 Array = NDArray[np.float64]
 #: group → axis label → samples: the unit every table, plot and test works on.
 Signals = dict[str, dict[str, Array]]
@@ -170,21 +172,21 @@ def overrun_summary(manifest: dict[str, Any], events: list[dict[str, Any]]) -> d
     kinds: dict[str, int] = {}
     for ev in events:
         kinds[str(ev.get("event"))] = kinds.get(str(ev.get("event")), 0) + 1
-    swaps = [ev for ev in events if ev.get("event") == "swap"]
-    late = [ev for ev in events if ev.get("event") == "late_command"]
+    swaps = [ev for ev in events if ev.get("event") == EventKind.SWAP]
+    late = [ev for ev in events if ev.get("event") == EventKind.LATE_COMMAND]
     per_controller = {name: {k: t.get(k) for k in ("overruns", "missed_cycles", "late", "invalid", "proposals",
                                                      "last_overrun_tick", "overrun_causes")}
                       for name, t in (manifest.get("timing") or {}).items()}
     return {
-        "overrun_events": kinds.get("overrun", 0),
+        "overrun_events": kinds.get(EventKind.OVERRUN, 0),
         "late_commands": len(late),
         "missed_cycles_events": int(sum(int(ev.get("missed_cycles", 0) or 0) for ev in late)),
         "missed_cycles": int(sum(int(t.get("missed_cycles") or 0) for t in per_controller.values())),
         "swaps": len(swaps),
         "failovers": sum(1 for ev in swaps if ev.get("source") == "failover"),
-        "controller_lost": kinds.get("controller_lost", 0),
-        "controller_unresponsive": kinds.get("controller_unresponsive", 0),
-        "invalid_commands": kinds.get("invalid_command", 0),
-        "master_lag": kinds.get("master_lag", 0),
+        "controller_lost": kinds.get(EventKind.CONTROLLER_LOST, 0),
+        "controller_unresponsive": kinds.get(EventKind.CONTROLLER_UNRESPONSIVE, 0),
+        "invalid_commands": kinds.get(EventKind.INVALID_COMMAND, 0),
+        "master_lag": kinds.get(EventKind.MASTER_LAG, 0),
         "per_controller": per_controller,
     }

@@ -22,12 +22,11 @@ from typing import Any
 import numpy as np
 
 from cosim.analysis.stats import REQUIRED_COLUMNS, rotor_columns
+from cosim.log.events import EventKind, mark_of
 from cosim.log.streaming import TickSource, as_source
 from cosim.master.summary import axis_error_mm
 
 #: Events that cut the run into phases and that the time-series figures mark, with their label.
-MARKED = {"set_effect": "effect", "set_reference": "reference", "swap": "swap", "failover": "failover",
-          "controller_lost": "lost", "controller_unresponsive": "unresponsive", "diverged": "diverged"}
 BUMP_WINDOW_S = 0.5  # s before a swap over which the typical per-tick force step is taken
 
 
@@ -38,6 +37,7 @@ class Mark:
     t: float
     kind: str
     text: str
+    color: str
 
 
 @dataclass
@@ -65,34 +65,33 @@ class Bump:
 
 def _event_text(ev: dict[str, Any]) -> str:
     kind = str(ev.get("event"))
-    if kind == "set_effect":
+    if kind == EventKind.SET_EFFECT:
         params = ev.get("params") or {}
         state = "on" if params.get("enabled", True) else "off"
         return f"{ev.get('effect')} {state}"
-    if kind == "set_reference":
+    if kind == EventKind.SET_REFERENCE:
         ref = ev.get("reference") or {}
         return f"reference → {ref.get('position', ref.get('kind', '?'))}"
-    if kind in ("swap", "failover"):
-        label = "failover" if ev.get("source") == "failover" else kind
+    mark = mark_of(ev)
+    label = kind if mark is None else mark.label
+    if kind == EventKind.SWAP:
         reason = f" ({ev['reason']})" if ev.get("reason") else ""
         return f"{label} {ev.get('from')} → {ev.get('to')}{reason}"
-    return f"{MARKED.get(kind, kind)} {ev.get('controller', '')}".strip()
+    return f"{label} {ev.get('controller', '')}".strip()
 
 
-def _kind(ev: dict[str, Any]) -> str:
-    return "failover" if ev.get("event") == "swap" and ev.get("source") == "failover" else MARKED[str(ev["event"])]
 
 
 def story_event(ev: dict[str, Any]) -> bool:
     """The events the story reads: its marks and the master's stalls (not the per-tick overrun events, which a
     long lockstep run on a busy machine has by the ten thousand)."""
-    return ev.get("event") in MARKED or ev.get("event") == "master_lag"
+    return mark_of(ev) is not None or ev.get("event") == EventKind.MASTER_LAG
 
 
 def marks(events: list[dict[str, Any]]) -> list[Mark]:
     """The events worth a line on the time axis, in time order (overruns are drawn as their own trace)."""
-    out = [Mark(float(ev["t"]), _kind(ev), _event_text(ev)) for ev in events
-           if ev.get("event") in MARKED and isinstance(ev.get("t"), int | float)]
+    out = [Mark(float(ev["t"]), mark.label, _event_text(ev), mark.color) for ev in events
+           if (mark := mark_of(ev)) is not None and isinstance(ev.get("t"), int | float)]
     return sorted(out, key=lambda m: m.t)
 
 
@@ -225,7 +224,7 @@ def overrun_lines(manifest: dict[str, Any], events: list[dict[str, Any]]) -> lis
     deadline = 1e3 * float(manifest.get("deadline_s") or manifest.get("period_s") or 0.0)
     parts = [f"{name} {t.get('overruns', 0)} (missed cycles {t.get('missed_cycles', 0)}, solve p99 "
              f"{float('nan') if t.get('p99_ms') is None else t['p99_ms']:.2f} ms)" for name, t in timing.items()]
-    lag = sum(1 for ev in events if ev.get("event") == "master_lag")
+    lag = sum(1 for ev in events if ev.get("event") == EventKind.MASTER_LAG)
     what = "overruns" if manifest.get("mode") == "realtime" else "late (would have overrun in realtime)"
     return [f"deadline {deadline:g} ms ({manifest.get('mode')}): {what} {', '.join(parts)}"
             + (f"; master stalls {lag}" if lag else "")]

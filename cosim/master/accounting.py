@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cosim.bus.messages import CommandMsg
+from cosim.log.events import EventKind
 from cosim.master.timing import missed_cycles, overrun_cause
 
 if TYPE_CHECKING:
@@ -74,7 +75,7 @@ class OverrunAccounting:
         cause = overrun_cause(cmd.sent_ns, published, deadline_ns, arrival_ns)
         if self.pending.pop(cmd.tick, None) == cmd.controller:  # the active's overrun of that tick
             timing.causes[cause] += 1
-        run.event("late_command", tick=run.tick, command_tick=cmd.tick, controller=cmd.controller, cause=cause,
+        run.event(EventKind.LATE_COMMAND, tick=run.tick, command_tick=cmd.tick, controller=cmd.controller, cause=cause,
                   lateness_ms=lateness * 1e3, missed_cycles=cycles, solve_ms=cmd.solve_ms)
 
     def overrun(self, k: int, controller: str) -> None:
@@ -93,4 +94,4 @@ class OverrunAccounting:
             if len(cmd.forces) != n:
                 timing.invalid += 1
                 reason = cmd.reason if isinstance(cmd, InvalidAnswer) else f"{len(cmd.forces)} forces for {n} rotors"
-                run.event("invalid_command", tick=tick.k, controller=c, reason=reason)
+                run.event(EventKind.INVALID_COMMAND, tick=tick.k, controller=c, reason=reason)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Protocol
 
+from cosim.log.events import EventKind
 from cosim.master.timing import overrun_cause
 
 if TYPE_CHECKING:
@@ -81,7 +82,7 @@ class LockstepClock:
         sent_ns = int(getattr(cmd, "sent_ns", 0))
         run.roles.timing[active].causes[overrun_cause(sent_ns, publish_ns, publish_ns + self.deadline_ns,
                                                       arrival)] += 1
-        run.event("overrun", tick=k, t=t, controller=active, deadline_ms=run.deadline * 1e3,
+        run.event(EventKind.OVERRUN, tick=k, t=t, controller=active, deadline_ms=run.deadline * 1e3,
                   lateness_ms=latency_ms - run.deadline * 1e3, solve_ms=solve_ms, missing=False, invalid=False,
                   policy="none (lockstep: applied, would have overrun)")
 
@@ -111,7 +112,7 @@ class RealtimeClock:
             # The master itself fell more than a period behind (a stall of this process): re-anchor so every
             # controller still gets its full budget, and log it as the master's overrun.
             self.anchor_ns -= ahead
-            run.event("master_lag", tick=k, t=t, lag_ms=-ahead / 1e6)
+            run.event(EventKind.MASTER_LAG, tick=k, t=t, lag_ms=-ahead / 1e6)
 
     def deadline_base(self, t: float, publish_ns: int) -> int:
         return self._at(t)  # deadlines hang off the schedule, not the publication

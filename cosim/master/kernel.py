@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from cosim.log.events import EventKind
 from cosim.master.accounting import OverrunAccounting
 from cosim.master.clocks import Clock
 from cosim.master.fleet import ControllerFleet, Got
@@ -161,7 +162,7 @@ class Execution:
                 self.accounting.pending[k] = active  # classified when (if) its command lands
             elif not cmd_ok:
                 roles.timing[active].causes["invalid"] += 1
-            run.event("overrun", tick=k, t=t, controller=active, deadline_ms=run.deadline * 1e3,
+            run.event(EventKind.OVERRUN, tick=k, t=t, controller=active, deadline_ms=run.deadline * 1e3,
                       lateness_ms=(latency_ms - run.deadline * 1e3) if cmd_ok else None, solve_ms=solve_ms,
                       missing=entry is None, invalid=entry is not None and not cmd_ok, policy=used)
         if late and cmd_ok and not self.clock.enforces_deadline:

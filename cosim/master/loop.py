@@ -23,6 +23,7 @@ from cosim.bus import keys
 from cosim.bus.session import free_port
 from cosim.fmu.build import ensure_fmu
 from cosim.fmu.plant_fmu import FmuError
+from cosim.log.events import EventKind
 from cosim.master.accounting import OverrunAccounting
 from cosim.master.clocks import Clock, LockstepClock, RealtimeClock
 from cosim.master.fleet import ControllerFleet, RunError, ZenohFleet, ZenohSetup
@@ -134,7 +135,7 @@ class Master:
             fleet.close()
             _release(self._reserve)  # room for the last event and the manifest on a full disk
             with contextlib.suppress(OSError):  # an io_error run keeps what was written
-                events.write("end", tick=run.tick, status=run.status, reason=run.stop_reason)
+                events.write(EventKind.END, tick=run.tick, status=run.status, reason=run.stop_reason)
                 events.close()
             manifest = self._write_manifest(final=True)
         if error is not None or run.status == "io_error":
@@ -202,19 +203,19 @@ class Master:
                                    *self.options.manipulators],
                                   [*observers, Collector(collector)], self.vehicle.hover_forces())
             run.status = "running"
-            run.event("start", tick=0, t=0.0, mode=self.mode, active=run.roles.active, endpoint=self.endpoint)
+            run.event(EventKind.START, tick=0, t=0.0, mode=self.mode, active=run.roles.active, endpoint=self.endpoint)
             self._fly(execution, ticks, collector)
             if run.status in RUNNING:
                 run.status = "completed"
         except KeyboardInterrupt:
             run.status = "interrupted"
-            run.event("interrupted", tick=run.tick, t=run.t)
+            run.event(EventKind.INTERRUPTED, tick=run.tick, t=run.t)
         except OSError as exc:  # the run directory could not be written (the recorder's RecordingError too)
             return self._io_error(run, exc)
         except (FmuError, RunError) as exc:
             run.status = exc.status if isinstance(exc, RunError) else "plant_failed"
             run.stop_reason = str(exc)
-            run.event("error", tick=run.tick, t=run.t, message=str(exc))
+            run.event(EventKind.ERROR, tick=run.tick, t=run.t, message=str(exc))
             return str(exc)
         finally:
             for closing in (log, trace, plant):
@@ -231,7 +232,7 @@ class Master:
             run.status, run.stop_reason = "io_error", f"{type(exc).__name__}: {exc}"
             _release(self._reserve)  # a full disk: the reserve makes room for the io_error event
             with contextlib.suppress(OSError):
-                run.event("io_error", tick=run.tick, t=run.t, message=run.stop_reason, errno=exc.errno,
+                run.event(EventKind.IO_ERROR, tick=run.tick, t=run.t, message=run.stop_reason, errno=exc.errno,
                           failed_at_unix=getattr(exc, "failed_at", time.time()))
         return run.stop_reason or str(exc)
 

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from cosim.log.events import EventKind
 from cosim.master.kernel import TickRecord
 from cosim.master.recorder import TickRecorder
 from cosim.master.state import RunState
@@ -133,7 +134,7 @@ class DivergenceCheck:
             error, t = math.sqrt(error2), tick.t
             self.run.end("diverged", f"diverged: position error {error:.3g} m at t = {t:.3f} s "
                                      f"> safety.max_position_error ({self.max_error} m)")
-            self.run.event("diverged", tick=tick.k, t=t, controller=tick.active, error_m=error,
+            self.run.event(EventKind.DIVERGED, tick=tick.k, t=t, controller=tick.active, error_m=error,
                            max_position_error_m=self.max_error)
 
 

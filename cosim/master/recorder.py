@@ -28,6 +28,7 @@ import numpy as np
 from cosim.log import parts as raw
 from cosim.log import strict_json
 from cosim.log.columns import SCHEMA_VERSION, Described, tick_schema
+from cosim.log.events import EventKind
 from cosim.log.reader import tick_table
 from cosim.scheduling import background_priority_thread
 
@@ -203,8 +204,8 @@ class EventLog:
         self.dropped = 0
         self._broken = False
 
-    def write(self, kind: str, **fields: Any) -> dict[str, Any]:
-        record = {"event": kind, **fields}
+    def write(self, kind: EventKind, **fields: Any) -> dict[str, Any]:
+        record = {"event": str(kind), **fields}
         if self._broken:
             self.dropped += 1
             return record

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from cosim.log.events import EventKind
 from cosim.master.outcome import RUNNING
 from cosim.master.recorder import EventLog
 from cosim.master.timing import ControllerTiming
@@ -40,7 +41,7 @@ class RunState:
     def t(self) -> float:
         return self.tick * self.period
 
-    def event(self, kind: str, **fields: Any) -> None:
+    def event(self, kind: EventKind, **fields: Any) -> None:
         self.events.write(kind, **fields)
 
 
@@ -72,14 +73,15 @@ class Roles:
     def swap(self, to: str, source: str, reason: str | None = None) -> bool:
         run = self.run
         if to not in self.alive:
-            run.event("swap_rejected", tick=run.tick, controller=to, reason="unknown controller")
+            run.event(EventKind.SWAP_REJECTED, tick=run.tick, controller=to, reason="unknown controller")
             return False
         if not self.alive[to]:
-            run.event("swap_rejected", tick=run.tick, controller=to, reason="controller not connected")
+            run.event(EventKind.SWAP_REJECTED, tick=run.tick, controller=to, reason="controller not connected")
             return False
         if to == self.active:
             return True
-        run.event("swap", tick=run.tick, t=run.t, source=source, reason=reason, **{"from": self.active, "to": to})
+        run.event(EventKind.SWAP, tick=run.tick, t=run.t, source=source, reason=reason,
+                  **{"from": self.active, "to": to})
         self.active = to
         return True
 
@@ -90,14 +92,14 @@ class Roles:
                 self.swap(c, source="failover", reason=reason)
                 return
         run = self.run
-        run.event("no_controller", tick=run.tick, t=run.t, reason=reason, policy="end run")
+        run.event(EventKind.NO_CONTROLLER, tick=run.tick, t=run.t, reason=reason, policy="end run")
         log = self.logs.get(self.active)
         run.end("controller_failed", f"controller {self.active!r} failed: {reason}; no standby"
                 + (f" (its log: {log})" if log else ""))
 
     def lost(self, name: str) -> None:
         run = self.run
-        run.event("controller_lost", tick=run.tick, t=run.t, controller=name, detected_by="liveliness")
+        run.event(EventKind.CONTROLLER_LOST, tick=run.tick, t=run.t, controller=name, detected_by="liveliness")
         self.responsive[name] = False
         if name == self.active:
             self.fail_over(f"{name} lost (liveliness)")
@@ -105,19 +107,19 @@ class Roles:
     def joined(self, name: str) -> None:
         self.responsive[name] = True
         self.silent.discard(name)
-        self.run.event("controller_joined", tick=self.run.tick, controller=name)
+        self.run.event(EventKind.CONTROLLER_JOINED, tick=self.run.tick, controller=name)
 
     def recovered(self, name: str) -> None:
         self.silent.discard(name)
         if not self.responsive[name]:
             self.responsive[name] = True
-            self.run.event("controller_recovered", tick=self.run.tick, controller=name)
+            self.run.event(EventKind.CONTROLLER_RECOVERED, tick=self.run.tick, controller=name)
 
     def timed_out(self, name: str, waited_s: float) -> None:
         """A lockstep controller sent nothing within lockstep_timeout: unresponsive at once."""
         self.responsive[name] = False
         self.silent.add(name)
-        self.run.event("controller_unresponsive", tick=self.run.tick, controller=name, waited_s=waited_s)
+        self.run.event(EventKind.CONTROLLER_UNRESPONSIVE, tick=self.run.tick, controller=name, waited_s=waited_s)
         if name == self.active:
             self.fail_over(f"{name} sent no command within lockstep_timeout")
 
@@ -126,7 +128,7 @@ class Roles:
         self.missed[name] = self.missed[name] + 1 if missed else 0
         if self.missed[name] >= self.unresponsive_after:
             self.responsive[name] = False
-            self.run.event("controller_unresponsive", tick=self.run.tick, controller=name,
+            self.run.event(EventKind.CONTROLLER_UNRESPONSIVE, tick=self.run.tick, controller=name,
                            missed_ticks=self.missed[name])
             self.missed[name] = 0
             self.fail_over(f"{name} missed {self.unresponsive_after} consecutive deadlines")

@@ -1,7 +1,7 @@
 """The ``[[events]]`` tables of a scenario: timed changes, a tagged union on ``action``.
 
-A new event kind is a model here, a member of :data:`Event` and of :data:`EVENT_ACTIONS`, and a manipulator
-in :mod:`cosim.master.manipulators`.
+A new event kind is a model here, a member of :data:`Event`, and a manipulator in
+:mod:`cosim.master.manipulators` (which also names the kind it is logged under, :mod:`cosim.log.events`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ from cosim.config.loading import FiniteFloat
 from cosim.scenario.fields import FORBID, MAX_DURATION, StrictStr, Time
 from cosim.scenario.reference_specs import ReferenceSpec
 
-__all__ = ["EVENT_ACTIONS", "MAX_EVENTS", "Event", "SetEffectEvent", "SetReferenceEvent", "StopEvent", "SwapEvent"]
+__all__ = ["EVENT_ACTIONS", "EVENT_MODELS", "MAX_EVENTS", "Event", "ScenarioEvent", "SetEffectEvent",
+           "SetReferenceEvent", "StopEvent", "SwapEvent", "action_of"]
 
 MAX_EVENTS = 100_000
 
@@ -65,11 +66,22 @@ class SetReferenceEvent(_EventBase):
 
 
 class StopEvent(_EventBase):
-    """End the run (status ``stopped``) before ``duration``."""
+    """End the run before ``duration``; it ends ``completed``, as at ``duration``."""
 
     action: Literal["stop"]
 
 
-Event = Annotated[SetEffectEvent | SwapEvent | SetReferenceEvent | StopEvent, Field(discriminator="action")]
+ScenarioEvent = SetEffectEvent | SwapEvent | SetReferenceEvent | StopEvent
+Event = Annotated[ScenarioEvent, Field(discriminator="action")]
+#: Every scenario event model, in the order error messages list their tags.
+EVENT_MODELS: tuple[type[_EventBase], ...] = (SetEffectEvent, SwapEvent, SetReferenceEvent, StopEvent)
+
+
+def action_of(model: type[_EventBase]) -> str:
+    """The ``action`` tag of an event model (its Literal's one value)."""
+    (tag,) = model.model_fields["action"].annotation.__args__  # type: ignore[union-attr]
+    return str(tag)
+
+
 #: The tags of :data:`Event`, in the order error messages list them.
-EVENT_ACTIONS = ("set_effect", "swap", "set_reference", "stop")
+EVENT_ACTIONS = tuple(action_of(m) for m in EVENT_MODELS)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.log.events import EventKind
 from cosim.timing.budgets import Check, RealtimeBudget, check_limit, check_ratio
 from cosim.timing.workload import resolve
 
@@ -147,18 +148,18 @@ def run_realtime(scenario: str | Path | dict[str, Any], controller: str, duratio
     overruns = int((df["overrun"] & active).sum())
     # Its solve times: commands in time for their tick are in ticks.parquet, late ones only in events.jsonl.
     on_time = df[f"{controller}__solve_ms"].to_numpy(dtype=float)
-    late = [e.get("solve_ms") for e in events if e.get("event") == "late_command"
+    late = [e.get("solve_ms") for e in events if e.get("event") == EventKind.LATE_COMMAND
             and e.get("controller") == controller and e.get("command_tick", -1) >= first_tick]
     solve = np.concatenate([on_time, np.array([x if x is not None else np.nan for x in late], dtype=float)])
     solve = solve[np.isfinite(solve)]
     n_solves = int(solve.size)
     if solve.size == 0:
         solve = np.array([np.nan])
-    overrun_events = sum(1 for e in events if e.get("event") == "overrun" and e.get("controller") == controller
+    overrun_events = sum(1 for e in events if e.get("event") == EventKind.OVERRUN and e.get("controller") == controller
                          and e.get("tick", -1) >= first_tick)
-    lost = sum(1 for e in events if e.get("event") == "controller_lost")
-    unresponsive = sum(1 for e in events if e.get("event") == "controller_unresponsive")
-    lags = sum(1 for e in events if e.get("event") == "master_lag")
+    lost = sum(1 for e in events if e.get("event") == EventKind.CONTROLLER_LOST)
+    unresponsive = sum(1 for e in events if e.get("event") == EventKind.CONTROLLER_UNRESPONSIVE)
+    lags = sum(1 for e in events if e.get("event") == EventKind.MASTER_LAG)
     n_active = int(active.sum())
     return RealtimeResult(
         controller=controller, ticks=len(df), active_ticks=n_active, overruns=overruns,
