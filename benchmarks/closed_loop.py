@@ -1,4 +1,4 @@
-"""The loop closed (issue 14 item 4) on full runs: per effect, a log made by our FMU with the effect the declared
+"""The loop closed on full runs: per effect, a log made by our FMU with the effect the declared
 files leave out (benchmarks/identify_data.py) is identified, then a scenario whose plant carries the same effect is
 flown under the nominal NMPC with the declared, the identified and the true model (``cosim identify …
 --closed-loop``). Target: tracking RMS −50 % with the identified model, or within 10 % of the true-model bound,

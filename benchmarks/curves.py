@@ -1,4 +1,4 @@
-"""How cost grows with work (issue #7, item 1), as curves: NMPC solve time against the horizon N, GP-NMPC solve
+"""How cost grows with work, as curves: NMPC solve time against the horizon N, GP-NMPC solve
 time against the support points M and the training-set size S, identification time against the log length L, and
 the master's own work per tick against the number of standby controllers K.
 

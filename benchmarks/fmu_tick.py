@@ -7,7 +7,7 @@ it through the same Python and ctypes calls; its doStep only advances time. Both
 baseline controller computes 6 rotor commands between ticks (outside the timed region; the trivial FMU's
 controller sees a fixed hover pose), so both ticks meet the same cache state, in alternating blocks so machine
 load hits them alike. The plant hovers 0.3 m from a wall, 0.5 m over the floor, under a ceiling, every effect
-on. The ratio of the two medians is what the plant's physics costs over the bare calls. Target (issue 18):
+on. The ratio of the two medians is what the plant's physics costs over the bare calls. Target:
 p50 ratio <= 2.5.
 """
 

@@ -1,6 +1,6 @@
 """Master benchmarks: lockstep speed (× real time) with the baseline controller, and the master's own work per
 tick (everything but waiting for commands: events, publish, decision, FMU step, recording), in lockstep and in
-realtime, from the run's ``master_us`` column. Target (issue #3): lockstep well above real time.
+realtime, from the run's ``master_us`` column. Target: lockstep well above real time.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Master memory: peak RSS of ``cosim run`` for a 60 s and a 600 s lockstep run, side by side (issue 16.6).
+"""Master memory: peak RSS of ``cosim run`` for a 60 s and a 600 s lockstep run, side by side.
 
 Each run is a fresh ``cosim run`` process (scenarios/pid_shadow.toml: two cheap geometric controllers, so 600 s stays
 affordable); its own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``, the kernel's high-water mark) is taken

@@ -1,7 +1,7 @@
 """Sweep scaling: the wall time of 8 lockstep runs with 1 and with 2 local workers (and on Ray, if installed).
 
 The runs fly wall_hover.toml for a few seconds each (4 wall distances × 2 seeds), on the local engine with 1
-worker and with 2 workers, and on Ray with 2 CPUs when Ray is installed. Target (issue #8): with 2 workers
+worker and with 2 workers, and on Ray with 2 CPUs when Ray is installed. Target: with 2 workers
 ≤ 0.6 × the wall time of 1 worker. Each run is itself a master process plus a controller process (they take
 turns in lockstep), so on a 2-core machine two runs in parallel keep both cores busy.
 """

@@ -1,4 +1,4 @@
-"""GP-NMPC past the thesis's stated limits (issue #5 deliverable 4, thesis §7.2), by one command (`make beyond`).
+"""GP-NMPC past the thesis's stated limits (thesis §7.2), by one command (`make beyond`).
 
 Per case: data-collection runs under the nominal NMPC (other seeds than the evaluation), `cosim train-gp` on
 them (the same code, in-process), then the evaluation scenario flown once per controller (each alone and active,

@@ -11,7 +11,7 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
 FEATURE_SETS_FILE = SCENARIOS / "gp" / "feature_sets.toml"  # sets beyond the built-in ones (e.g. "rotor")
 SKIP_S = 2.0  # s of settling left out of every statistic (the DO-NMPC holds its estimate for 1 s)
-TARGET_REDUCTION = 0.30  # issue #5: GP-NMPC RMS at least 30 % below the nominal NMPC's
+TARGET_REDUCTION = 0.30  # the target: GP-NMPC RMS at least 30 % below the nominal NMPC's
 
 @dataclass(frozen=True)
 class Model:

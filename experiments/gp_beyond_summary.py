@@ -16,7 +16,7 @@ def _f(v: float, digits: int = 2) -> str:
 
 def summary_markdown(results: dict[str, Any]) -> str:
     """The summary table: RMS per axis and 3-D per case and controller, % vs nominal, the blend and timing."""
-    lines = ["# GP-NMPC past the thesis (issue #5 deliverable 4)", "",
+    lines = ["# GP-NMPC past the thesis", "",
              f"Position error = true − reference, after the first {SKIP_S:g} s; RMS in mm. Reduction: of the 3-D "
              "RMS against the nominal NMPC's. Lockstep runs are deterministic (seeded plant).", "",
              "| part | case | controller | RMS x | RMS y | RMS z | RMS 3-D | vs nominal | solve p50 ms | p99 ms |",

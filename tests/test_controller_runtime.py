@@ -94,7 +94,7 @@ def test_wrong_length_decodes_with_n_plus_one_forces(faulty_run: FaultyRun) -> N
 def test_step_exception_publishes_nothing_and_is_printed_once(faulty_run: FaultyRun) -> None:
     assert faulty_run.replies[15] is None and faulty_run.replies[16] is None
     assert command(faulty_run, 17).status == 0  # it carries on
-    # One line naming the tick, then the traceback once (issue 16: it is in the controller's own log); tick 16's
+    # One line naming the tick, then the traceback once (it is in the controller's own log); tick 16's
     # identical error prints nothing.
     assert faulty_run.stderr.count("step() raised RuntimeError: injected fault (raise_ticks)") == 1
     assert "tick 15" in faulty_run.stderr and "tick 16" not in faulty_run.stderr

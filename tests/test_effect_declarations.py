@@ -1,5 +1,5 @@
 """Per-effect knowledge lives in the declarations (cosim/physics/effects/): identification and the closed loop
-loop over the registry, so no effect name is spelled anywhere else in cosim/ (issue #15), and what the
+loop over the registry, so no effect name is spelled anywhere else in cosim/, and what the
 declarations say about model files and scenario sections holds for every effect."""
 
 from __future__ import annotations

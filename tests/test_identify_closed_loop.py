@@ -1,4 +1,4 @@
-"""The loop actually closed (issue 14 item 4): a log made by our FMU with one effect the declared files leave out
+"""The loop actually closed: a log made by our FMU with one effect the declared files leave out
 (benchmarks/identify_data.py) is identified, then a scenario whose plant carries the same effect is flown under
 the nominal NMPC predicting with the declared, the identified and the true model (``cosim identify …
 --closed-loop SCENARIO``); on every axis the effect moves, the tracking RMS must drop ≥ 50 % or reach the bound."""

@@ -1,4 +1,4 @@
-"""Truthful endings (issue 16 items 3, 4): a controller that raises is failed over to a standby or ends the run
+"""Truthful endings: a controller that raises is failed over to a standby or ends the run
 ``controller_failed`` with its traceback in its own log; invalid commands in lockstep count like missed deadlines
 and fail over by the realtime rule, deterministically. Real controller processes over Zenoh, and the in-process
 fleet for the same scenarios."""

@@ -1,4 +1,4 @@
-"""The memory benchmark in CI (issue 16.6): peak RSS of a 600 s lockstep ``cosim run`` within 10 % of a 60 s
+"""The memory benchmark in CI: peak RSS of a 600 s lockstep ``cosim run`` within 10 % of a 60 s
 run's, for the master and for the whole process with its end-of-run story (benchmarks/memory.py, real processes:
 the master and two geometric controllers over Zenoh; about two minutes on a quiet 2-core machine)."""
 

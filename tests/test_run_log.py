@@ -1,4 +1,4 @@
-"""Self-describing run logs (issue 17.4): units and descriptions on every tick column, strict-JSON events and
+"""Self-describing run logs: units and descriptions on every tick column, strict-JSON events and
 manifest, a schema version, ``cosim.log.read_run``; and the streaming conversion of the raw parts."""
 
 from __future__ import annotations

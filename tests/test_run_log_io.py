@@ -1,4 +1,4 @@
-"""I/O faults end a run cleanly as ``io_error`` (issue 16.5), for real, on a running ``cosim run`` process:
+"""I/O faults end a run cleanly as ``io_error``, for real, on a running ``cosim run`` process:
 a file size limit (RLIMIT_FSIZE set on the running master), a run directory turned read-only under it (a
 read-only bind mount: root ignores file modes, not a read-only mount) and a filesystem that fills up (a 1 MiB
 tmpfs). Each must stop the children, keep what was written readable and report the error in one line, no

@@ -1,4 +1,4 @@
-"""The end-of-run story and the headline table read only the few tick columns they need (issue 16: bounded
+"""The end-of-run story and the headline table read only the few tick columns they need (bounded
 memory), and tell the same numbers as a plain pandas computation over the whole table (kept here as the
 reference): phase spans, controllers, tick and overrun counts, maxima, medians and percentiles exactly, RMS to
 1e-12 relative. Checked on a real run log (the PID shadow scenario: an effect switch and a swap), read from

@@ -8,7 +8,7 @@ transient after a switch does not hide the level the controller settles to.
 
 Everything here reads the log a few whole columns at a time (:mod:`cosim.log.streaming`: ``t``, ``active``,
 ``overrun`` and one error axis or rotor force; ~1.2 MB per column for a 600 s run), never the whole table, so
-the story of a long run costs the ``cosim run`` process little more memory than a short run's (issue 16). A
+the story of a long run costs the ``cosim run`` process little more memory than a short run's. A
 DataFrame already in memory (the report's) is read the same way.
 """
 
@@ -128,7 +128,7 @@ def _most_common(active: np.ndarray) -> str:
 def phases(ticks: Any, events: list[dict[str, Any]], skip_s: float = 1.0) -> list[Phase]:
     """The run cut at its marked events and active-controller changes; the first ``skip_s`` is take-off.
 
-    Only ``t``, ``active``, ``overrun`` and one axis's error are held at a time (issue 16)."""
+    Only ``t``, ``active``, ``overrun`` and one axis's error are held at a time."""
     src = as_source(ticks)
     tk = _ticks(src)
     if not len(tk.t):

@@ -1,7 +1,7 @@
 """A run's ticks read a few whole columns at a time, for the statistics printed after a run.
 
 What ``cosim run`` prints after a run (the summary table, the story) must not hold a long run's tick log in
-memory (issue 16: the process's peak RSS for a 600 s run within 10 % of a 60 s run's). The log has ~100 columns;
+memory (the process's peak RSS for a 600 s run within 10 % of a 60 s run's). The log has ~100 columns;
 a statistic needs a handful, and one float64 column of a 600 s run at 250 Hz is 150 000 rows, 1.2 MB. So
 :class:`TickSource` reads just the columns asked for, whole, from ticks.parquet, from the raw parts of a run
 killed hard, or from a DataFrame already in memory (the report's); the medians and percentiles are then numpy's

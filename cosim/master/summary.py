@@ -37,7 +37,7 @@ def axis_error_mm(src: TickSource, axis: str) -> np.ndarray:
 def tracking_error(run: Path | str | pd.DataFrame, skip_s: float = 1.0) -> dict[str, dict[str, float]]:
     """Median, IQR, RMS and max |e| (mm) per axis after ``skip_s`` of settling (all ticks if the run is shorter);
     ``run`` is a run directory or its ticks. From a directory only ``t`` and one axis's two columns are held
-    at a time, so the summary of a long run costs little memory (issue 16)."""
+    at a time, so the summary of a long run costs little memory."""
     from cosim.log.streaming import TickSource, as_source
 
     src = as_source(run) if isinstance(run, pd.DataFrame) else TickSource(Path(run), columns=_TRACKING_COLUMNS)

@@ -1,4 +1,4 @@
-"""Timing regression checks and the benchmark history (issue #7); see docs/timing.md.
+"""Timing regression checks and the benchmark history; see docs/timing.md.
 
 - :mod:`cosim.timing.budgets`: the budget file (``tests/timing_budgets.toml``), checks, failure messages;
 - :mod:`cosim.timing.instructions`: deterministic instruction counts with callgrind;
