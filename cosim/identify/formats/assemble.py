@@ -44,13 +44,15 @@ class _Forces:
 
 
 def _motor_model(streams: Streams, vehicle: Vehicle, vehicle_path: str | Path | None) -> MotorModel:
-    if vehicle.motor is not None:
-        return vehicle.motor
+    """The vehicle file's model; a log with only a commanded wrench (no per-rotor outputs) is mixed through the
+    allocation whatever per-rotor model the file declares (that model is for logs with per-rotor commands)."""
     motors = streams.signals.get("motors")
-    if motors is not None and motors.unit == "N":
-        return MotorModel(kind="force")
     if motors is None and streams.has("collective_thrust") and streams.has("body_torque"):
         return MotorModel(kind="wrench")
+    if vehicle.motor is not None:
+        return vehicle.motor
+    if motors is not None and motors.unit == "N":
+        return MotorModel(kind="force")
     unit = motors.unit if motors is not None else "none logged"
     raise ConfigError(f"the log's motor outputs are {unit!r}: the vehicle file needs a [motor] table saying how "
                       "they become rotor forces (kind = px4, ardupilot, polynomial, kf_omega2, force or wrench)",
@@ -103,7 +105,7 @@ def _per_rotor(streams: Streams, signals: dict[str, Signal], vehicle: Vehicle, m
     forces = rotor_forces(resolved, motors.values[:, [m - 1 for m in mapping.order]], voltage)
     weight = vehicle.mass * STANDARD_GRAVITY
     warnings = list(mapping.warnings) + hover_check(resolved, vehicle.n_rotors, weight, streams.parameters)
-    lines = [mapping.describe(), f"motor model: {resolved.describe()} ({motors.source})",
+    lines = [mapping.describe(), f"motor model: {resolved.describe()}; commands from {motors.source}",
              _clipping_line(motors.t, forces > vehicle.force_limits[1], vehicle.force_limits)]
     setpoint = signals.get("torque_setpoint")
     if setpoint is not None:
