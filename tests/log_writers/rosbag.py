@@ -2,7 +2,7 @@
 
 Three message sets:
 - ``"standard"``: nav_msgs/Odometry (pose in the world frame, twist in the body frame, REP-103 ENU / FLU),
-  sensor_msgs/Imu (body rates), mavros_msgs/RCOut (PWM µs, the airframe's order), sensor_msgs/BatteryState;
+  sensor_msgs/Imu (body rates), mavros_msgs/RCOut (PWM µs, the airframe's order);
 - ``"mavros"``: geometry_msgs/PoseStamped and TwistStamped (world frame, ENU) as mavros' local_position
   publishes them, Imu, RCOut;
 - ``"px4"`` (ROS 2 only): px4_msgs VehicleOdometry (NED / FRD), VehicleAngularVelocity, ActuatorMotors
