@@ -30,6 +30,7 @@ COMMANDS = {
     "identify": "cosim.closure.commands:identify_cmd",
     "report": "cosim.analysis.commands:report_cmd",
     "compare": "cosim.analysis.commands:compare_cmd",
+    "export": "cosim.viewing.commands:export_cmd",
     "sweep": "cosim.sweep.commands:sweep_cmd",
     "bench": "cosim.timing.commands:bench_app",  # cosim bench compare | history | set-baseline
 }

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from cosim.scenario.schema import Scenario
 
 MODES = ("lockstep", "realtime")
+DEFAULT_LIVE = "127.0.0.1:8765"
 
 
 def run(
@@ -40,16 +41,25 @@ def run(
                                                 "only; see docs/security.md)")] = False,
     fleet: Annotated[str | None, typer.Option(help="zenoh | inprocess (lockstep, no processes; default: the "
                                                   "scenario's timing.fleet)")] = None,
+    mcap: Annotated[bool, typer.Option(help="also write RUN/run.mcap (Foxglove, Lichtblick; docs/viewing.md)")] = False,
+    foxglove: Annotated[bool, typer.Option(help="serve the run live to Foxglove on 127.0.0.1:8765 (docs/viewing.md)")
+                        ] = False,
+    foxglove_at: Annotated[str | None, typer.Option(help="serve the live view on HOST:PORT instead (implies "
+                                                         "--foxglove; beyond loopback only with --insecure)")] = None,
 ) -> None:
     """Fly a scenario: plant FMU + controller processes over Zenoh, deadlines enforced, run log written."""
     from cosim.master.loop import RunOptions
     from cosim.master.outcome import exit_code
 
     _check_options(mode, fleet, duration, run_id, listen, insecure)
+    live_at = _live_address(foxglove_at or (DEFAULT_LIVE if foxglove else None), insecure)
     sc, tls = _load(scenario, tls_config, listen, out, run_id)
-    master, manifest = _fly(sc, RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen,
-                                           tls=tls, rt_priority=rt_priority, fleet=fleet))
+    options = RunOptions(mode=mode, duration=duration, runs_dir=out, run_id=run_id, listen=listen, tls=tls,
+                         rt_priority=rt_priority, fleet=fleet)
+    master, manifest = _fly_live(sc, options, live_at) if live_at else _fly(sc, options)
     _print_outcome(master.run_dir, manifest, report)
+    if mcap:
+        _write_mcap(master.run_dir)
     if manifest["status"] not in ("completed", "stopped"):
         console.print(f"[bold red]run ended early[/] ({manifest['status']}): {manifest['stop_reason']} "
                       "(recorded up to there)")
@@ -78,6 +88,44 @@ def _check_options(mode: str | None, fleet: str | None, duration: float | None, 
                 raise ValueError(f"--listen: {exposed}")
     except ValueError as exc:
         raise fail(str(exc)) from None
+
+
+def _live_address(address: str | None, insecure: bool) -> tuple[str, int] | None:
+    from cosim.viewing.live import parse_address
+
+    try:
+        return parse_address(address, insecure) if address is not None else None
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+
+
+def _fly_live(sc: Scenario, options: RunOptions, address: tuple[str, int]) -> tuple[Master, dict]:
+    """:func:`_fly` with the live Foxglove server: started first (a busy port: one line, exit 2, nothing run)."""
+    from cosim.viewing.live import LiveServer
+
+    try:
+        live = LiveServer(*address)
+    except OSError as exc:
+        raise fail(str(exc)) from None
+    console.print(f"foxglove: ws://{live.host}:{live.port} (open it in Foxglove or Lichtblick; docs/viewing.md)",
+                  highlight=False, soft_wrap=True)
+    options.observers = (live.observer,)
+    try:
+        return _fly(sc, options)
+    finally:
+        live.close()
+
+
+def _write_mcap(run_dir: Path) -> None:
+    from cosim.viewing.export import export_mcap
+
+    try:
+        with console.status("writing the MCAP recording…"):
+            path = export_mcap(run_dir)
+    except (ConfigError, OSError) as exc:
+        raise fail(f"mcap: {exc}") from None
+    console.print(f"mcap: {path} (open it in Foxglove or Lichtblick; docs/viewing.md)", highlight=False,
+                  soft_wrap=True)
 
 
 def _load(scenario: Path, tls_config: Path | None, listen: str | None, out: Path,

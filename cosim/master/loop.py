@@ -70,6 +70,9 @@ class RunOptions:
     fmu: Path | None = None  # another plant FMU (with its mapping file beside it); default the multirotor's
     plant: str = "fmu"  # "fmu" | "casadi" (the in-process reference model)
     manipulators: tuple[Any, ...] = ()  # more in-process manipulators after the scenario's events (HoldInputs)
+    #: More observers, each built once the plant exists: ``factory(run, plant, run_dir) -> Observer`` (the live
+    #: Foxglove view); they run after the master's own, and must only hand the tick on (no waiting, no I/O).
+    observers: tuple[Callable[[RunState, Plant, Path], Observer], ...] = ()
 
 
 def new_run_id(scenario_name: str) -> str:
@@ -182,6 +185,7 @@ class Master:
                                      LiveStatus(run, self.run_id, self.mode, accounting, fleet.set_status,
                                                 self.options.progress, ticks),
                                      DivergenceCheck(run)]
+        observers += [factory(run, plant, self.run_dir) for factory in self.options.observers]
         return observers, log, trace
 
     # --- the run -------------------------------------------------------------------------------------------

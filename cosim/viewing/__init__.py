@@ -1,0 +1,1 @@
+"""Foxglove views of a run: live (WebSocket) and recorded (MCAP), from one message builder (views.py)."""
