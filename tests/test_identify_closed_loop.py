@@ -46,12 +46,15 @@ def test_identified_effect_closes_the_loop(name: str, fmu_path: Path, tmp_path: 
     assert "## Closed loop: tracking error" in report and "| true |" in report
 
 
-def test_a_truth_without_a_model_file_form_gives_no_bound(tmp_path: Path) -> None:
+def test_force_offsets_are_a_truth_with_a_model_file_form(tmp_path: Path) -> None:
+    """Per-rotor force offsets are an identification candidate, so a scenario's offsets are a true model too."""
     scenario = _scenario("ground", tmp_path / "s.toml")
     scenario.write_text(scenario.read_text().replace(
         CASES["ground"][0], "force_offset = { enabled = true, offsets = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0] }"))
     model, why = true_model(load_scenario(scenario), load_vehicle(REPO / "scenarios/vehicles/fiberthex.toml"))
-    assert model is None and "force_offset" in why
+    assert model is not None, why
+    assert sorted((e.name, e.rotor, e.params["offset"]) for e in model.environment.effects) == [
+        ("force_offset", 3, 1.0), ("force_offset", 6, 1.0)]
 
 
 def test_the_plant_vehicle_is_the_truth_of_the_plant_only(tmp_path: Path) -> None:

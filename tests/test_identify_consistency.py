@@ -57,14 +57,15 @@ def test_a_steady_log_is_not(name: str, fmu_path: Path, data: Path, tmp_path: Pa
     assert _drift(name, fmu_path, data, tmp_path) == []
 
 
-def test_rotor_force_offsets_in_a_hover_are_a_force_bias(fmu_path: Path, data: Path, tmp_path: Path) -> None:
+def test_rotor_force_offsets_in_a_hover_are_named_per_rotor(fmu_path: Path, data: Path, tmp_path: Path) -> None:
     """Constant force offsets on rotors 3 and 6 (the demo's disturbance) in a 20 s hover: a constant body force,
     which in a hover a mass error with a steady wind's drag imitates. The bias fits it significantly better in
-    their place, so it is chosen (never a confident mass error), and it explains the force axes."""
+    their place (never a confident mass error), and gives way to the two rotors' offsets, which fit as well: the
+    per-rotor force offset is what the plant has, and it explains the force axes."""
     ds = make("hover_offset", fmu_path, data)
     ident = run_identification(ds.log, ds.vehicle, ds.environment, out_dir=tmp_path, gp=False).identification
     keys = {e.candidate.key for e in ident.effects}
-    assert keys == {"force_bias"}, (keys, ident.warnings)
+    assert keys == {"force_offset[3]", "force_offset[6]"}, (keys, ident.warnings)
     assert not ident.warnings, ident.warnings
     rest = np.array([ident.rmse_after[a] / ident.rmse_before[a] for a in ("fx", "fy", "fz")])
     assert (rest < 0.1).all(), rest

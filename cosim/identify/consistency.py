@@ -63,7 +63,8 @@ def change_time(left: np.ndarray, t: np.ndarray, scale: np.ndarray, edge: int) -
 
 def drift_warnings(ident: Identification) -> list[str]:
     """One warning when the remaining residual steps between two time blocks on some axis: the largest step
-    (relative to that axis's residual) in words, the other axes that step named after it."""
+    (relative to that axis's residual) in words, the other axes that step named after it, and where the declared
+    model's residual changes most."""
     r = ident.residual
     idx = np.flatnonzero(r.valid)
     if len(idx) < BLOCKS * max(r.samples.window, 1) * 4:
@@ -87,7 +88,9 @@ def drift_warnings(ident: Identification) -> list[str]:
     others = ", ".join(AXES[s[1]] for s in steps[1:])
     t = r.samples.t[idx]
     window_s = max(r.samples.window, 1) * float(np.median(np.diff(t)))
-    at = change_time(left, t, scale, edge=max(r.samples.window, 1))
+    # located in the declared model's residual: a fitted set can mimic part of a step through terms of the
+    # commands (an offset beside a loss of the same rotor), and what it leaves then changes where they change
+    at = change_time(before, t, scale, edge=max(r.samples.window, 1))
     margin = max(2.0 * window_s, SPLIT_MARGIN_S)  # the smoothing window's reach, and the loop's first reaction
     return [f"the residual left changes during the log: {AXES[a]} {means[i, a]:+.3g} {unit} at "
             f"{spans[i, 0]:.1f}-{spans[i, 1]:.1f} s, {means[j, a]:+.3g} {unit} at "

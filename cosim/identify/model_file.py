@@ -174,7 +174,9 @@ def model_effects(model: AugmentedModel, vehicle: Vehicle) -> Effects:
     if np.any(bias != 0.0):
         carrier = registry.bias_carrier()
         offsets = np.linalg.pinv(vehicle.allocation_matrix) @ bias
-        sections[carrier.name] = {"enabled": True, carrier.params[0].key: [float(x) for x in offsets]}
+        key = carrier.params[0].key
+        own = sections.get(carrier.name, {}).get(key, [0.0] * len(offsets))  # identified offsets: biases add
+        sections[carrier.name] = {"enabled": True, key: [float(a + b) for a, b in zip(own, offsets)]}
     try:
         return Effects.model_validate(sections)
     except Exception as exc:

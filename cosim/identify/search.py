@@ -22,6 +22,7 @@ log cannot tell apart (a look-alike whose swap is within one standard error eith
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,6 +58,11 @@ class SearchResult:
     drop_one: dict[str, float] = field(default_factory=dict)
     indistinguishable: list[tuple[str, str, str]] = field(default_factory=list)
 
+
+#: Instances of one kind (rotors) tried together in place of a bias: at most this many, among this many most alike.
+MAX_GROUP = 3
+GROUP_FROM = 6
+Alike = Callable[[Candidate, "Candidate | tuple[Candidate, ...]"], float]
 
 FitFn = Callable[[list[Candidate], list[np.ndarray], np.ndarray, np.ndarray], list[np.ndarray]]
 EvalFn = Callable[[Candidate, np.ndarray, np.ndarray], np.ndarray]
@@ -97,6 +103,11 @@ class CrossValidation:
         return out
 
 
+def _instance(c: Candidate) -> tuple[str, str | None, int | None]:
+    """Which effect instance a candidate is a form of: the kind, about which surface or rotor."""
+    return c.name, c.surface, c.rotor
+
+
 def _gain(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     """(total improvement, z = mean / standard error of the per-fold improvements)."""
     d = before - after
@@ -107,9 +118,8 @@ def _gain(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
 class Search:
     """The stepwise search (module docstring) over ``pool`` with the CV scorer ``cv``."""
 
-    def __init__(self, pool: list[Candidate], cv: CrossValidation, resemblance: Callable[[Candidate, Candidate],
-                 float], z: float = 1.0, min_relative: float = 0.05, min_explained: float = 0.01,
-                 max_terms: int = 6) -> None:
+    def __init__(self, pool: list[Candidate], cv: CrossValidation, resemblance: Alike, z: float = 1.0,
+                 min_relative: float = 0.05, min_explained: float = 0.01, max_terms: int = 6) -> None:
         self.pool, self.cv, self.resemblance = pool, cv, resemblance
         self.z, self.min_relative, self.min_explained, self.max_terms = z, min_relative, min_explained, max_terms
         self.base_total = float(cv.base.sum())
@@ -159,17 +169,14 @@ class Search:
             ok, z = self._significant(sc, score)
             if not ok:
                 return cands, sc, (kind, detail, -z)
-        effects = {(c.name, c.surface) for c in S}  # one form per effect: the plant's law or the shape
-        free = [c for c in self.pool if c.key not in keys and (c.name, c.surface) not in effects]
-        forms = [(a, b) for a in S for b in self.pool if b.key not in keys and (b.name, b.surface) == (a.name,
-                                                                                                     a.surface)]
+        effects = {_instance(c) for c in S}  # one form per effect: the plant's law or the shape
+        free = [c for c in self.pool if c.key not in keys and _instance(c) not in effects]
+        forms = [(a, b) for a in S for b in self.pool if b.key not in keys and _instance(b) == _instance(a)]
         physical = [c for c in free if not c.is_bias]
-        # 2. a bias gives way to a physical look-alike that is not significantly worse
+        # 2. a bias gives way to a physical look-alike (or a few instances of one kind) not significantly worse
         for a in (a for a in S if a.is_bias):
-            for b in sorted(physical, key=lambda b: -self.resemblance(a, b)):
-                if self.resemblance(a, b) < 0.5:
-                    break
-                swapped = [c for c in S if c is not a] + [b]
+            for alike in self._physical_alikes(a, physical, self.max_terms - len(S) + 1):
+                swapped = [c for c in S if c is not a] + list(alike)
                 if frozenset(c.key for c in swapped) in visited:
                     continue
                 sc = self.cv(swapped)
@@ -177,7 +184,8 @@ class Search:
                 # whose folds disagree (a change in flight) one standard error is wide enough to hide a lot
                 near = float(sc.sum()) <= (1.0 + self.min_relative) * float(score.sum())
                 if near and not self._significant(sc, score)[0] and not self._significant(score, sc)[0]:
-                    return swapped, sc, ("swap", f"{a.key} -> {b.key} (physical first)", _gain(score, sc)[1])
+                    detail = f"{a.key} -> {' + '.join(b.key for b in alike)} (physical first)"
+                    return swapped, sc, ("swap", detail, _gain(score, sc)[1])
         # 3. physical terms give way to a bias that does their work significantly better
         taken = self._bias_in_their_place(S, score, visited)
         if taken is not None:
@@ -197,6 +205,24 @@ class Search:
             if best is not None:
                 return best[2], best[3], (best[0], best[1], best[4])
         return None
+
+    def _physical_alikes(self, a: Candidate, physical: list[Candidate], room: int) -> list[tuple[Candidate, ...]]:
+        """Physical stand-ins for bias ``a`` whose span reproduces ≥ half of it, most alike first: single
+        candidates, then two or three instances of one kind (per-rotor offsets: a constant body force that two
+        rotors make is no single rotor's), drawn from the instances that resemble it most."""
+        singles = [(b,) for b in sorted(physical, key=lambda b: -self.resemblance(a, b))
+                   if self.resemblance(a, b) >= 0.5]
+        kinds: dict[str, list[Candidate]] = {}
+        for b in physical:
+            if b.declaration.several and not b.declaration.surface_kind:
+                kinds.setdefault(b.name, []).append(b)
+        groups: list[tuple[float, tuple[Candidate, ...]]] = []
+        for members in kinds.values():
+            top = sorted(members, key=lambda b: -self.resemblance(a, b))[:GROUP_FROM]
+            for size in range(2, min(MAX_GROUP, room) + 1):
+                groups += [(r, g) for g in itertools.combinations(top, size)
+                           if (r := self.resemblance(a, g)) >= 0.5]
+        return singles + [g for _, g in sorted(groups, key=lambda x: (len(x[1]), -x[0]))]
 
     def _biases_for_alike(self, S: list[Candidate]) -> list[tuple[Candidate, list[Candidate], list[Candidate]]]:
         """(bias b, the chosen physical terms b resembles, S with b in their place) for each bias not in S."""
@@ -255,15 +281,18 @@ class Search:
 
 
 def resemblance_function(pool: list[Candidate], predictions: dict[str, np.ndarray], spans: dict[str, np.ndarray],
-                         w: np.ndarray) -> Callable[[Candidate, Candidate], float]:
-    """cos² between a's fitted prediction and the span of b's Jacobian (how much of a b can mimic), memoised."""
-    memo: dict[tuple[str, str], float] = {}
+                         w: np.ndarray) -> Alike:
+    """cos² between a's fitted prediction and the span of b's Jacobian (of several b's together: their joint
+    span), how much of a b can mimic, memoised."""
+    memo: dict[tuple[str, ...], float] = {}
 
-    def resemblance(a: Candidate, b: Candidate) -> float:
-        key = (a.key, b.key)
+    def resemblance(a: Candidate, b: Candidate | tuple[Candidate, ...]) -> float:
+        group = b if isinstance(b, tuple) else (b,)
+        key = (a.key, *(c.key for c in group))
         if key not in memo:
             y = (predictions[a.key] * w).ravel()
-            X = (spans[b.key] * w[None, :, None]).reshape(-1, spans[b.key].shape[-1])
+            span = np.concatenate([spans[c.key] for c in group], axis=2)
+            X = (span * w[None, :, None]).reshape(-1, span.shape[-1])
             ny = float(y @ y)
             if ny <= 0 or not np.any(X):
                 memo[key] = 0.0

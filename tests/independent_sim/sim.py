@@ -30,6 +30,13 @@ class Effect:
     params: dict[str, Any] = field(default_factory=dict)
 
 
+#: Further kinds (their params): ``force_offset`` {"offsets": {rotor (1-based): N}}, a constant force added to
+#: that rotor's thrust; ``payload`` {"mass", "length"}, a point mass on a rigid massless rod hinged at the true
+#: centre of mass, swinging freely (2-DOF); ``quadratic_drag`` {"coefficient" (N s²/m²), "wind"}, world-frame
+#: −c |v − w| (v − w) on the airframe; ``thrust_scale`` {"rate" (1/s), "step", "at"}: every rotor's thrust
+#: × (1 − rate t) − step after ``at`` s (a battery's sag, a sudden loss).
+
+
 @dataclass(frozen=True)
 class Flight:
     """What to fly: one sine per axis (centre, amplitude, period s, phase) and a yaw sine."""
@@ -127,6 +134,7 @@ class _Plant:
         self.geo = geo
         eff = [{e.kind: e.params for e in case} for case in effects]
         B, n = len(eff), len(geo.s)
+        self.n = n
         self.mass = np.array([e.get("mass", {}).get("mass", geo.mass) for e in eff], float)
         self.c = np.array([e.get("com_offset", {}).get("offset", (0.0, 0.0, 0.0)) for e in eff], float)
         self.eta = np.ones((B, n))
@@ -146,10 +154,43 @@ class _Plant:
         self.wind = np.array([d.get("wind", (0.0, 0.0, 0.0)) for d in drag], float)
         self.hover_sum = geo.mass * G0 / max(float(geo.a[:, 2].mean()), 0.5)
         self.Jinv = np.linalg.inv(geo.J)
+        self.offset = np.zeros((B, n))
+        for b, e in enumerate(eff):
+            for rotor, value in e.get("force_offset", {}).get("offsets", {}).items():
+                self.offset[b, rotor - 1] = value
+        quad = [e.get("quadratic_drag", {}) for e in eff]
+        self.quad_drag = np.array([d.get("coefficient", 0.0) for d in quad], float)
+        self.quad_wind = np.array([d.get("wind", (0.0, 0.0, 0.0)) for d in quad], float)
+        scale = [e.get("thrust_scale", {}) for e in eff]
+        self.sag = np.array([d.get("rate", 0.0) for d in scale], float)
+        self.step = np.array([d.get("step", 0.0) for d in scale], float)
+        self.step_at = np.array([d.get("at", 1e9) for d in scale], float)
+        load = [e.get("payload", {}) for e in eff]
+        self.load_mass = np.array([d.get("mass", 0.0) for d in load], float)
+        self.load_length = np.array([d.get("length", 1.0) for d in load], float)
+        self.t = 0.0
+
+    def thrust_factor(self) -> np.ndarray:
+        return np.asarray(1.0 - self.sag * self.t - self.step * (self.t >= self.step_at))
+
+    def tension(self, x: np.ndarray, force_w: np.ndarray, wdot0: np.ndarray) -> np.ndarray:
+        """(B, 3) world force the payload's rod pulls the vehicle with: the rod's constraint
+        u·(a_load − a_hinge) + |v_load − v_hinge|²/L = 0 solved for the tension (hinge at the centre of mass, so
+        no moment: ω̇ does not depend on it)."""
+        d = x[:, 13 + self.n : 16 + self.n] - x[:, 0:3]
+        length = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
+        u = d / length[:, None]
+        rel = x[:, 16 + self.n : 19 + self.n] - x[:, 7:10]
+        m = self.mass
+        with np.errstate(divide="ignore"):
+            inv_load = np.where(self.load_mass > 0, 1.0 / np.maximum(self.load_mass, 1e-12), 0.0)
+        T = (np.einsum("bi,bi->b", rel, rel) / length - np.einsum("bi,bi->b", u, force_w) / m) / (inv_load + 1.0 / m)
+        T = np.where(self.load_mass > 0, T, 0.0)
+        return np.asarray(T[:, None] * u)
 
     def deriv(self, x: np.ndarray, f_cmd: np.ndarray) -> np.ndarray:
         g = self.geo
-        q, v, w, gamma = x[:, 3:7], x[:, 7:10], x[:, 10:13], x[:, 13:]
+        q, v, w, gamma = x[:, 3:7], x[:, 7:10], x[:, 10:13], x[:, 13 : 13 + self.n]
         R = _rot(q)
         arm = g.r[None, :, :] - self.c[:, None, :]  # (B, n, 3) hubs from the true CoM, body
         hubs = x[:, None, 0:3] + np.einsum("bij,bkj->bki", R, arm)  # world
@@ -157,24 +198,39 @@ class _Plant:
         near_wall = np.exp(-np.maximum(d_wall, 1e-3) / self.wall_length[:, None])
         gain = (self.ground.gain(hubs[:, :, 2] - self.ground.where[:, None])
                 + self.ceiling.gain(self.ceiling.where[:, None] - hubs[:, :, 2]) - self.wall_loss[:, None] * near_wall)
-        thrust = self.eta * gamma * (1.0 + gain)
+        made = self.eta * gamma * self.thrust_factor()[:, None]
+        thrust = made * (1.0 + gain) + self.offset
         rotor_f = thrust[:, :, None] * g.a[None]  # (B, n, 3) body
         pull_w = -(self.wall_pull[:, None] * gamma * near_wall)[:, :, None] * self.wall_normal[:, None, :]
         pull_b = np.einsum("bji,bkj->bki", R, pull_w)
         hub_f = rotor_f + pull_b
         force_b = hub_f.sum(axis=1)
-        torque_b = _cross(arm, hub_f).sum(axis=1) - np.einsum("k,bk,ki->bi", g.s * g.k_tau, self.eta * gamma, g.a)
+        torque_b = _cross(arm, hub_f).sum(axis=1) - np.einsum("k,bk,ki->bi", g.s * g.k_tau, made + self.offset, g.a)
         scale = np.sqrt(np.maximum(gamma.sum(axis=1), 0.0) / self.hover_sum)
         rel = _mtv(R, v - self.wind)
         force_b = force_b - self.drag * rel * np.stack([scale, scale, np.ones_like(scale)], axis=1)
-        acc = _mv(R, force_b) / self.mass[:, None] - np.array([0.0, 0.0, G0])
+        air = v - self.quad_wind
+        force_w = _mv(R, force_b) - (self.quad_drag * np.linalg.norm(air, axis=1))[:, None] * air
         wdot = (torque_b - _cross(w, w @ g.J.T)) @ self.Jinv.T
+        pull = self.tension(x, force_w, wdot)
+        acc = (force_w + pull) / self.mass[:, None] - np.array([0.0, 0.0, G0])
+        load_acc = -pull * np.where(self.load_mass > 0, 1.0 / np.maximum(self.load_mass, 1e-12), 0.0)[:, None]
+        load = np.concatenate([x[:, 16 + self.n : 19 + self.n], load_acc - np.array([0.0, 0.0, G0])], axis=1)
         qw, qx, qy, qz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
         ox, oy, oz = w[:, 0], w[:, 1], w[:, 2]
         qdot = 0.5 * np.stack([-qx * ox - qy * oy - qz * oz, qw * ox + qy * oz - qz * oy,
                                qw * oy - qx * oz + qz * ox, qw * oz + qx * oy - qy * ox], axis=1)
         gdot = (np.clip(f_cmd, *g.limits) - gamma) / g.tau
-        return np.concatenate([v, qdot, acc, wdot, gdot], axis=1)
+        return np.concatenate([v, qdot, acc, wdot, gdot, load], axis=1)
+
+    def project(self, x: np.ndarray) -> None:
+        """Back onto the rod's constraint after a step (length L, no radial relative velocity)."""
+        n = self.n
+        d = x[:, 13 + n : 16 + n] - x[:, 0:3]
+        u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
+        x[:, 13 + n : 16 + n] = x[:, 0:3] + self.load_length[:, None] * u
+        rel = x[:, 16 + n : 19 + n] - x[:, 7:10]
+        x[:, 16 + n : 19 + n] -= np.einsum("bi,bi->b", rel, u)[:, None] * u
 
 
 class _Controller:
@@ -227,16 +283,18 @@ def simulate(vehicle_file: str | Path, cases: list[tuple[list[Effect], Flight]],
     B, n, h = len(cases), len(geo.s), 1.0 / rate
     ctrl = _Controller(geo, h, B)
     rngs = [np.random.default_rng(f.seed) for f in flights]
-    x = np.zeros((B, 13 + n))
+    x = np.zeros((B, 19 + n))
     x[:, 0:3] = _reference(flights, 0.0)[0]
     x[:, 3] = 1.0
-    x[:, 13:] = plant.hover_sum / n
+    x[:, 13 : 13 + n] = plant.hover_sum / n
+    x[:, 13 + n : 16 + n] = x[:, 0:3] - plant.load_length[:, None] * np.array([0.0, 0.0, 1.0])
     steps = round(duration * rate)
     rows = np.zeros((B, steps, 1 + 13 + n + 6))
     sig = np.array([2e-4] * 3 + [1e-4] * 4 + [2e-3] * 3 + [2e-3] * 3) if noise else np.zeros(13)
     G, J, dt = geo.G, geo.J, h / substeps
     for k in range(steps):
-        xdot = plant.deriv(x, x[:, 13:])  # the accelerations do not depend on the command (rotor lag)
+        plant.t = k * h
+        xdot = plant.deriv(x, x[:, 13 : 13 + n])  # the accelerations do not depend on the command (rotor lag)
         R, w, wdot, c = _rot(x[:, 3:7]), x[:, 10:13], xdot[:, 10:13], plant.c
         p = x[:, 0:3] - _mv(R, c)  # the declared origin, from the true centre of mass
         v = x[:, 7:10] - _mv(R, _cross(w, c))
@@ -245,7 +303,7 @@ def simulate(vehicle_file: str | Path, cases: list[tuple[list[Effect], Flight]],
         meas += sig * np.stack([r.standard_normal(13) for r in rngs])
         meas[:, 3:7] /= np.linalg.norm(meas[:, 3:7], axis=1, keepdims=True)
         f = ctrl(meas, _reference(flights, k * h))
-        model = x[:, 13:] @ G.T
+        model = x[:, 13 : 13 + n] @ G.T
         truth_f = geo.mass * _mtv(R, a + np.array([0.0, 0.0, G0])) - model[:, 0:3]
         truth_t = wdot @ J.T + _cross(w, w @ J.T) - model[:, 3:6]
         rows[:, k] = np.concatenate([np.full((B, 1), k * h), meas, f, truth_f, truth_t], axis=1)
@@ -256,6 +314,7 @@ def simulate(vehicle_file: str | Path, cases: list[tuple[list[Effect], Flight]],
             k4 = plant.deriv(x + dt * k3, f)
             x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             x[:, 3:7] /= np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
+            plant.project(x)
     columns = ["t", *STATE, *(f"f{i}" for i in range(1, n + 1)),
                *(f"truth_{a}" for a in ("fx", "fy", "fz", "tx", "ty", "tz"))]
     return [pd.DataFrame(rows[b], columns=columns) for b in range(B)]
