@@ -170,8 +170,9 @@ def _px4(m: _Messages, df: pd.DataFrame, airframe: Airframe) -> dict[str, tuple[
 
 def write_bag(df: pd.DataFrame, path: str | Path, airframe: Airframe, *, fmt: str = "ros2-mcap",
               messages: str = "standard", t0: float = 1000.0, latency: float = 0.003,
-              topics: tuple[str, ...] | None = None) -> Path:
-    """Write ``df`` as a bag (``fmt`` one of :data:`FORMATS`); ``topics`` keeps only those topics."""
+              topics: tuple[str, ...] | None = None, copies: dict[str, int] | None = None) -> Path:
+    """Write ``df`` as a bag (``fmt`` one of :data:`FORMATS`); ``topics`` keeps only those topics;
+    ``copies[name] = k`` adds a copy of the first (pose) topic under ``name`` with every k-th message."""
     path = Path(path)
     ros1 = fmt == "ros1"
     m = _Messages(_typestore(ros1), ros1)
@@ -182,7 +183,11 @@ def write_bag(df: pd.DataFrame, path: str | Path, airframe: Airframe, *, fmt: st
         chosen = _standard(m, shifted, airframe, mavros=messages == "mavros")
     if topics is not None:
         chosen = {k: v for k, v in chosen.items() if k in topics}
+    first = next(iter(chosen.values()))
     stamps = np.round((shifted["t"].to_numpy(float) + latency) * 1e9).astype(np.int64)
+    steps = {topic: 1 for topic in chosen}
+    for name, step in (copies or {}).items():
+        chosen[name], steps[name] = first, step
     if ros1:
         writer: Any = Writer1(path)
     else:
@@ -193,5 +198,6 @@ def write_bag(df: pd.DataFrame, path: str | Path, airframe: Airframe, *, fmt: st
                  for topic, (msgtype, _msgs) in chosen.items()}
         for k, stamp in enumerate(stamps):
             for topic, (msgtype, msgs) in chosen.items():
-                writer.write(conns[topic], int(stamp), m.serialize(msgs[k], msgtype))
+                if k % steps[topic] == 0:
+                    writer.write(conns[topic], int(stamp), m.serialize(msgs[k], msgtype))
     return path

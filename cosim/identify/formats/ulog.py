@@ -60,24 +60,29 @@ def _parse_format(body: bytes) -> tuple[str, list[tuple[str, int]]]:
     return name, out
 
 
-def check_definitions(path: Path, data: bytes) -> None:
-    """Walk the header and definitions: magic, message sizes within the file, format sizes bounded."""
-    if len(data) < 16 or not data.startswith(ULOG_MAGIC):
-        raise ConfigError("not a ULog (header too short or magic missing)", path=path)
+def check_definitions(path: Path) -> None:
+    """Walk the header and the definitions section (it ends at the first subscription or data message):
+    magic, each message within the file, every format's size bounded. Only that section is read."""
+    size = path.stat().st_size
     formats: dict[str, list[tuple[str, int]]] = {}
-    offset = 16
-    while offset + 3 <= len(data):
-        size, kind = struct.unpack_from("<HB", data, offset)
-        if offset + 3 + size > len(data):
-            raise ConfigError(f"ULog truncated: a message at byte {offset} declares {size} bytes past the end",
-                              path=path)
-        if kind in (ord("A"), ord("D")):
-            break
-        if kind == ord("F"):
-            with decoding(path, "ULog format definition"):
-                name, fields = _parse_format(data[offset + 3: offset + 3 + size])
-                formats[name] = fields
-        offset += 3 + size
+    with path.open("rb") as f:
+        head = f.read(16)
+        if len(head) < 16 or not head.startswith(ULOG_MAGIC):
+            raise ConfigError("not a ULog (header too short or magic missing)", path=path)
+        offset = 16
+        while offset + 3 <= size:
+            length, kind = struct.unpack("<HB", f.read(3))
+            if offset + 3 + length > size:
+                raise ConfigError(f"ULog truncated: a message at byte {offset} declares {length} bytes past the end",
+                                  path=path)
+            if kind in (ord("A"), ord("D")):
+                break
+            body = f.read(length)
+            if kind == ord("F"):
+                with decoding(path, "ULog format definition"):
+                    name, fields = _parse_format(body)
+                    formats[name] = fields
+            offset += 3 + length
     with decoding(path, "ULog format definitions"):
         for name in formats:
             _format_size(name, formats)
@@ -164,8 +169,7 @@ def read_ulog(path: str | Path) -> Streams:
 
     p = Path(path)
     with decoding(p, "cannot read the ULog"):
-        data = p.read_bytes()
-    check_definitions(p, data)
+        check_definitions(p)
     with decoding(p, "ULog"), quiet():
         ulog = ULog(str(p), list(TOPICS))
     parameters = {str(k): float(v) for k, v in ulog.initial_parameters.items()
