@@ -32,6 +32,10 @@ METHODS: dict[str, Method] = {"position": "linear", "velocity": "linear", "attit
 #: Below this share of the weight in total rotor force the vehicle is not flying (no numbering evidence).
 _FLYING_THRUST = 0.25
 _MIN_CHECK_SAMPLES = 20
+#: Landed time kept either side of the flight when the leading and trailing landed stretches are cropped.
+LANDED_MARGIN_S = 0.5
+#: Height above its landed height below which a vehicle the firmware no longer calls landed is still on the ground.
+GROUND_MARGIN_M = 0.05
 
 
 @dataclasses.dataclass
@@ -165,19 +169,62 @@ def assemble(streams: Streams, vehicle: Vehicle, vehicle_path: str | Path | None
     if len(t) < MIN_SAMPLES:
         raise ConfigError(f"only {len(t)} samples where every required signal ({', '.join(needed)}) is logged "
                           f"(at least {MIN_SAMPLES} are needed)", path=streams.path)
+    t, crop_line = _flight_span(t, signals.get("landed"))
     gaps = merge([g for n in needed for g in find_gaps(signals[n].t, float(t[0]), float(t[-1]))])
     values = {n: resample(signals[n], t, METHODS[n]) for n in ("position", "velocity", "attitude", "rates")
               if n in signals}
+    f = resample(forces.signal, t, "hold")
     extras = {key: resample(signals[n], t, "hold")[:, 0] for key, n in (("vbat", "battery_voltage"),
                                                                          ("landed", "landed")) if n in signals}
+    contact_line = ""
+    if "landed" in extras:
+        on_ground = (values["position"][:, 2], f.sum(axis=1) < vehicle.mass * STANDARD_GRAVITY)
+        extras["landed"], contact_line = ground_contact(extras["landed"] > 0.5, *on_ground)
     provenance = (f"format: {streams.format} (firmware {streams.firmware}, {streams.path.name})",
                   *notes, *_signal_lines(signals, base),
                   f"base clock: {base} ({rate_hz(signals[base]):.1f} Hz), {len(t)} samples, t {t[0]:.3f}-{t[-1]:.3f}"
                   " s (pose and rates linear, attitude nlerp, commands zero-order hold)",
-                  *forces.lines, _gaps_line(gaps))
+                  *[line for line in (crop_line, contact_line) if line], *forces.lines, _gaps_line(gaps))
     return FlightLog(streams.path, t, values["position"], values["attitude"], values.get("velocity"),
-                     values["rates"], resample(forces.signal, t, "hold"), extras, gaps, provenance,
+                     values["rates"], f, extras, gaps, provenance,
                      tuple(forces.warnings))
+
+
+def _flight_span(t: np.ndarray, landed: Signal | None) -> tuple[np.ndarray, str]:
+    """The base clock without the landed stretches before the first and after the last flying sample (the
+    firmware's landed flag), ``LANDED_MARGIN_S`` of each kept (idle samples the residual reads the rest height
+    from). Minutes on the ground before a take-off are not flight, and no check should average over them."""
+    if landed is None:
+        return t, ""
+    flying = np.flatnonzero(resample(landed, t, "hold")[:, 0] < 0.5)
+    if len(flying) == 0:
+        return t, ""
+    lo, hi = float(t[flying[0]]) - LANDED_MARGIN_S, float(t[flying[-1]]) + LANDED_MARGIN_S
+    keep = (t >= lo) & (t <= hi)
+    if keep.all() or keep.sum() < MIN_SAMPLES:
+        return t, ""
+    return t[keep], (f"landed before {t[flying[0]]:.3f} s and after {t[flying[-1]]:.3f} s (the firmware's flag): "
+                     f"cropped to {t[keep][0]:.3f}-{t[keep][-1]:.3f} s ({LANDED_MARGIN_S:g} s of each kept)")
+
+
+def ground_contact(landed: np.ndarray, z: np.ndarray, below_weight: np.ndarray) -> tuple[np.ndarray, str]:
+    """The landed flag (as 0 / 1) extended over the lift-off and touch-down it lags: forward from each landed
+    stretch and back from the next, while the rotors carry less than the weight and the height stays within
+    ``GROUND_MARGIN_M`` of the landed one (a take-off spool-up or a landing's thrust ramp on the ground)."""
+    contact = landed.copy()
+    for k in np.flatnonzero(np.diff(landed.astype(int))):
+        if landed[k]:  # lift-off after sample k
+            stays = below_weight[k + 1 :] & (z[k + 1 :] <= z[k] + GROUND_MARGIN_M)
+            n = int(np.argmin(stays)) if not stays.all() else len(stays)
+            contact[k + 1 : k + 1 + n] = True
+        else:  # touch-down at sample k + 1
+            stays = (below_weight[: k + 1] & (z[: k + 1] <= z[k + 1] + GROUND_MARGIN_M))[::-1]
+            n = int(np.argmin(stays)) if not stays.all() else len(stays)
+            contact[k + 1 - n : k + 1] = True
+    added = int((contact & ~landed).sum())
+    line = (f"ground contact: the landed flag extended by {added} samples over lift-off / touch-down (rotors below "
+            f"the weight, height within {GROUND_MARGIN_M:g} m of the landed one)") if added else ""
+    return contact.astype(float), line
 
 
 def _gaps_line(gaps: tuple[tuple[float, float], ...]) -> str:
