@@ -23,8 +23,11 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # The FMU build is cached by a hash of its inputs (cosim/fmu/build.py); this target is cheap when up to date.
+# So is the NMPC's AVX2/FMA HPIPM + BLASFEO (cosim/blasfeo.py: a pinned registry wheel, unpacked, never installed);
+# without network or AVX2 it prints one line and the NMPC uses the casadi wheel's generic build.
 fmu: $(STAMP)
 	$(VENV)/bin/cosim build-fmu
+	$(PY) -m cosim.blasfeo fetch
 
 demo: fmu
 	$(VENV)/bin/cosim run scenarios/demo.toml --mode realtime --report

@@ -4,11 +4,13 @@ CasADi's conic ``hpipm`` plugin (:func:`controllers.nmpc.rti.build_rti`) re-crea
 call, bounds all 18 states, pins x0 by lb = ub and warm-starts the primal only; profiling put most of the
 closed-loop step in the extra IPM work that causes. This backend keeps HPIPM's memory for the life of the
 controller, eliminates x0, bounds only γ and keeps the previous primal-dual solution as the warm start. It solves
-the same QP (tests/test_nmpc_backends.py compares the two), uses the HPIPM and BLASFEO that ship in the casadi
-wheel, and is still one call per tick (ctypes, preallocated buffers).
+the same QP (tests/test_nmpc_backends.py compares the two) and is still one call per tick (ctypes, preallocated
+buffers). It links against the HPIPM + BLASFEO that :func:`cosim.blasfeo.select` picks: the AVX2/FMA build where
+the CPU has it, else the generic one inside the casadi wheel (same answers to ~1e-13, tests/test_nmpc_blasfeo.py).
 
 Build: ``lin(x, u, d) -> (φ, ∂φ/∂x, ∂φ/∂u)`` generated to C, compiled with hpipm_rti.c into one shared library,
-cached by :mod:`cosim.codegen` under build/nmpc/<hash of φ and y, this module, the driver and the flags>.
+cached by :mod:`cosim.codegen` under build/nmpc/<hash of φ and y, this module, the driver, the flags and the
+HPIPM build's directory>.
 """
 
 from __future__ import annotations
@@ -19,8 +21,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.nmpc.rti import BUILD_DIR, CFLAGS, RtiLayout, RtiShape, link_args
-from cosim import codegen
+from controllers.nmpc.rti import BUILD_DIR, CFLAGS, RtiLayout, RtiShape
+from cosim import blasfeo, codegen
 from cosim.physics.prediction import ModelDims
 
 DRIVER = Path(__file__).with_name("hpipm_rti.c")
@@ -59,8 +61,9 @@ class DirectRti:
     """rti(z) -> out for the packed layout of :class:`RtiLayout` with ``duals=False``; ``out`` ends with the QP
     stats (status, iterations, residuals). The returned array is reused by the next call."""
 
-    def __init__(self, library: Path, layout: RtiLayout, shape: RtiShape) -> None:
+    def __init__(self, library: Path, layout: RtiLayout, shape: RtiShape, build: str = "generic") -> None:
         self.library = library
+        self.blasfeo = build  # which HPIPM + BLASFEO it is linked against (cosim.blasfeo)
         self.layout = layout
         self._lib = ctypes.CDLL(str(library))
         self._lib.rti_create.restype = ctypes.c_void_p
@@ -97,17 +100,20 @@ class DirectRti:
 
 
 def compile_direct(phi: ca.Function, output: ca.Function, dims: ModelDims, shape: RtiShape, n_params: int,
-                   key: dict, build_dir: Path = BUILD_DIR) -> DirectRti:
-    """Generate, compile (once per distinct input) and load the direct RTI step tracking ``output``."""
+                   key: dict, build_dir: Path = BUILD_DIR, hpipm: blasfeo.HpipmBuild | None = None) -> DirectRti:
+    """Generate, compile (once per distinct input) and load the direct RTI step tracking ``output``, on ``hpipm``
+    (default: :func:`cosim.blasfeo.select`'s choice for this process)."""
+    hpipm = hpipm or blasfeo.select()
     ny = output.size1_out(0)
     layout = RtiLayout(dims.nx, dims.nu, shape.horizon, n_params, duals=False, ny=ny)
     defines = {"RTI_N": shape.horizon, "RTI_NX": dims.nx, "RTI_NU": dims.nu, "RTI_NY": ny, "RTI_NP": n_params,
-               "RTI_NBX": dims.n, "RTI_IBX0": 12}
+               "RTI_NBX": dims.n, "RTI_IBX0": 12, **hpipm.defines()}
     def generate() -> dict[str, str]:
         return codegen.generate_sources(linearisation(phi, output, dims, n_params), "nmpc_lin", with_header=True)
 
     inputs = [codegen.function_key(phi, output), n_params, Path(__file__).read_bytes().hex()]
     lib = codegen.cached_library(build_dir.name, "nmpc_rti_direct", inputs, generate, CFLAGS,
-                                 [*(f"-D{k}={v}" for k, v in defines.items()), *link_args()], extra_files=[DRIVER],
-                                 note={**key, "backend": "hpipm_direct"}, root=build_dir.parent)
-    return DirectRti(lib, layout, shape)
+                                 [*(f"-D{k}={v}" for k, v in defines.items()), *hpipm.link_args()],
+                                 extra_files=[DRIVER], note={**key, "backend": "hpipm_direct", "blasfeo": hpipm.name},
+                                 root=build_dir.parent)
+    return DirectRti(lib, layout, shape, hpipm.name)

@@ -12,7 +12,8 @@ the input weight diag(r) is added. D = ∂y/∂u ≠ 0 when a GP residual with i
 accelerations. The terminal node evaluates y at the last input.
 
 Compile-time sizes (-D): RTI_N shooting intervals, RTI_NX states, RTI_NU inputs, RTI_NY outputs, RTI_NP model
-parameters, RTI_NBX bounded states starting at index RTI_IBX0. Packed input z (column-major matrices):
+parameters, RTI_NBX bounded states starting at index RTI_IBX0; RTI_HPIPM_SOFT_SPLIT 1 for an HPIPM whose
+d_ocp_qp_dim_set_all takes nsbx, nsbu, nsg (the one beside the AVX2 BLASFEO, cosim/blasfeo.py). Packed input z (column-major matrices):
     x0[NX] X[NX*(N+1)] U[NU*N] Yref[NY*(N+1)] q[NY] qN[NY] r[NU] d[NP] bounds[4] = (γ_min, γ_max, γ̇_min, γ̇_max)
 Output: X[NX*(N+1)] U[NU*N] stats[RTI_NSTATS] = (HPIPM status, iterations, max residuals stat/eq/ineq/comp).
 */
@@ -92,7 +93,11 @@ rti_t *rti_create(int mode, int iter_max, double tol, int warm_start, int ric_al
     h->mem[0] = aligned(d_ocp_qp_dim_memsize(N));
     if (!h->mem[0]) goto fail;
     d_ocp_qp_dim_create(N, &h->dim, h->mem[0]);
+#if RTI_HPIPM_SOFT_SPLIT  /* older HPIPM: soft-constraint counts per kind (none here either way) */
+    d_ocp_qp_dim_set_all(h->nx, h->nu, h->nbx, h->nbu, h->ng, h->ns, h->ns, h->ns, &h->dim);
+#else
     d_ocp_qp_dim_set_all(h->nx, h->nu, h->nbx, h->nbu, h->ng, h->ns, &h->dim);
+#endif
     h->mem[1] = aligned(d_ocp_qp_memsize(&h->dim));
     h->mem[2] = aligned(d_ocp_qp_sol_memsize(&h->dim));
     h->mem[3] = aligned(d_ocp_qp_ipm_arg_memsize(&h->dim));
@@ -198,5 +203,9 @@ int rti_step(rti_t *h, const double *z, double *out) {
     return status;
 }
 
-/* Forget the dual warm start (after a reset or when the caller replaces the trajectory wholesale). */
-void rti_reset(rti_t *h) { d_ocp_qp_sol_set_zero(&h->sol); }
+/* Forget the dual warm start (after a reset or when the caller replaces the trajectory wholesale): the solution's
+   memory zeroed and its struct re-created, which every HPIPM version has (older ones lack d_ocp_qp_sol_set_zero). */
+void rti_reset(rti_t *h) {
+    memset(h->mem[2], 0, d_ocp_qp_sol_memsize(&h->dim));
+    d_ocp_qp_sol_create(&h->dim, &h->sol, h->mem[2]);
+}

@@ -1,4 +1,4 @@
-"""Provenance recorded in every run manifest: code commit, FMU hash, package versions."""
+"""Provenance recorded in every run manifest: code commit, FMU hash, package versions, the NMPC's BLASFEO build."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+from cosim import blasfeo
 
 _PACKAGES = ["cosim", "casadi", "fmpy", "eclipse-zenoh", "numpy", "pandas", "pyarrow", "pydantic", "torch",
              "gpytorch"]
@@ -40,4 +42,6 @@ def provenance(fmu_path: Path) -> dict[str, Any]:
         "git_commit": git_commit(Path(__file__).resolve().parent),
         "fmu": {"path": str(fmu_path), "sha256": sha256(fmu_path)},
         "packages": versions, "python": platform.python_version(), "host": platform.node(),
+        # what an NMPC in this environment links against ($COSIM_BLASFEO, the CPU, the cache)
+        "nmpc_blasfeo": dict(zip(("build", "reason"), blasfeo.choice(), strict=True)),
     }
