@@ -3,7 +3,7 @@ headline figures is appended to benchmarks/history.jsonl (`cosim bench history` 
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, curves, fleet, fmu_tick, identify, master, memory, nmpc, nmpc_shadow, sweep
+from benchmarks import bus_roundtrip, curves, fleet, fmu_tick, identify, master, mcap, memory, nmpc, nmpc_shadow, sweep
 from benchmarks.common import stats_with_samples, write_result
 
 
@@ -13,6 +13,7 @@ def main() -> None:
     master.main()
     fleet.main()
     memory.main()
+    mcap.main()
     nmpc.main()
     nmpc_shadow.main()
     identify.main()
