@@ -2,10 +2,12 @@
 
 A state goes out every tick to every controller and a command comes back from each, so the per-tick messages
 are fixed binary layouts (about 250 bytes, no parsing) rather than JSON; only the rare control message carries a
-JSON body. Layout (all little endian)::
+JSON body. The protocol, with units and what a receiver does with another version: docs/wire.md. Layout (all
+little endian)::
 
-    header   magic b"CS" | version u8 (=2) | kind u8 | run id (u8 length + ASCII) | tick i64 | t f64 | seq u64
-    state    pose 13 f64 | reference 10 f64 | budget_s f64 | active (u8 length + ASCII, may be empty)
+    header   magic b"CS" | version u8 (=3) | kind u8 | run id (u8 length + ASCII) | tick i64 | t f64 | seq u64
+    state    pose 13 f64 | reference 10 f64 | budget_s f64 | active (u8 length + ASCII, may be empty) | n u8 (<= 8)
+             | applied n f64
     command  controller (u8 length + ASCII) | n u8 (<= 8) | forces n f64 | solve_ms f64 | status u8 | sent_ns u64
     control  action (u8 length + ASCII) | JSON length u32 | JSON object (UTF-8)
 
@@ -55,6 +57,14 @@ _FLOATS = {n: struct.Struct(f"<{n}d") for n in (*range(MAX_FORCES + 1), POSE_LEN
 
 class MessageError(ValueError):
     """Bytes that are not a valid message of this protocol version; the text says what is wrong."""
+
+
+class VersionError(MessageError):
+    """A message of another protocol version: refused whole (docs/wire.md, "Versions"); ``version`` is its own."""
+
+    def __init__(self, version: int) -> None:
+        super().__init__(f"unsupported version {version} (this end speaks {VERSION}; docs/wire.md)")
+        self.version = version
 
 
 @dataclass(frozen=True, eq=False)
@@ -231,7 +241,7 @@ def _decode(data: bytes) -> Message:
     if magic != MAGIC:
         raise MessageError(f"wrong magic {magic!r} (expected {MAGIC!r})")
     if version != VERSION:
-        raise MessageError(f"unsupported version {version} (expected {VERSION})")
+        raise VersionError(version)
     if kind not in (KIND_STATE, KIND_COMMAND, KIND_CONTROL):
         raise MessageError(f"unknown kind {kind}")
     r.pos -= 1  # the run id length is part of the name field
