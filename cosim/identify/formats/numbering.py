@@ -22,6 +22,8 @@ MIN_CORRELATION = 0.6
 #: A yaw correlation below minus this refuses the spins; between it and ``WEAK`` in magnitude: a warning.
 SPIN_REFUSAL = 0.6
 WEAK = 0.3
+#: How much better (summed correlations) another numbering must reproduce the set-points to refuse the declared.
+MARGIN = 0.15
 #: Set-point standard deviation (relative to its largest magnitude) below which an axis says nothing.
 MIN_SPREAD = 1e-3
 AXES = ("roll", "pitch", "yaw")
@@ -51,39 +53,53 @@ def _describe_permutation(perm: tuple[int, ...]) -> str:
     return "rotor order " + ", ".join(f"rotor {i + 1} <- column of rotor {j + 1}" for i, j in enumerate(perm) if i != j)
 
 
+def _candidates(n: int) -> list[tuple[int, ...]]:
+    """Every permutation of up to 6 rotors; beyond, the declared order and each swapped pair."""
+    if n <= 6:
+        return list(itertools.permutations(range(n)))
+    out = [tuple(range(n))]
+    for i, j in itertools.combinations(range(n), 2):
+        perm = list(range(n))
+        perm[i], perm[j] = j, i
+        out.append(tuple(perm))
+    return out
+
+
 def _best_alternative(torque_rows: np.ndarray, forces: np.ndarray, setpoint: np.ndarray
-                      ) -> tuple[str, np.ndarray] | None:
-    """The permutation (forces of rotor j given to rotor i) and spin sign that reproduce the set-points best."""
-    n = forces.shape[1]
-    if n > 8:
-        return None
+                      ) -> tuple[str, np.ndarray, float]:
+    """The permutation (forces of rotor j given to rotor i) and spin sign that reproduce the set-points best:
+    its description, correlations and score (the sum over the axes that vary)."""
     best: tuple[float, str, np.ndarray] | None = None
-    for perm in itertools.permutations(range(n)):
+    for perm in _candidates(forces.shape[1]):
         for spin in (1.0, -1.0):
             rows = torque_rows.copy()
             rows[2] *= spin
             c = correlations(rows, forces[:, list(perm)], setpoint)
             score = float(np.nansum(c))
             if best is None or score > best[0] + 1e-9:
-                label = _describe_permutation(perm) if perm != tuple(range(n)) else ""
+                label = _describe_permutation(perm) if perm != tuple(range(len(perm))) else ""
                 if spin < 0:
                     label = (label + " and " if label else "") + "every spin reversed"
                 best = (score, label or "as declared", c)
-    return None if best is None else (best[1], best[2])
+    assert best is not None
+    return best[1], best[2], best[0]
 
 
 def check_numbering(allocation: np.ndarray, forces: np.ndarray, setpoint: np.ndarray, source: str,
                     vehicle_path: str | Path | None) -> tuple[str, list[str]]:
     """(provenance line, warnings) for rotor forces (N, n) in our numbering against torque set-points (N, 3) in
-    FLU on the same samples; a mapping that does not reproduce them is a ConfigError naming the rotors."""
+    FLU on the same samples. Refused (ConfigError naming the rotors): roll or pitch below ``MIN_CORRELATION``,
+    yaw below −``SPIN_REFUSAL``, or another numbering / the spins reversed reproducing the set-points better by
+    ``MARGIN`` on the summed correlations (the firmware's own mixer reproduces them to ~1)."""
     rows = allocation[3:6]
     c = correlations(rows, forces, setpoint)
     line = f"numbering check against {source}: correlation {_fmt(c)} ({len(forces)} samples)"
-    roll_pitch_bad = any(np.isfinite(v) and v < MIN_CORRELATION for v in c[:2])
-    spins_bad = np.isfinite(c[2]) and c[2] < -SPIN_REFUSAL
-    if roll_pitch_bad or spins_bad:
-        alt = _best_alternative(rows, forces, setpoint)
-        hint = f"; {alt[0]} reproduces them ({_fmt(alt[1])})" if alt is not None and alt[0] != "as declared" else ""
+    label, alt, score = _best_alternative(rows, forces, setpoint)
+    contradicted = (any(np.isfinite(v) and v < MIN_CORRELATION for v in c[:2])
+                    or (np.isfinite(c[2]) and c[2] < -SPIN_REFUSAL)
+                    or (label != "as declared" and score > float(np.nansum(c)) + MARGIN))
+    if contradicted:
+        hint = f"; {label} reproduces them ({_fmt(alt)})" if label != "as declared" else ""
         raise ConfigError(f"the declared rotor numbering and spins do not reproduce the logged torque set-points "
                           f"({source}: {_fmt(c)}){hint}", path=vehicle_path, field="motor.order")
     warnings = []
