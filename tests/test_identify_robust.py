@@ -95,3 +95,72 @@ def test_the_demos_offsets_are_named_with_their_rotors(demo_log: Path, tmp_path:
         assert ident.rmse_after[a] < 1.6 * ident.rmse_before[a], (ident.rmse_before, ident.rmse_after)
     for a in ("fx", "fy", "fz"):
         assert ident.rmse_after[a] < 0.1 * ident.rmse_before[a], (ident.rmse_before, ident.rmse_after)
+
+
+#: Measured shortfalls, kept visible (strict: a fix makes them fail until the mark goes).
+SHORT = {"hex_fig8_payload": "0.8 kg on a 0.6 m rod swinging near resonance with the 1.8 s lateral figure-8: the "
+                             "rod's centripetal pull reads as mass, 3.298 kg for 3.2 (+3.06 %)"}
+MASS_CASES = ["hex_fig8_mass", "hex_fig8_heavy", "quad_fig8_mass", "hex_fig8_payload", "quad_fig8_payload",
+              "hex_high_mass"]
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=SHORT[n]))
+                                  if n in SHORT else n for n in MASS_CASES])
+def test_aggressive_flights_give_the_mass_and_nothing_else(name: str) -> None:
+    """Figure-8s at 3-5 m/s² and 17-27° tilt, the mass 12-38 % off, or a payload hung from the centre of mass on
+    a rod, swinging (the total mass is the truth): the one mass error, within 3 %."""
+    from tests.independent_sim.robust_cases import TRUE_MASS
+
+    ident = _identify(name)
+    assert [e.candidate.key for e in ident.effects] == ["mass_error"], (ident.warnings, [r.chosen for r in
+                                                                                          ident.rounds])
+    assert ident.effects[0].params["mass"] == pytest.approx(TRUE_MASS[name], rel=0.03)
+    assert not [w for w in ident.warnings if "stuck at" in w or "dropped" in w], ident.warnings
+
+
+def test_the_figure_eights_are_aggressive() -> None:
+    """What the mass cases fly: ≥ 3 m/s² horizontal acceleration and ≥ 15° tilt at their peaks."""
+    for name in ("hex_fig8_mass", "quad_fig8_payload"):
+        df = pd.read_parquet(log_path(name))
+        v = df[["vx", "vy"]].to_numpy()
+        acc = np.linalg.norm(np.gradient(v, df["t"].to_numpy(), axis=0), axis=1)
+        tilt = np.degrees(np.arccos(np.clip(1 - 2 * (df["qx"] ** 2 + df["qy"] ** 2), -1, 1)))
+        assert np.quantile(acc, 0.99) >= 3.0 and np.quantile(tilt, 0.99) >= 15.0, (name, acc.max(), tilt.max())
+
+
+@pytest.mark.parametrize("name", ["hex_high_clean", "quad_high_clean", "hex_high_mass"])
+def test_far_from_the_floor_no_proximity_effect(name: str) -> None:
+    """Flights 1.5-3 m above the floor: the floor is beyond a proximity law's reach, so it is no candidate."""
+    ident = _identify(name)
+    assert {e.candidate.key for e in ident.effects} == set(CASES[name].expected), ident.warnings
+    assert not any(c.declaration.surface_kind for c in ident.residual.library)
+
+
+def _rate(text: str) -> float:
+    import re
+
+    found = re.search(r"\(([-+0-9.e]+) of the rotors' mean thrust per s\)", text)
+    assert found, text
+    return float(found.group(1))
+
+
+def test_a_thrust_that_sags_linearly_is_a_drift_with_its_rate() -> None:
+    """Every rotor's thrust × (1 − 0.003 t): reported as a drift of fz with the rate, no split advice."""
+    ident = _identify("hex_sag")
+    drift = [w for w in ident.warnings if "drifts during the log" in w]
+    assert len(drift) == 1 and not [w for w in ident.warnings if "--from" in w], ident.warnings
+    assert drift[0].split(":")[1].split()[0] == "fz", drift[0]
+    assert -_rate(drift[0]) == pytest.approx(0.003, rel=0.2), drift[0]
+
+
+def test_a_thrust_step_is_still_located() -> None:
+    """Thrust −6 % from 17 s: a change, placed within 0.3 s, with the two parts to identify."""
+    import re
+
+    ident = _identify("hex_step")
+    change = [w for w in ident.warnings if "changes during the log" in w]
+    assert len(change) == 1 and not [w for w in ident.warnings if "drifts" in w], ident.warnings
+    near = re.search(r"largest change is near (\d+\.\d) s", change[0])
+    parts = re.search(r"--to (\d+\.\d), --from (\d+\.\d)", change[0])
+    assert near and parts and abs(float(near.group(1)) - 17.0) <= 0.3, change[0]
+    assert float(parts.group(1)) < 17.0 < float(parts.group(2)), change[0]

@@ -61,6 +61,22 @@ def change_time(left: np.ndarray, t: np.ndarray, scale: np.ndarray, edge: int) -
     return float(0.5 * (t[best - 1] + t[best]))
 
 
+def is_drift(left: np.ndarray, t: np.ndarray, scale: np.ndarray) -> bool:
+    """Whether a straight line in time explains the residual's change at least as well as the best single step
+    (both fitted to every axis scaled by ``scale``): a steady change is a drift, and cutting the log at a point
+    leaves it in both parts."""
+    x = (left - left.mean(axis=0)) / np.maximum(scale, 1e-300)
+    tc = t - t.mean()
+    ramp = float(np.sum((tc @ x) ** 2) / max(float(tc @ tc), 1e-300))
+    at = change_time(left, t, scale, edge=max(len(t) // 20, 1))
+    part = t < at
+    k = int(part.sum())
+    if k in (0, len(t)):
+        return True
+    step = float(np.sum((x[part].mean(axis=0) - x[~part].mean(axis=0)) ** 2)) * k * (len(t) - k) / len(t)
+    return ramp >= step
+
+
 def drift_warnings(ident: Identification) -> list[str]:
     """One warning when the remaining residual steps between two time blocks on some axis: the largest step
     (relative to that axis's residual) in words, the other axes that step named after it, and where the declared
@@ -87,6 +103,15 @@ def drift_warnings(ident: Identification) -> list[str]:
     unit = "N" if a < 3 else "N m"
     others = ", ".join(AXES[s[1]] for s in steps[1:])
     t = r.samples.t[idx]
+    if is_drift(left, t, scale):
+        slope = float(np.polyfit(t, left[:, a], 1)[0])
+        thrust = float(np.mean(r.samples.gamma[idx] @ r.vehicle.allocation_matrix[2]))  # the rotors' body fz
+        share = f" ({slope / thrust:+.3g} of the rotors' mean thrust per s)" if a == 2 and thrust > 0 else ""
+        return [f"the residual left drifts during the log: {AXES[a]} {slope:+.3g} {unit}/s{share}, from "
+                f"{means[0, a]:+.3g} {unit} at {spans[0, 0]:.1f}-{spans[0, 1]:.1f} s to {means[-1, a]:+.3g} {unit} "
+                f"at {spans[-1, 0]:.1f}-{spans[-1, 1]:.1f} s{f'; also {others}' if others else ''}. A steady "
+                "change (a battery's sag, a motor heating up), not a step: no part of the log is free of it, and the "
+                "time-invariant effects found fit its average"]
     window_s = max(r.samples.window, 1) * float(np.median(np.diff(t)))
     # located in the declared model's residual: a fitted set can mimic part of a step through terms of the
     # commands (an offset beside a loss of the same rotor), and what it leaves then changes where they change

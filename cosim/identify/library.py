@@ -340,6 +340,17 @@ def _instances(c: Declared, env: Environment, n_rotors: int) -> list[tuple[int |
     return [(None, s) for s in found if s.label in labels]
 
 
+def within_reach(vehicle: Vehicle, samples: Samples | None, surface: Surface) -> bool:
+    """Whether the log comes within ``shapes.MAX_REACH_R`` rotor radii of ``surface`` (no samples: assumed):
+    beyond, a proximity law is ~0, and a coefficient fitted there would explain something else."""
+    if samples is None:
+        return True
+    positions = np.array([r.position for r in vehicle.rotors])
+    hubs = samples.p[:, None, :] + np.einsum("nij,kj->nki", samples.R, positions)
+    closest = float(((hubs - np.array(surface.point)) @ np.array(surface.normal)).min())
+    return closest <= shapes.MAX_REACH_R * vehicle.rotor_radius
+
+
 def build_library(vehicle: Vehicle, env: Environment, samples: Samples | None = None) -> list[Candidate]:
     """Every candidate for this vehicle and environment, in the registry's search order (walls and the ceiling
     only where declared; the shape-free proximity laws only with ``samples``, whose distances place their knots)."""
@@ -350,6 +361,9 @@ def build_library(vehicle: Vehicle, env: Environment, samples: Samples | None = 
     for e, c in registry.search_order():
         for rotor, surface in _instances(c, env, vehicle.n_rotors):
             label = surface.label if surface is not None else None
+            if surface is not None and _declared(env, c.name, None, label) is None \
+                    and not within_reach(vehicle, samples, surface):
+                continue
             number = None if rotor is None else rotor + 1
             declared = _declared(env, c.name, number, label)
             if c.vehicle_field in NUMERIC:

@@ -27,6 +27,7 @@ from cosim.identify.fitting import levenberg_marquardt, stride
 from cosim.identify.library import Candidate
 from cosim.identify.ranges import violations
 from cosim.identify.residual import Residual, rms
+from cosim.identify.restarts import at_bounds, best_start, refit_plausibly
 from cosim.identify.search import CrossValidation, Search, SearchResult, describe, resemblance_function
 
 
@@ -267,7 +268,7 @@ def _identify(residual: Residual, options: SelectOptions) -> Identification:
         result = _search(residual, linearised, pool, options)
         chosen = _final_fit(residual, evaluate, [c for c in pool if c.key in result.keys], options)
         bad = {e.candidate.key: v for e in chosen
-               if (v := violations(e.candidate, e.theta, e.stderr, residual.vehicle))}
+               if (v := violations(e.candidate, e.theta, e.stderr, residual.vehicle) + _artefact(e))}
         if not bad:
             break
         for lines in bad.values():
@@ -275,6 +276,7 @@ def _identify(residual: Residual, options: SelectOptions) -> Identification:
         pool = [c for c in pool if c.key not in bad]
     else:
         chosen = []
+    warnings += [line for e in chosen for line in at_bounds(e.candidate, e.theta)]
     ident = Identification(residual, chosen, {}, {}, 1.0, [], warnings)
     for m in result.moves:
         ident.rounds.append(Round([(m.detail, -m.relative_change, m.z)], f"{m.kind} {m.detail}"))
@@ -301,8 +303,16 @@ def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], op
     cv = CrossValidation(residual, fit_fn, lambda c, idx, th: evaluate(c, idx, th)[0], options.folds)
     idx = residual.strided(residual.valid)
     preds, spans = {}, {}
+    target = residual.residual[idx]
+
+    def sse(c: Candidate, theta: np.ndarray) -> float:
+        return _weighted_ss(target - evaluate(c, idx, theta)[0], residual.weights)
+
     for c in pool:  # each candidate alone: its prediction and the span of its Jacobian (look-alikes)
-        theta = fit_fn([c], [c.initial], idx, residual.residual[idx])[0]
+        start = best_start(c, residual.vehicle, lambda th, c=c: sse(c, th))  # type: ignore[misc]
+        theta = fit_fn([c], [start], idx, target)[0]
+        if start is not c.initial:
+            cv.warm[c.key] = theta
         preds[c.key], spans[c.key] = evaluate(c, idx, theta)
     resemblance = resemblance_function(pool, preds, spans, residual.weights)
     return Search(pool, cv, resemblance, options.z, options.min_relative, options.min_explained,
@@ -315,8 +325,21 @@ def _final_fit(residual: Residual, evaluate: _Evaluator, cands: list[Candidate],
     if not cands:
         return []
     idx = residual.strided(residual.fit)
-    thetas, errs, _ = fit(evaluate, cands, [c.initial for c in cands], idx, residual.residual[idx], options)
+    target = residual.residual[idx]
+    thetas, errs, _ = fit(evaluate, cands, [c.initial for c in cands], idx, target, options)
+    if any(violations(c, th, se, residual.vehicle) for c, th, se in zip(cands, thetas, errs)):
+        found = refit_plausibly(lambda cs, starts: fit(evaluate, cs, starts, idx, target, options), cands, thetas,
+                                residual.vehicle)
+        thetas, errs = found if found is not None else (thetas, errs)
     return [FittedEffect(c, th, se) for c, th, se in zip(cands, thetas, errs)]
+
+
+def _artefact(e: FittedEffect) -> list[str]:
+    """A proximity law left at a fitting bound: far from its surface the law is ~0, and a coefficient driven to
+    its bound there fits something else through it."""
+    if not e.candidate.declaration.surface_kind:
+        return []
+    return [f"{line.split(' (')[0]}: an artefact" for line in at_bounds(e.candidate, e.theta)]
 
 
 def _summarise(ident: Identification, w: np.ndarray) -> None:

@@ -20,7 +20,12 @@ def _relative(values: Sequence[float]) -> list[tuple[float, float]]:
 
 
 def _mass_fit(ctx: EffectContext, sig: Any, site: Site, th: Any) -> Any:
-    return ca.vertcat((site.mass - th[0]) * sig.sf, ca.DM.zeros(3))
+    """(m_decl / m − 1) G_F γ: the rotors' force, which makes m sf, read against the declared mass. The same as
+    (m_decl − m) sf when nothing else pushes, but the regressor is the rotors' (what the controller set), not the
+    measured specific force, which any unmodelled force moves too: a swinging payload's sideways pull is sf_xy =
+    T_xy / m, and fitted against sf it reads as a mass near zero on the lateral axes."""
+    rotors = sum((g * column[0:3] for g, column in zip(sig.gamma, site.columns)), ca.DM.zeros(3))
+    return ca.vertcat((site.mass / th[0] - 1.0) * rotors, ca.DM.zeros(3))
 
 
 def _inertia_fit(ctx: EffectContext, sig: Any, site: Site, th: Any) -> Any:
@@ -47,7 +52,7 @@ def _thrust_rate(s: Any, site: Site) -> Any:
 EFFECTS = (
     Effect("mass_error", 100, "vehicle", "declared mass differs from the true one", fmu_enabled=None,
            candidates=(Candidate("mass_error", ("mass",), signature="specific force along body z [m/s²]",
-                                 linear=True, vehicle_field="mass", bounds=_relative, fit=_mass_fit,
+                                 smooth=True, vehicle_field="mass", bounds=_relative, fit=_mass_fit,
                                  trace=lambda s, site: s.sf[:, 2],
                                  physical=lambda s: {"mass": (0.5 * s.mass, 2.0 * s.mass)},
                                  hints=(("force_bias", "fly a climb and a descent (the specific force must change)"),
