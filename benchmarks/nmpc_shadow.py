@@ -1,4 +1,4 @@
-"""What the shadow DO-NMPC's QP costs in the thesis pair, and what HPIPM's settings would change (issue 15).
+"""What the shadow DO-NMPC's QP costs in the thesis pair, and what HPIPM's settings would change.
 
 In scenarios/thesis_nmpc.toml the DO-NMPC shadows the nominal NMPC, whose model lacks the 2.6 N offsets; it is the
 in-process fleet's critical path (benchmarks/fleet.py). The measurements it got in a lockstep run are recorded,

@@ -2,7 +2,7 @@
 
 Every command's module is imported only when that command runs (or ``--help`` lists it): the table
 :data:`COMMANDS` names them, :class:`LazyGroup` loads one on demand. ``cosim identify`` so pays for the libraries
-it uses, not for zenoh, torch or the analysis stack the other commands load (issue 14: ≤ 5 s cold).
+it uses, not for zenoh, torch or the analysis stack the other commands load (≤ 5 s cold).
 """
 
 from __future__ import annotations

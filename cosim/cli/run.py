@@ -179,7 +179,7 @@ def _fly(sc: Scenario, options: RunOptions) -> tuple[Master, dict]:
 def _end_early(exc: RunError) -> NoReturn:
     """One line and the outcome's exit code. After an I/O fault the run log is closed and the children are
     stopped: the process ends at once (stdio flushed, then ``os._exit``), skipping the interpreter's teardown of
-    ~950 modules (1-1.5 s on a busy machine), so it is gone within a second of the failed write (issue 16)."""
+    ~950 modules (1-1.5 s on a busy machine), so it is gone within a second of the failed write."""
     from cosim.master.outcome import exit_code
 
     failure = fail(str(exc), exit_code(exc.status))
