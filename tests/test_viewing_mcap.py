@@ -121,12 +121,13 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_every_channel_decodes_and_matches_the_run_log(recorded: Path) -> None:
     summary, messages, metadata, attachments = read_mcap(recorded / "run.mcap")
-    assert set(messages) == TOPICS
+    # the SDK writes a channel with its first message: a run without overruns has no burst channel
+    assert set(messages) - {"/events/overrun_bursts"} == TOPICS - {"/events/overrun_bursts"}
     table = pq.read_table(recorded / "ticks.parquet")
     rows = table.num_rows
     assert rows == 500
     events = [json.loads(line) for line in (recorded / "events.jsonl").read_text().splitlines()]
-    assert len(messages["/events/overrun_bursts"]) == bursts(events)
+    assert len(messages.get("/events/overrun_bursts", [])) == bursts(events)
     assert all(messages[t] for t in TOPICS - {"/events/overrun_bursts"})
     # Poses at 50 Hz: every 5th tick, the plant's true pose of that tick.
     step = round(1 / (POSE_RATE_HZ * PERIOD))
