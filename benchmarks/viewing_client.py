@@ -90,3 +90,26 @@ class ViewerClient(threading.Thread):
         self.join(timeout=5.0)
         self.ws.close()
         return self.got
+
+
+def main() -> None:
+    """``python -m benchmarks.viewing_client --port P --out FILE``: watch until the server goes, then write the
+    message count per topic (what the live benchmark's client process reports)."""
+    import argparse
+    from pathlib import Path
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--connect-timeout", type=float, default=60.0)
+    args = parser.parse_args()
+    client = ViewerClient(args.host, args.port, args.connect_timeout)
+    client.start()
+    client.join()  # returns when the server closes the connection
+    got = client.close()
+    args.out.write_text(json.dumps({topic: len(m) for topic, m in got.messages.items()}))
+
+
+if __name__ == "__main__":
+    main()

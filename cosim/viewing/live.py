@@ -1,9 +1,12 @@
 """The live view: a Foxglove WebSocket server fed by a running co-simulation, off the tick's critical path.
 
 The observer in the tick only appends the finished :class:`~cosim.master.kernel.TickRecord` to a queue (no
-copy: the kernel builds a new record, and new arrays, every tick). A publisher thread wakes every 20 ms, turns
-what has queued into columns with ticks.parquet's names, hands them to :class:`~cosim.viewing.views.RunViews`
-(the same message builder the MCAP export uses) and tails events.jsonl for the run's new events. Loopback only
+copy: the kernel builds a new record, and new arrays, every tick) and, every 20 ms of simulated time, wakes the
+publisher thread. Woken right after a tick's observers, the publisher does its work while the master sleeps
+until the next tick (the slack), not while it steps one: it turns what has queued into columns with
+ticks.parquet's names, hands them to :class:`~cosim.viewing.views.RunViews` (the same message builder the MCAP
+export uses) and tails events.jsonl for the run's new events. (On its own timer instead, its GIL holds would
+fall on the tick's critical path at random.) Loopback only
 unless ``--insecure``: the server has no authentication, so beyond loopback anyone on the network could watch.
 """
 
@@ -29,7 +32,8 @@ from cosim.viewing.tickproto import proto_type
 from cosim.viewing.views import RunViews
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
-WAKE_S = 0.02
+WAKE_S = 0.02  # simulated time between two wake-ups of the publisher
+IDLE_S = 0.25  # the publisher's own timeout (a run that stopped ticking still gets its events out)
 _SKIPPED = frozenset({"master_us"})  # the master's own work: known only once the tick's observers ran
 
 
@@ -91,7 +95,7 @@ class LiveServer:
         if self.wait_s > 0:
             self.publisher.held = (self.subscriptions, self.wait_s)
         self.publisher.start()
-        return LiveObserver(self.publisher.ticks)
+        return LiveObserver(self.publisher, max(1, round(WAKE_S / run.period)))
 
     def close(self) -> None:
         """Publish what is left (the last ticks, the run's last events), then stop serving."""
@@ -101,17 +105,19 @@ class LiveServer:
 
 
 class LiveObserver:
-    """In the tick: one queue append."""
+    """In the tick: one queue append, and every ``every`` ticks an Event set."""
 
-    def __init__(self, ticks: queue.SimpleQueue[TickRecord | None]) -> None:
-        self.put = ticks.put
+    def __init__(self, publisher: Publisher, every: int) -> None:
+        self.put, self.wake, self.every = publisher.ticks.put, publisher.wake.set, every
 
     def step_complete(self, tick: TickRecord) -> None:
         self.put(tick)
+        if tick.k % self.every == 0:
+            self.wake()
 
 
 class Publisher(threading.Thread):
-    """Drains the tick queue every WAKE_S into RunViews; tails events.jsonl."""
+    """Drains the tick queue into RunViews when woken (every WAKE_S of simulated time); tails events.jsonl."""
 
     def __init__(self, context: foxglove.Context, manifest: dict[str, Any], run: RunState, extras: list[str],
                  run_dir: Path) -> None:
@@ -126,12 +132,12 @@ class Publisher(threading.Thread):
         self.views = RunViews(context, manifest, [(c, proto_type(k)) for c, k in kinds], _units(kinds))
         self.events_path = run_dir / "events.jsonl"
         self._offset = 0
-        self._done = threading.Event()
+        self.wake = threading.Event()
         self.held: tuple[_Subscriptions, float] | None = None
 
     def stop(self) -> None:
         self.ticks.put(None)
-        self._done.set()
+        self.wake.set()
         self.join(timeout=10.0)
 
     def run(self) -> None:
@@ -140,7 +146,8 @@ class Publisher(threading.Thread):
             subscriptions.wait_for(self.views.topics(), wait_s)
         finished = False
         while not finished:
-            self._done.wait(WAKE_S)
+            self.wake.wait(IDLE_S)
+            self.wake.clear()
             batch: list[TickRecord] = []
             while True:
                 try:
