@@ -2,11 +2,12 @@
 
 Pairs: the thesis NMPC pair (nominal NMPC active, DO-NMPC in shadow; scenarios/thesis_nmpc.toml) and the
 geometric pair (scenarios/pid_shadow.toml). Runs alternate between the fleets, ``repeats`` times each; the
-JSON holds medians. Targets (issue 15 item 3): thesis pair in-process ≥ 1.5× faster than over Zenoh with the
+JSON holds medians. Targets: thesis pair in-process ≥ 1.5× faster than over Zenoh with the
 fleet's own overhead (wall per tick beyond plant + the controllers' compute on the tick's critical path:
 their sum when stepped in turn, the slowest one's when they run side by side) ≤ 10 %; geometric pair ≥ 20× real time
 in-process. ``concurrent`` steps the shadow on a thread next to the active one: faster only where the solver
-releases the GIL, so ``concurrent_speedup`` measures whether casadi's call does.
+releases the GIL, so ``concurrent_speedup`` measures whether casadi's call does. ``bench_builds``: the thesis
+pair on each HPIPM + BLASFEO build (benchmarks/thesis_pair_builds.py).
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ def fly(sc: Scenario, fleet: str, runs: Path, concurrent: bool = False) -> dict[
     return {"real_time_factor": manifest["real_time_factor"], "wall_per_tick_us": wall_per_tick_us,
             "controllers_us": float(np.mean(solve_ms.sum(axis=0)) * 1e3),
             "critical_compute_us": float(np.mean(critical_ms) * 1e3), "ticks": len(df),
-            "status": manifest["status"]}
+            "status": manifest["status"], "nmpc_blasfeo": manifest["nmpc_blasfeo"]["build"]}
 
 
 def gil_release(steps: int = 300) -> dict[str, float]:
@@ -125,9 +126,35 @@ def bench_pair(name: str, duration: float, repeats: int, runs: Path) -> dict[str
     return out
 
 
+def bench_builds(duration: float, repeats: int, runs: Path) -> dict[str, Any]:
+    """The thesis pair on each HPIPM + BLASFEO build (cosim/blasfeo.py) in every fleet, build and fleet
+    alternating (the build order flips every repeat); medians, and the median of the per-repeat ratios
+    avx2 / generic of the real-time factor."""
+    from benchmarks.nmpc_blasfeo import BUILDS, build_env
+
+    sc = load_scenario(PAIRS["thesis_nmpc"]).with_overrides(duration=duration, mode="lockstep")
+    variants = {"inprocess": ("inprocess", False), "inprocess_concurrent": ("inprocess", True),
+                "zenoh": ("zenoh", False)}
+    rows: dict[tuple[str, str], list[dict[str, Any]]] = {(v, b): [] for v in variants for b in BUILDS}
+    for i in range(repeats):
+        for v, (fleet, concurrent) in variants.items():
+            for b in BUILDS if i % 2 == 0 else BUILDS[::-1]:
+                with build_env(b):
+                    rows[(v, b)].append(fly(sc, fleet, runs, concurrent))
+    out: dict[str, Any] = {"scenario": PAIRS["thesis_nmpc"].name, "duration_s": duration, "repeats": repeats}
+    for v in variants:
+        out[v] = {b: {"real_time_factor": _median(rows[(v, b)], "real_time_factor"),
+                      "wall_per_tick_us": _median(rows[(v, b)], "wall_per_tick_us"),
+                      "critical_compute_us": _median(rows[(v, b)], "critical_compute_us"),
+                      "builds_seen": sorted({r["nmpc_blasfeo"] for r in rows[(v, b)]})} for b in BUILDS}
+        out[v]["rtf_ratio"] = float(np.median([a["real_time_factor"] / g["real_time_factor"]
+                                               for a, g in zip(rows[(v, "avx2")], rows[(v, "generic")])]))
+    return out
+
+
 def main(duration: float = 6.0, repeats: int = 7) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="cosim-bench-fleet-") as tmp:
-        result = {"description": __doc__.strip().splitlines()[0],
+        result: dict[str, Any] = {"description": __doc__.strip().splitlines()[0],
                   "pairs": {name: bench_pair(name, duration, repeats, Path(tmp)) for name in PAIRS},
                   "gil_release": gil_release()}
     path = write_result("fleet", result)

@@ -3,7 +3,23 @@ headline figures is appended to benchmarks/history.jsonl (`cosim bench history` 
 
 from __future__ import annotations
 
-from benchmarks import bus_roundtrip, curves, fleet, fmu_tick, identify, master, mcap, memory, nmpc, nmpc_shadow, sweep
+from benchmarks import (
+    bus_roundtrip,
+    curves,
+    fleet,
+    fmu_tick,
+    identify,
+    master,
+    mcap,
+    memory,
+    nmpc,
+    nmpc_blasfeo,
+    nmpc_blasfeo_gp,
+    nmpc_shadow,
+    sweep,
+    thesis_pair_builds,
+    viewing,
+)
 from benchmarks.common import stats_with_samples, write_result
 
 
@@ -12,10 +28,14 @@ def main() -> None:
     bus_roundtrip.main()
     master.main()
     fleet.main()
+    thesis_pair_builds.main()
     memory.main()
     mcap.main()
     nmpc.main()
     nmpc_shadow.main()
+    nmpc_blasfeo.main()
+    nmpc_blasfeo_gp.main()
+    viewing.main()
     identify.main()
     sweep.main()
     curves.main()

@@ -41,6 +41,15 @@ HEADLINES: dict[str, tuple[str, tuple[str, ...]]] = {
     "plant_step_instructions": ("timing", ("instructions", "plant_step")),
     "nmpc_wall_ratio": ("timing", ("wall", "ratio")),
     "nmpc_step_p50_us": ("timing", ("wall", "step", "p50_us")),
+    "thesis_pair_inprocess_rtf_generic": ("thesis_pair_builds", ("inprocess", "generic", "real_time_factor")),
+    "thesis_pair_inprocess_rtf_avx2": ("thesis_pair_builds", ("inprocess", "avx2", "real_time_factor")),
+    "thesis_pair_inprocess_rtf_avx2_ratio": ("thesis_pair_builds", ("inprocess", "rtf_ratio")),
+    "thesis_pair_zenoh_rtf_avx2_ratio": ("thesis_pair_builds", ("zenoh", "rtf_ratio")),
+    "nmpc_rti_p50_us_avx2": ("nmpc_blasfeo", ("results", "nmpc", "avx2", "rti", "p50_us")),
+    "nmpc_rti_avx2_ratio": ("nmpc_blasfeo", ("results", "nmpc", "rti_p50_ratio")),
+    "gp_nmpc_step_p99_us_avx2": ("nmpc_blasfeo_gp", ("results", "avx2", "step", "p99_us")),
+    "viewing_master_p99_ratio": ("viewing", ("master_us_p99_ratio",)),
+    "mcap_export_rss_ratio": ("mcap", ("peak_rss_ratio",)),
 }
 
 
