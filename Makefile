@@ -62,5 +62,12 @@ beyond: fmu
 bench: fmu
 	$(PY) -m benchmarks.run
 
+# Our RTI step beside acados on the thesis OCP (benchmarks/results/nmpc_acados.json). acados lives in its own
+# environment, build/acados-venv/ (the pinned comma-deps-acados wheel; never in .venv, never a cosim dependency).
+.PHONY: bench-acados
+bench-acados: fmu
+	$(PY) -m benchmarks.acados.venv
+	$(PY) -m benchmarks.nmpc_acados
+
 clean:
 	rm -rf fmus/build runs benchmarks/results .pytest_cache .mypy_cache .ruff_cache
