@@ -16,9 +16,10 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatter, NullLocator
 
-from cosim.analysis.stats import Array
+from cosim.analysis.stats import Array, minmax_indices
 
 DPI = 90
+LOG_PIXELS = 2000  # log-frequency columns a spectrum line keeps its min and max of (the figure is 900 px wide)
 COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
@@ -44,6 +45,16 @@ def _subplots(nrows: int, ncols: int, width: float, height: float, top: float = 
 def _finite(x: Array | None) -> Array:
     x = np.asarray([] if x is None else x, dtype=float)
     return x[np.isfinite(x)]
+
+
+def _log_decimated(f: Array, y: Array) -> tuple[Array, Array]:
+    """A line on a log frequency axis (f > 0, increasing) cut to the smallest and largest value of each of
+    ``LOG_PIXELS`` log-spaced columns: the same pixels drawn, without a long run's 75 000 points per line."""
+    if f.size <= 2 * LOG_PIXELS:
+        return f, y
+    lf = np.log(f)
+    k = minmax_indices(y, ((lf - lf[0]) * (LOG_PIXELS / (lf[-1] - lf[0]))).astype(np.intp))
+    return f[k], y[k]
 
 
 def boxplot(path: Path, title: str, ylabel: str, data: Mapping[str, Mapping[str, Array]]) -> Path:
@@ -85,8 +96,8 @@ def spectra(path: Path, title: str, unit: str,
                 continue
             f, amp, cum = data[run][a]
             color = COLORS[j % len(COLORS)]
-            grid[i, 0].loglog(f[1:], np.maximum(amp[1:], 1e-300), color=color, lw=0.7, label=run)
-            grid[i, 1].semilogx(f[1:], cum[1:], color=color, lw=1.0, label=run)
+            grid[i, 0].loglog(*_log_decimated(f[1:], np.maximum(amp[1:], 1e-300)), color=color, lw=0.7, label=run)
+            grid[i, 1].semilogx(*_log_decimated(f[1:], cum[1:]), color=color, lw=1.0, label=run)
         grid[i, 0].set_ylabel(f"{a} [{unit}]")
         grid[i, 1].set_ylabel(f"cum. RMS {a} [{unit}]")
         for ax in grid[i]:

@@ -12,7 +12,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,16 +23,18 @@ from cosim.analysis.stats import (
     GROUPS,
     TITLES,
     Signals,
-    after_skip,
     describe_signals,
-    error_signals,
     missing_columns,
     overrun_summary,
     sampling_rate,
+    signal_groups,
+    skip_mask,
     solve_time_stats,
+    source_signals,
 )
 from cosim.analysis.story import story, story_event
-from cosim.log.streaming import TickSource
+from cosim.log.events import EventKind
+from cosim.log.streaming import EventLogError, TickSource, as_source, read_events
 
 Progress = Callable[[str], None]
 
@@ -49,8 +51,9 @@ class AnalysisError(Exception):
 class Run:
     path: Path
     manifest: dict[str, Any]
-    ticks: Any  # pandas DataFrame, the whole run (a TickSource from load_run(only=...))
+    ticks: Any  # a pandas DataFrame of the whole run, or a TickSource (load_run(only=...), load_streamed)
     events: list[dict[str, Any]]
+    held_out: dict[str, int] = field(default_factory=dict)  # per kind: events counted, not kept (load_streamed)
 
     @property
     def run_id(self) -> str:
@@ -62,7 +65,9 @@ class Run:
         ctrl = self.manifest.get("controllers") or {}
         if isinstance(ctrl, dict) and ctrl.get("active"):
             return str(ctrl["active"])
-        return str(self.ticks["active"].iloc[0]) if "active" in self.ticks.columns and len(self.ticks) else "?"
+        if "active" not in self.ticks.columns or not len(self.ticks):
+            return "?"
+        return str(as_source(self.ticks).column("active")[0])
 
     @property
     def scenario(self) -> str:
@@ -84,14 +89,25 @@ class Run:
 
 
 def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run:
-    """A run directory's manifest, ticks and events; :class:`AnalysisError` naming the file otherwise.
-    ``only``: for the end-of-run story, which must not hold a long run's log (issue 16): just the tick columns
-    it accepts, read on demand (``ticks`` is a :class:`~cosim.log.streaming.TickSource`: a few columns at a time),
-    and just the events the story reads (:func:`~cosim.analysis.story.story_event`)."""
+    """A run directory's manifest, ticks (a DataFrame) and events; :class:`AnalysisError` naming the file
+    otherwise. ``only``, for the end-of-run story: just the tick columns it accepts, read on demand (a
+    :class:`~cosim.log.streaming.TickSource`), and the events it reads (:func:`~cosim.analysis.story.story_event`)."""
     from cosim.log import column_names
     from cosim.master.recorder import load_ticks
 
-    path = Path(path)
+    if only is None:
+        return _load(Path(path), load_ticks, None)
+    return _load(Path(path), lambda p: TickSource(p, columns=[c for c in column_names(p) if only(c)]), story_event)
+
+
+def load_streamed(path: Path | str) -> Run:
+    """The report's reading of a run, in memory bounded in its length: every tick column, read on demand a few
+    at a time (a :class:`~cosim.log.streaming.TickSource`), and every event but the per-tick overruns (tens of
+    thousands in a long lockstep run on a busy machine), which are only counted (``Run.held_out``)."""
+    return _load(Path(path), TickSource, lambda ev: ev.get("event") != EventKind.OVERRUN)
+
+
+def _load(path: Path, read_ticks: Callable[[Path], Any], keep: Callable[[dict[str, Any]], bool] | None) -> Run:
     if not path.exists():
         raise AnalysisError(path, "no such directory")
     if not path.is_dir():
@@ -106,8 +122,7 @@ def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run
     if not isinstance(manifest, dict):
         raise AnalysisError(mpath, "unreadable manifest (not a JSON object)")
     try:
-        ticks = (load_ticks(path) if only is None
-                 else TickSource(path, columns=[c for c in column_names(path) if only(c)]))
+        ticks = read_ticks(path)
     except FileNotFoundError:
         raise AnalysisError(path, "not a run directory (no ticks.parquet and no ticks.parts/)") from None
     except Exception as exc:  # pyarrow raises its own types for corrupt files
@@ -117,43 +132,25 @@ def load_run(path: Path | str, only: Callable[[str], bool] | None = None) -> Run
         raise AnalysisError(path / "ticks.parquet", f"not a run log: missing columns {', '.join(missing)}")
     if len(ticks) == 0:
         raise AnalysisError(path / "ticks.parquet", "no ticks")
-    return Run(path, manifest, ticks, _load_events(path / "events.jsonl", None if only is None else story_event))
-
-
-def _load_events(path: Path, keep: Callable[[dict[str, Any]], bool] | None = None) -> list[dict[str, Any]]:
-    """events.jsonl, line by line (a long run's per-tick overrun events are megabytes), those ``keep`` accepts;
-    a torn last line (hard kill mid-write) is dropped, any other bad line is an error."""
-    if not path.exists():
-        return []
-    events: list[dict[str, Any]] = []
-    bad: int | None = None
+    held_out: dict[str, int] = {}
     try:
-        with path.open(encoding="utf-8") as f:
-            for k, line in enumerate(f, 1):
-                if bad is not None:  # a bad line with another after it: not a torn end
-                    raise AnalysisError(path, f"line {bad}: not JSON")
-                if not line.strip():
-                    continue
-                try:
-                    ev = json.loads(line)
-                except ValueError:
-                    bad = k
-                    continue
-                if isinstance(ev, dict) and (keep is None or keep(ev)):
-                    events.append(ev)
+        events = read_events(path / "events.jsonl", keep, held_out)
+    except EventLogError as exc:
+        raise AnalysisError(path / "events.jsonl", str(exc)) from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise AnalysisError(path, f"unreadable events ({_short(exc)})") from None
-    return events
+        raise AnalysisError(path / "events.jsonl", f"unreadable events ({_short(exc)})") from None
+    return Run(path, manifest, ticks, events, held_out)
 
 
-def window(run: Run, skip_s: float) -> Any:
-    """The ticks analysed: after ``skip_s`` of settling; an error when nothing is left."""
-    rows = after_skip(run.ticks, skip_s)
-    if len(rows) < 2:
-        t = run.ticks["t"]
+def window(run: Run, skip_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ticks analysed, as (row mask, their times): after ``skip_s`` of settling; an error when nothing is
+    left. Only the time column is read."""
+    t = as_source(run.ticks).column("t").astype(float)
+    keep = skip_mask(t, skip_s)
+    if np.count_nonzero(keep) < 2:
         raise AnalysisError(run.path, f"no ticks after --skip {skip_s:g} s (the run spans "
-                                      f"{float(t.iloc[-1] - t.iloc[0]):.3g} s)")
-    return rows
+                                      f"{float(t[-1] - t[0]):.3g} s)")
+    return keep, t[keep]
 
 
 def labels(runs: Sequence[Run], prefer: Sequence[str] = ("active",)) -> list[str]:
@@ -224,41 +221,57 @@ def stat_rows(stats: dict[str, dict[str, dict[str, dict[str, float]]]], keys: Se
     return rows
 
 
-def run_meta(run: Run, label: str, rows: Any, fs: float) -> dict[str, Any]:
-    t = rows["t"].to_numpy(dtype=float)
+def run_meta(run: Run, label: str, t: np.ndarray, fs: float) -> dict[str, Any]:
     ctrl = run.manifest.get("controllers") or {}
     return {"label": label, "run_id": run.run_id, "path": str(run.path), "scenario": run.scenario,
             "mode": run.manifest.get("mode"), "status": run.manifest.get("status"), "active": run.active,
             "active_at_end": ctrl.get("active_at_end") if isinstance(ctrl, dict) else None,
             "period_s": run.manifest.get("period_s"), "deadline_s": run.manifest.get("deadline_s"),
-            "sample_rate_hz": round(fs, 6), "ticks_total": len(run.ticks), "ticks_analysed": len(rows),
+            "sample_rate_hz": round(fs, 6), "ticks_total": len(run.ticks), "ticks_analysed": len(t),
             "t_start": float(t[0]), "t_end": float(t[-1])}
+
+
+def solve_samples(run: Run) -> dict[str | None, np.ndarray]:
+    """Every tick's solve time (ms): the applied command's (key None) and each controller's own."""
+    src = as_source(run.ticks)
+    cols = {None: "solve_ms"} if "solve_ms" in src.columns else {}
+    return {k: src.column(c).astype(float) for k, c in (cols | {n: f"{n}__solve_ms" for n in run.controllers}).items()}
 
 
 def solve_times(run: Run) -> dict[str, Any]:
     """Solve-time statistics over the whole run (deadlines apply from the first tick): the applied command's
     and each controller's own, shadow proposals included."""
-    deadline = run.deadline_ms
-    out: dict[str, Any] = {"deadline_ms": deadline}
-    if "solve_ms" in run.ticks.columns:
-        out["active"] = solve_time_stats(run.ticks["solve_ms"].to_numpy(dtype=float), deadline)
-    out["controllers"] = {n: solve_time_stats(run.ticks[f"{n}__solve_ms"].to_numpy(dtype=float), deadline)
-                          for n in run.controllers}
-    return out
+    stats = {k: solve_time_stats(x, run.deadline_ms) for k, x in solve_samples(run).items()}
+    return {"deadline_ms": run.deadline_ms, **({"active": stats.pop(None)} if None in stats else {}),
+            "controllers": stats}
+
+
+def run_result(run: Run, label: str, t: np.ndarray, skip_s: float) -> dict[str, Any]:
+    """What report.json says about one run, but its ``stats`` and ``spectra`` (left empty: filled group by
+    group, so a long run's signals are never all held at once)."""
+    overruns = overrun_summary(run.manifest, run.events, run.held_out)
+    src = as_source(run.ticks)
+    if "overrun" in src.columns:
+        overruns["overrun_ticks"] = int(src.column("overrun").astype(bool).sum())
+    return {**run_meta(run, label, t, sampling_rate(t)), "stats": {}, "spectra": {}, "solve_time": solve_times(run),
+            "overruns": overruns, "story": story(run.ticks, run.events, run.manifest, skip_s)}
+
+
+def add_group(result: dict[str, Any], group: str, signals: dict[str, np.ndarray], t: np.ndarray) -> None:
+    """One signal group's statistics and spectrum summaries (every analysed tick) into ``result``."""
+    fs = sampling_rate(t)
+    result["stats"][group] = describe_signals({group: signals})[group]
+    result["spectra"][group] = {a: spectrum_summary(x, fs) for a, x in signals.items()}
 
 
 def analyse_run(run: Run, label: str, skip_s: float) -> tuple[dict[str, Any], Signals]:
-    """Everything report.json says about one run, and the signals for the figures."""
-    rows = window(run, skip_s)
-    fs = sampling_rate(rows["t"].to_numpy(dtype=float))
-    signals = error_signals(rows)
-    overruns = overrun_summary(run.manifest, run.events)
-    if "overrun" in run.ticks.columns:
-        overruns["overrun_ticks"] = int(run.ticks["overrun"].to_numpy(dtype=bool).sum())
-    result = {**run_meta(run, label, rows, fs), "stats": describe_signals(signals),
-              "spectra": {g: {a: spectrum_summary(x, fs) for a, x in axes.items()} for g, axes in signals.items()},
-              "solve_time": solve_times(run), "overruns": overruns,
-              "story": story(run.ticks, run.events, run.manifest, skip_s)}
+    """Everything report.json says about one run, and the signals for the figures (every group at once)."""
+    keep, t = window(run, skip_s)
+    result = run_result(run, label, t, skip_s)
+    src = as_source(run.ticks)
+    signals = {g: source_signals(src, g, keep) for g in signal_groups(src.columns)}
+    for group, sig in signals.items():
+        add_group(result, group, sig, t)
     return result, signals
 
 
@@ -275,7 +288,10 @@ def spectra_data(signals: dict[str, Signals], group: str, fs: dict[str, float]) 
 
 def write_report(run_dirs: Sequence[Path | str], out: Path | None = None, skip_s: float = 2.0,
                  progress: Progress | None = None) -> Path:
-    """``cosim report``: tables A.3/A.4, FFT tables 6.1/6.2, solve times (fig. 6.1), overruns; returns the dir."""
+    """``cosim report``: tables A.3/A.4, FFT tables 6.1/6.2, solve times (fig. 6.1), overruns; returns the dir.
+    Memory stays bounded in the runs' length: the ticks are read a few columns at a time
+    (:func:`load_streamed`), one signal group of every run at full resolution at a time, and the HTML's time
+    series are decimated per pixel column (:mod:`cosim.analysis.html`)."""
     from cosim.analysis import plots
     from cosim.analysis.html import headline_rows, write_html
     from cosim.analysis.markdown import report_markdown
@@ -285,36 +301,18 @@ def write_report(run_dirs: Sequence[Path | str], out: Path | None = None, skip_s
     runs = []
     for d in run_dirs:
         step(f"loading {d}")
-        runs.append(load_run(d))
+        runs.append(load_streamed(d))
     names = labels(runs)
-    results: list[dict[str, Any]] = []
-    signals: dict[str, Signals] = {}
+    windows, results = [], []
     for run, label in zip(runs, names):
         step(f"analysing {label}")
-        res, sig = analyse_run(run, label, skip_s)
-        results.append(res)
-        signals[label] = sig
+        windows.append(window(run, skip_s))
+        results.append(run_result(run, label, windows[-1][1], skip_s))
     out = make_out_dir(out if out is not None else default_out(runs))
-    figures: dict[str, str] = {}
-    for group in GROUPS:
-        if any(group in s for s in signals.values()):
-            step(f"box plot {group}")
-            data = {lab: s[group] for lab, s in signals.items() if group in s}
-            figures[f"box_{group}"] = plots.boxplot(out / f"box_{group}.png", TITLES[group],
-                                                    f"{TITLES[group]} [{GROUPS[group]}]", data).name
-    fs = {r["label"]: r["sample_rate_hz"] for r in results}
-    for group in SPECTRUM_GROUPS:
-        step(f"spectra {group}")
-        figures[f"fft_{group}"] = plots.spectra(out / f"fft_{group}.png", TITLES[group], GROUPS[group],
-                                                spectra_data(signals, group, fs)).name
+    figures = _group_figures(out, runs, windows, results, step)
     step("solve times")
-    hist: dict[str, Any] = {}
-    for run, label in zip(runs, names):
-        prefix = f"{label}: " if len(runs) > 1 else ""
-        if "solve_ms" in run.ticks.columns:
-            hist[f"{prefix}applied"] = run.ticks["solve_ms"].to_numpy(dtype=float)
-        for n in run.controllers:
-            hist[f"{prefix}{n}"] = run.ticks[f"{n}__solve_ms"].to_numpy(dtype=float)
+    hist = {(f"{label}: " if len(runs) > 1 else "") + (n or "applied"): x
+            for run, label in zip(runs, names) for n, x in solve_samples(run).items()}
     deadline = next((r.deadline_ms for r in runs if math.isfinite(r.deadline_ms)), 4.0)
     figures["solve_ms"] = plots.solve_histogram(out / "solve_ms.png", hist, deadline).name
     report = {"kind": "report", "generated_utc": _utc_now(), "skip_s": skip_s, "runs": results, "figures": figures}
@@ -323,6 +321,33 @@ def write_report(run_dirs: Sequence[Path | str], out: Path | None = None, skip_s
     step("index.html")
     write_html(out / "index.html", runs, names, results, skip_s)
     return out
+
+
+def _group_figures(out: Path, runs: Sequence[Run], windows: Sequence[tuple[np.ndarray, np.ndarray]],
+                   results: Sequence[dict[str, Any]], step: Progress) -> dict[str, str]:
+    """Group by group, every run's signals of that group alone: their statistics and spectra into ``results``,
+    the box plot and the spectra figure. Returns figure key -> file name (box plots first, as in report.md)."""
+    from cosim.analysis import plots
+
+    boxes: dict[str, str] = {}
+    ffts: dict[str, str] = {}
+    fs = {r["label"]: r["sample_rate_hz"] for r in results}
+    for group in GROUPS:
+        data: dict[str, dict[str, np.ndarray]] = {}
+        for run, (keep, t), res in zip(runs, windows, results):
+            if group in signal_groups(run.ticks.columns):
+                data[res["label"]] = source_signals(as_source(run.ticks), group, keep)
+                add_group(res, group, data[res["label"]], t)
+        if data:
+            step(f"box plot {group}")
+            boxes[f"box_{group}"] = plots.boxplot(out / f"box_{group}.png", TITLES[group],
+                                                  f"{TITLES[group]} [{GROUPS[group]}]", data).name
+        if group in SPECTRUM_GROUPS:
+            step(f"spectra {group}")
+            signals = {lab: {group: sig} for lab, sig in data.items()}
+            ffts[f"fft_{group}"] = plots.spectra(out / f"fft_{group}.png", TITLES[group], GROUPS[group],
+                                                 spectra_data(signals, group, fs)).name
+    return boxes | ffts
 
 
 # --- output helpers ----------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ force ``f_i`` and the actual (lagged, saturated) force ``gamma_i``.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -80,22 +81,79 @@ def after_skip(ticks: Any, skip_s: float) -> Any:
     return ticks[t - t[0] >= skip_s - 1e-9]
 
 
+def skip_mask(t: Array, skip_s: float) -> NDArray[np.bool_]:
+    """:func:`after_skip` as a row mask over the time column alone (a long run's table is never filtered whole)."""
+    t = np.asarray(t, dtype=float)
+    return t - t[0] >= skip_s - 1e-9 if t.size else np.zeros(0, dtype=bool)
+
+
+def signal_groups(columns: Sequence[str]) -> list[str]:
+    """The groups a log with these columns has, in table order (``actual_thrust`` needs ``gamma1 …``)."""
+    return [g for g in GROUPS if g != "actual_thrust" or rotor_columns(list(columns), "gamma")]
+
+
+def group_columns(group: str, columns: Sequence[str]) -> list[str]:
+    """The tick columns one signal group is computed from, so a statistic reads just those."""
+    cols = list(columns)
+    if group == "position_error":
+        return [f"{w}_p{a}" for a in "xyz" for w in ("true", "ref")]
+    if group == "orientation_error":
+        return ["true_qw", "true_qx", "true_qy", "true_qz", "ref_yaw"]
+    if group == "velocity_error":
+        return [f"true_v{a}" for a in "xyz"] + [f"ref_v{a}" for a in "xyz" if f"ref_v{a}" in cols]
+    if group == "angular_velocity_error":
+        return [f"true_w{a}" for a in "xyz"]
+    return rotor_columns(cols, "f" if group == "thrust" else "gamma")
+
+
+def group_signals(group: str, col: dict[str, Array], n: int) -> dict[str, Array]:
+    """One group's axis → samples from its columns (:func:`group_columns`) as float arrays of ``n`` rows."""
+    if group == "position_error":
+        return {a: col[f"true_p{a}"] - col[f"ref_p{a}"] for a in "xyz"}
+    if group == "orientation_error":
+        roll, pitch, yaw = quat_to_euler_zyx(col["true_qw"], col["true_qx"], col["true_qy"], col["true_qz"])
+        return {"x": roll, "y": pitch, "z": wrap_angle(yaw - col["ref_yaw"])}
+    if group == "velocity_error":
+        zero = np.zeros(n)
+        return {a: col[f"true_v{a}"] - col.get(f"ref_v{a}", zero) for a in "xyz"}
+    if group == "angular_velocity_error":
+        return {a: col[f"true_w{a}"] for a in "xyz"}
+    return {c: col[c] for c in rotor_columns(list(col), "f" if group == "thrust" else "gamma")}
+
+
 def error_signals(ticks: Any) -> Signals:
     """The report's signal groups from a ticks DataFrame (see the module docstring for the definitions)."""
     col = {c: ticks[c].to_numpy(dtype=float) for c in ticks.columns if ticks[c].dtype.kind in "fiub"}
-    zero = np.zeros(len(ticks))
-    roll, pitch, yaw = quat_to_euler_zyx(col["true_qw"], col["true_qx"], col["true_qy"], col["true_qz"])
-    f_cols, g_cols = rotor_columns(list(ticks.columns), "f"), rotor_columns(list(ticks.columns), "gamma")
-    signals: Signals = {
-        "position_error": {a: col[f"true_p{a}"] - col[f"ref_p{a}"] for a in "xyz"},
-        "orientation_error": {"x": roll, "y": pitch, "z": wrap_angle(yaw - col["ref_yaw"])},
-        "velocity_error": {a: col[f"true_v{a}"] - col.get(f"ref_v{a}", zero) for a in "xyz"},
-        "angular_velocity_error": {a: col[f"true_w{a}"] for a in "xyz"},
-        "thrust": {c: col[c] for c in f_cols},
-    }
-    if g_cols:
-        signals["actual_thrust"] = {c: col[c] for c in g_cols}
-    return signals
+    return {g: group_signals(g, col, len(ticks)) for g in signal_groups(list(ticks.columns))}
+
+
+def source_signals(src: Any, group: str, keep: NDArray[np.bool_]) -> dict[str, Array]:
+    """One group's signals over the rows ``keep`` selects, from a :class:`~cosim.log.streaming.TickSource`:
+    only that group's columns are read (the same floats :func:`error_signals` takes from a DataFrame)."""
+    cols = src.read(group_columns(group, src.columns))
+    col = {c: np.asarray(v, dtype=float)[keep] for c, v in cols.items()}
+    return group_signals(group, col, int(np.count_nonzero(keep)))
+
+
+def minmax_indices(y: Array, buckets: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Indices into ``y`` that keep, of each run of equal ``buckets`` labels (non-decreasing, e.g. a pixel
+    column), its smallest and its largest sample, in order: a line drawn through them covers the same pixels
+    as one through every sample, so a one-sample spike is never dropped (a stride would miss it). NaN is kept
+    only where a bucket has nothing else (a gap in the line)."""
+    y = np.asarray(y, dtype=float)
+    if y.size == 0:
+        return np.zeros(0, dtype=np.intp)
+    first = np.r_[0, np.flatnonzero(np.diff(buckets)) + 1]
+    last = np.r_[first[1:] - 1, y.size - 1]
+    nan = np.isnan(y)
+    low = np.lexsort((np.where(nan, np.inf, y), buckets))[first]
+    high = np.lexsort((np.where(nan, -np.inf, y), buckets))[last]
+    return np.unique(np.concatenate([low, high]))
+
+
+def pixel_buckets(n: int, pixels: int) -> NDArray[np.intp]:
+    """Labels of ``n`` evenly spaced samples in ``pixels`` equal buckets (the identity when they fit)."""
+    return np.arange(n) if n <= 2 * pixels else (np.arange(n) * pixels) // n
 
 
 def sampling_rate(t: Array) -> float:
@@ -167,9 +225,11 @@ def spread_test(a: Array, b: Array, alpha: float = 0.05) -> dict[str, Any]:
     return mann_whitney(np.abs(a - np.median(a)), np.abs(b - np.median(b)), alpha)
 
 
-def overrun_summary(manifest: dict[str, Any], events: list[dict[str, Any]]) -> dict[str, Any]:
-    """Deadline accounting from the manifest's ``timing`` and events.jsonl (whole run, settling included)."""
-    kinds: dict[str, int] = {}
+def overrun_summary(manifest: dict[str, Any], events: list[dict[str, Any]],
+                    held_out: dict[str, int] | None = None) -> dict[str, Any]:
+    """Deadline accounting from the manifest's ``timing`` and events.jsonl (whole run, settling included).
+    ``held_out``: per kind, the events counted but not kept in ``events`` (a long run's per-tick overruns)."""
+    kinds: dict[str, int] = dict(held_out or {})
     for ev in events:
         kinds[str(ev.get("event"))] = kinds.get(str(ev.get("event")), 0) + 1
     swaps = [ev for ev in events if ev.get("event") == EventKind.SWAP]

@@ -5,12 +5,14 @@ memory (the process's peak RSS for a 600 s run within 10 % of a 60 s run's). The
 a statistic needs a handful, and one float64 column of a 600 s run at 250 Hz is 150 000 rows, 1.2 MB. So
 :class:`TickSource` reads just the columns asked for, whole, from ticks.parquet, from the raw parts of a run
 killed hard, or from a DataFrame already in memory (the report's); the medians and percentiles are then numpy's
-own over the whole arrays, exact by construction, with no bookkeeping across batches.
+own over the whole arrays, exact by construction, with no bookkeeping across batches. events.jsonl is read
+line by line, keeping just the events a reader asks for (:func:`read_events`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import json
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -109,3 +111,34 @@ def _frame_numpy(series: Any) -> np.ndarray:
 def as_source(ticks: Any) -> TickSource:
     """A TickSource as it is, a DataFrame wrapped in one."""
     return ticks if isinstance(ticks, TickSource) else TickSource(frame=ticks)
+
+
+class EventLogError(ValueError):
+    """A line of events.jsonl that is not JSON, with another line after it (so not a torn end)."""
+
+
+def read_events(path: Path, keep: Callable[[dict[str, Any]], bool] | None = None,
+                held_out: dict[str, int] | None = None) -> list[dict[str, Any]]:
+    """events.jsonl, line by line (a long run's per-tick overrun events are megabytes), those ``keep`` accepts
+    (the others counted per kind in ``held_out``); none for a missing file. A torn last line (hard kill
+    mid-write) is dropped; any other bad line raises :class:`EventLogError`; OSError, UnicodeDecodeError pass."""
+    if not path.exists():
+        return []
+    events: list[dict[str, Any]] = []
+    bad: int | None = None
+    with path.open(encoding="utf-8") as f:
+        for k, line in enumerate(f, 1):
+            if bad is not None:  # a bad line with another after it: not a torn end
+                raise EventLogError(f"line {bad}: not JSON")
+            if not line.strip():
+                continue
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                bad = k
+                continue
+            if isinstance(ev, dict) and (keep is None or keep(ev)):
+                events.append(ev)
+            elif isinstance(ev, dict) and held_out is not None:
+                held_out[str(ev.get("event"))] = held_out.get(str(ev.get("event")), 0) + 1
+    return events
