@@ -190,8 +190,10 @@ def main(duration: float = 10.0) -> dict[str, Any]:
         "ticks_timed": len(measurements) - SETTLE, "block": BLOCK, "cpu": cpu(),
         "acados": venv.pin(), "settings": {
             "matched": "SQP_RTI, ERK4 1 step, NONLINEAR_LS, PARTIAL_CONDENSING_HPIPM cond_N=N, SPEED_ABS, "
-                       "30 iterations, tolerances 1e-6, qp_solver_warm_start 2, ric_alg 1",
-            "defaults": "SQP_RTI, ERK4 1 step, NONLINEAR_LS, PARTIAL_CONDENSING_HPIPM, the rest acados's defaults"},
+                       "30 iterations, tolerances 1e-6, qp_solver_warm_start 2, ric_alg 1, model code compiled "
+                       "with our flags",
+            "defaults": "SQP_RTI, ERK4 1 step, NONLINEAR_LS, PARTIAL_CONDENSING_HPIPM, the rest acados's defaults "
+                        "(BALANCE, 50 iterations, no warm start, -O2)"},
         "model_check": model, "results": per, "ratios": ratio})
     _report(per, ratio, model, path)
     return {"results": per, "ratios": ratio, "model_check": model}

@@ -8,8 +8,8 @@ the NMPC's weights come from a JSON spec the driver writes (benchmarks/nmpc_acad
 The OCP: ERK4, one step per shooting interval, NONLINEAR_LS on [y(x, u, d), u] with W = diag(q, r) / dt
 (acados scales stage costs by the interval), terminal y at weight qN, x0 fixed by its bounds, boxes on γ and γ̇;
 ``d`` (the per-rotor disturbance) is the parameter p. Settings ``matched``: SQP_RTI, HPIPM on the uncondensed QP
-(cond_N = N), SPEED_ABS, 30 iterations, tolerances 1e-6, primal-dual warm start, square-root Riccati — our RTI
-step's. ``defaults``: SQP_RTI, ERK4, the rest of acados's options as they come.
+(cond_N = N), SPEED_ABS, 30 iterations, tolerances 1e-6, primal-dual warm start, square-root Riccati, the model
+functions compiled with our flags — our RTI step's. ``defaults``: SQP_RTI, ERK4, the rest as acados sets them.
 
 ``python -m benchmarks.acados.ocp check SPEC POINTS OUT``: f, φ and ∂φ/∂(x, u) (acados's own integrator) at the
 points; ``... worker SPEC VARIANT REPLAY OUT``: a replay worker (benchmarks/acados/protocol.py).
@@ -106,6 +106,7 @@ def _options(ocp: Any, spec: dict[str, Any], variant: str) -> None:
         o.qp_solver_tol_stat = o.qp_solver_tol_eq = o.qp_solver_tol_ineq = o.qp_solver_tol_comp = spec["qp_tol"]
         o.qp_solver_warm_start = 2
         o.qp_solver_ric_alg = 1
+        o.ext_fun_compile_flags = spec["cflags"]  # our generated code's optimisation flags (acados's: -O2)
     elif variant != "defaults":
         raise ValueError(f"variant {variant!r} is not matched or defaults")
 

@@ -22,6 +22,7 @@ from benchmarks.acados.protocol import protocol_stream, serve
 from benchmarks.nmpc_shadow import SCENARIO
 from controllers.nmpc.controller import NMPCController
 from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti
+from controllers.nmpc.rti import CFLAGS
 from cosim import blasfeo
 from cosim.scenario.loading import load_scenario
 from cosim.sdk import Measurement
@@ -50,7 +51,7 @@ def spec(c: NMPCController) -> dict[str, Any]:
                                     "spin": float(r.spin)} for r in v.rotors]},
             "horizon": c.cfg.horizon, "dt": c.cfg.dt, "q": c.z[s["q"]].tolist(), "qN": c.z[s["qN"]].tolist(),
             "r": c.z[s["r"]].tolist(), "bounds": c.z[s["bounds"]].tolist(), "qp_tol": c.cfg.qp_tol,
-            "qp_max_iter": c.cfg.qp_max_iter}
+            "qp_max_iter": c.cfg.qp_max_iter, "cflags": " ".join(f for f in CFLAGS if f not in ("-fPIC", "-shared"))}
 
 
 class _Capturing(DirectRti):
