@@ -9,6 +9,7 @@ from benchmarks import (
     fleet,
     fmu_tick,
     identify,
+    identify_ulog,
     master,
     mcap,
     memory,
@@ -37,6 +38,7 @@ def main() -> None:
     nmpc_blasfeo_gp.main()
     viewing.main()
     identify.main()
+    identify_ulog.main()
     sweep.main()
     curves.main()
     timing()
