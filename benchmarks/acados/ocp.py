@@ -193,17 +193,38 @@ def check(spec: dict[str, Any], points: Path, out: Path) -> None:
     np.savez(out, f=np.array(fs), phi=np.array(phis), jac=np.array(jacs))
 
 
+SPEC_FIELDS = ("vehicle", "horizon", "dt", "q", "qN", "r", "bounds", "qp_tol", "qp_max_iter", "cflags")
+
+
+def load_spec(path: Path) -> dict[str, Any]:
+    """The spec, or ValueError naming the file and the field that is missing."""
+    try:
+        spec = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: {err}") from None
+    missing = [k for k in SPEC_FIELDS if not isinstance(spec, dict) or k not in spec]
+    if missing:
+        raise ValueError(f"{path}: field {missing[0]!r} missing")
+    return dict(spec)
+
+
 def main(argv: list[str]) -> int:
-    if len(argv) == 4 and argv[0] == "check":
-        check(json.loads(Path(argv[1]).read_text()), Path(argv[2]), Path(argv[3]))
-        return 0
-    if len(argv) == 5 and argv[0] == "worker":
-        answers = protocol_stream()
-        run_worker(json.loads(Path(argv[1]).read_text()), argv[2], Path(argv[3]), Path(argv[4]), answers)
-        return 0
-    print("usage: python -m benchmarks.acados.ocp check SPEC POINTS OUT | worker SPEC VARIANT REPLAY OUT",
-          file=sys.stderr)
-    return 2
+    if not ((len(argv) == 4 and argv[0] == "check") or (len(argv) == 5 and argv[0] == "worker")):
+        print("usage: python -m benchmarks.acados.ocp check SPEC POINTS OUT | worker SPEC VARIANT REPLAY OUT",
+              file=sys.stderr)
+        return 2
+    try:
+        spec = load_spec(Path(argv[1]))
+        if argv[0] == "worker" and argv[2] not in ("matched", "defaults"):
+            raise ValueError(f"VARIANT {argv[2]!r} is not matched or defaults")
+    except ValueError as err:
+        print(f"acados ocp: {err}", file=sys.stderr)
+        return 2
+    if argv[0] == "check":
+        check(spec, Path(argv[2]), Path(argv[3]))
+    else:
+        run_worker(spec, argv[2], Path(argv[3]), Path(argv[4]), protocol_stream())
+    return 0
 
 
 def run_worker(spec: dict[str, Any], variant: str, replay: Path, out: Path, answers: Any) -> None:

@@ -133,4 +133,7 @@ if __name__ == "__main__":
     if len(sys.argv) != 5 or sys.argv[1] != "worker":
         print("usage: python -m benchmarks.acados.ours worker BUILD REPLAY OUT", file=sys.stderr)
         sys.exit(2)
+    if sys.argv[2] not in ("avx2", "generic"):
+        print(f"acados ours: BUILD {sys.argv[2]!r} is not avx2 or generic", file=sys.stderr)
+        sys.exit(2)
     run_worker(sys.argv[2], sys.argv[3], sys.argv[4], protocol_stream())
