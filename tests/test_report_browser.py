@@ -1,6 +1,8 @@
 """report/index.html in a real headless browser (Debian's chromium over the Chrome DevTools protocol): the page
 of a real run's report loads from disk with no console errors, no exceptions and no network request, and every
 figure is rendered — a Plotly SVG per figure with its traces, one subplot row per run, the run's events drawn.
+The same for the report of a long run (the story run tiled to 60 s and to 600 s, as benchmarks/mcap.py tiles),
+whose figures are decimated to a few thousand points per line.
 `make test` installs chromium when it is missing (the Makefile's `browser` target)."""
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from typing import Any
 import pytest
 import websocket
 
-from cosim.analysis.html import FIGURES
+from benchmarks.mcap import tile
+from cosim.analysis.html import FIGURES, PIXELS
 from cosim.analysis.report import write_report
 from tests.master_helpers import run, scenario
 
@@ -25,11 +28,12 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.fixture(scope="module")
-def report_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def run_dirs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     """Two real lockstep runs: one with an effect switched and a swap (events to mark), one plain."""
     tmp = tmp_path_factory.mktemp("browser_runs")
-    ctrls = [{"name": "pid", "module": "controllers.geometric", "active": True},
-             {"name": "stiff", "module": "controllers.geometric", "params": {"position_frequency": 4.5}}]
+    ctrls: list[dict[str, Any]] = [
+        {"name": "pid", "module": "controllers.geometric", "active": True},
+        {"name": "stiff", "module": "controllers.geometric", "params": {"position_frequency": 4.5}}]
     story = scenario(ctrls, name="story", duration=2.0, events=[
         {"at": 0.8, "action": "set_effect", "effect": "force_offset",
          "params": {"enabled": True, "offsets": [0.0, 0.0, 2.6, 0.0, 0.0, 2.6]}},
@@ -41,7 +45,12 @@ def report_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
         manifest, run_dir = run(sc, tmp / name)
         assert manifest["status"] == "completed"
         dirs.append(run_dir)
-    return write_report(dirs, tmp / "report", skip_s=0.5)
+    return dirs
+
+
+@pytest.fixture(scope="module")
+def report_dir(run_dirs: list[Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_report(run_dirs, tmp_path_factory.mktemp("browser_report") / "report", skip_s=0.5)
 
 
 class DevTools:
@@ -119,18 +128,39 @@ COUNT_JS = """JSON.stringify(Array.from(document.querySelectorAll('.js-plotly-pl
   .filter(k => /^yaxis\\d*$/.test(k)).length : 0), shapes: d.querySelectorAll('.shapelayer path').length})))"""
 
 
-def test_report_page_loads_clean_and_renders_every_figure(report_dir: Path, page: DevTools) -> None:
+def _renders(page: DevTools, report_dir: Path, rows: int, lines: dict[str, int], shapes: int) -> list[dict[str, Any]]:
+    """The page loads clean and self-contained, each figure drawn with ``rows`` subplot rows, at least
+    ``lines`` lines and ``shapes`` event lines; the per-figure counts."""
     page.load(report_dir / "index.html")
     counts = page.evaluate(COUNT_JS)
     assert page.errors() == []
     requests = page.requests()
     assert requests and all(u.startswith(("file:", "data:")) for u in requests), requests  # self-contained
     assert [c["id"] for c in counts] == [f"fig-{f}" for f in FIGURES]
-    # lines per figure over the two runs: x, y, z | roll, pitch, yaw | 6 rotors | 2 + 1 controllers' solves
-    lines = {"position_error": 6, "attitude": 6, "rotor_forces": 12, "solve_times": 3}
     for c, figure in zip(counts, FIGURES):
-        assert c["svg"] >= 1 and c["rows"] == 2, c  # one subplot row per run, each its own y-axis
+        assert c["svg"] >= 1 and c["rows"] == rows, c  # one subplot row per run, each its own y-axis
         assert c["traces"] >= lines[figure] and c["paths"] >= lines[figure], c  # every line actually drawn
-        assert c["shapes"] >= 2, c  # the story run's effect switch and swap as lines on the time axis
+        assert c["shapes"] >= shapes, c  # the story run's effect switch and swap as lines on the time axis
     html = (report_dir / "index.html").read_text()
     assert html.count("<script type='text/javascript'>") == 1  # Plotly embedded once
+    return list(counts)
+
+
+def test_report_page_loads_clean_and_renders_every_figure(report_dir: Path, page: DevTools) -> None:
+    # lines per figure over the two runs: x, y, z | roll, pitch, yaw | 6 rotors | 2 + 1 controllers' solves
+    _renders(page, report_dir, 2, {"position_error": 6, "attitude": 6, "rotor_forces": 12, "solve_times": 3}, 2)
+
+
+POINTS_JS = """JSON.stringify(Array.from(document.querySelectorAll('.js-plotly-plot')).flatMap(d => d._fullData
+  .filter(t => t.mode === 'lines').map(t => t._length)))"""
+
+
+@pytest.mark.parametrize("duration", [60.0, 600.0])
+def test_long_run_report_renders_decimated(run_dirs: list[Path], duration: float, page: DevTools,
+                                           tmp_path: Path) -> None:
+    """The story run (2 s) tiled to ``duration``: every copy's events drawn, each line of a few thousand points."""
+    long_run = tile(run_dirs[0], tmp_path / "long", duration)
+    _renders(page, write_report([long_run], tmp_path / "report", skip_s=0.5), 1,
+             {"position_error": 3, "attitude": 3, "rotor_forces": 6, "solve_times": 2}, int(2 * duration / 2.0))
+    points = page.evaluate(POINTS_JS)
+    assert points and min(points) >= PIXELS and max(points) <= 2 * PIXELS < 250 * duration, points
