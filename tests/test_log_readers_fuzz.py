@@ -32,7 +32,7 @@ from tests.log_writers.ulog import write_ulog
 
 FUZZ = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow],
                 database=None)
-MAX_SECONDS = 5.0
+MAX_SECONDS = 10.0  # CPU seconds under tracemalloc (which slows Python several times): a hang check
 MAX_PEAK = 64 << 20  # bytes traced at peak: the base files are < 150 kB
 HUGE = (0xFF, 0xFFFF, 0x7FFFFFFF, 0xFFFFFFFF, 1 << 40, (1 << 64) - 1)
 
@@ -130,7 +130,7 @@ def _outcome(case: Case, data: bytes, out: Path) -> None:
     """Only Streams or a one-line ConfigError naming the file, in bounded time and memory."""
     out.write_bytes(data)
     tracemalloc.start()
-    start = time.perf_counter()
+    start = time.process_time()  # CPU time: a busy machine's load does not count
     try:
         result = case.reader(out)
         assert isinstance(result, Streams)
@@ -138,7 +138,7 @@ def _outcome(case: Case, data: bytes, out: Path) -> None:
         assert err.path is not None and err.path.name == out.name
         assert "\n" not in str(err)
     finally:
-        elapsed = time.perf_counter() - start
+        elapsed = time.process_time() - start
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
     assert elapsed < MAX_SECONDS, f"{case.name}: {elapsed:.1f} s"
