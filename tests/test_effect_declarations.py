@@ -80,13 +80,18 @@ def test_hints_name_known_candidates_once() -> None:
             assert registry.hint(c.name, other) == registry.hint(other, c.name) == text
 
 
+#: Identify-only terms no plant effect or vehicle field carries: model files record them, the plant leaves them out
+#: (a quadratic airframe drag the FMU does not simulate; a thrust fading in time, and the plant keeps no clock).
+REPORTED_ONLY = {"air_drag", "thrust_fade"}
+
+
 def test_declarations_fit_the_model_file() -> None:
     """Vehicle corrections name the model file's [vehicle] fields; biases have a plant effect to carry them;
     every plant effect a candidate can be found as has a scenario section; fixed parameters name a source."""
     assert {c.vehicle_field for c in registry.corrections()} == set(VehicleCorrections.model_fields)
     assert registry.bias_carrier().name in Effects.model_fields
     for e, c in registry.candidates():
-        assert e.config or c.vehicle_field or c.bias, c.name
+        assert e.config or c.vehicle_field or c.bias or c.name in REPORTED_ONLY, c.name
         assert len(c.fixed) == len(c.fixed_sources) and len(c.sources) in (0, len(c.params)), c.name
         for source in c.sources + c.fixed_sources:
             registry.source_param(e, source)

@@ -22,7 +22,8 @@ import numpy as np
 from cosim.identify.residual import AXES
 
 if TYPE_CHECKING:
-    from cosim.identify.select import Identification
+    from cosim.identify.residual import Residual
+    from cosim.identify.select import FittedEffect, Identification
 
 #: Contiguous time blocks the free-flight samples are cut into.
 BLOCKS = 5
@@ -77,6 +78,30 @@ def is_drift(left: np.ndarray, t: np.ndarray, scale: np.ndarray) -> bool:
     return ramp >= step
 
 
+def _invariant_left(r: Residual, effects: list[FittedEffect], idx: np.ndarray) -> np.ndarray:
+    """The residual at ``idx`` less the time-invariant ``effects``' prediction (a drift term's left in)."""
+    left = r.residual[idx].copy()
+    for e in effects:
+        if not e.candidate.declaration.drift:
+            left -= e.candidate.evaluate(r.samples, idx, e.theta)[0]
+    return left
+
+
+def step_not_drift(r: Residual, effects: list[FittedEffect]) -> dict[str, list[str]]:
+    """The chosen drift terms (by key) with why they go, where what they carry is a step rather than a steady
+    change (:func:`is_drift` on the residual the time-invariant effects leave): a line through a step fits much
+    of it, and it would hide the change that the split advice is for."""
+    drifts = [e for e in effects if e.candidate.declaration.drift]
+    if not drifts:
+        return {}
+    idx = np.flatnonzero(r.valid)
+    scale = np.sqrt(np.mean(r.residual[idx] ** 2, axis=0))
+    if is_drift(_invariant_left(r, effects, idx), r.samples.t[idx], scale):
+        return {}
+    return {e.candidate.key: [f"{e.candidate.key}: the residual's change is a step, not a steady fade"]
+            for e in drifts}
+
+
 def drift_warnings(ident: Identification) -> list[str]:
     """One warning when the remaining residual steps between two time blocks on some axis: the largest step
     (relative to that axis's residual) in words, the other axes that step named after it, and where the declared
@@ -86,7 +111,8 @@ def drift_warnings(ident: Identification) -> list[str]:
     if len(idx) < BLOCKS * max(r.samples.window, 1) * 4:
         return []  # too short to cut into blocks of several windows each
     before = r.residual[idx]
-    left = before - ident.prediction(idx) if ident.effects else before
+    left = _invariant_left(r, ident.effects, idx)  # a drift term named carries the drift: it is still reported
+    carried = [e for e in ident.effects if e.candidate.declaration.drift]
     means, errs, spans = block_means(left, r.samples.t[idx], r.samples.window)
     scale = np.sqrt(np.mean(before**2, axis=0))
     steps: list[tuple[float, int, int, int]] = []
@@ -107,11 +133,13 @@ def drift_warnings(ident: Identification) -> list[str]:
         slope = float(np.polyfit(t, left[:, a], 1)[0])
         thrust = float(np.mean(r.samples.gamma[idx] @ r.vehicle.allocation_matrix[2]))  # the rotors' body fz
         share = f" ({slope / thrust:+.3g} of the rotors' mean thrust per s)" if a == 2 and thrust > 0 else ""
+        held = (f"{', '.join(e.candidate.key for e in carried)} carries it" if carried
+                else "the time-invariant effects found fit its average")
         return [f"the residual left drifts during the log: {AXES[a]} {slope:+.3g} {unit}/s{share}, from "
                 f"{means[0, a]:+.3g} {unit} at {spans[0, 0]:.1f}-{spans[0, 1]:.1f} s to {means[-1, a]:+.3g} {unit} "
                 f"at {spans[-1, 0]:.1f}-{spans[-1, 1]:.1f} s{f'; also {others}' if others else ''}. A steady "
-                "change (a battery's sag, a motor heating up), not a step: no part of the log is free of it, and the "
-                "time-invariant effects found fit its average"]
+                "change (a battery's sag, a motor heating up), not a step: no part of the log is free of it, and "
+                f"{held}"]
     window_s = max(r.samples.window, 1) * float(np.median(np.diff(t)))
     # located in the declared model's residual: a fitted set can mimic part of a step through terms of the
     # commands (an offset beside a loss of the same rotor), and what it leaves then changes where they change

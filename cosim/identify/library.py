@@ -60,16 +60,18 @@ class Sym:
     wdot: Any
     #: 3×3 (ω̇× + ω×ω×) as the force residual's filter sees it (:attr:`Samples.point_acc`).
     point_acc: Any
+    #: Time since the log's first sample, s (0 where no log is: the open-loop simulator's terms are at its start).
+    elapsed: Any = 0.0
 
     @classmethod
     def from_vector(cls, s: Any, n: int) -> Sym:
         q = s[3:7]
         return cls(s[0:3], q, quat_to_rotation(q), s[7:10], s[10:13], [s[13 + i] for i in range(n)],
-                   s[13 + n : 16 + n], s[16 + n : 19 + n], ca.reshape(s[19 + n : 28 + n], 3, 3))
+                   s[13 + n : 16 + n], s[16 + n : 19 + n], ca.reshape(s[19 + n : 28 + n], 3, 3), s[28 + n])
 
 
 def sample_size(n_rotors: int) -> int:
-    return 28 + n_rotors
+    return 29 + n_rotors
 
 
 Builder = Callable[[Sym, Any], Any]

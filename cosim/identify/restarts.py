@@ -54,6 +54,45 @@ def best_start(c: Candidate, vehicle: Vehicle, sse: Callable[[np.ndarray], float
     return min(grid, key=sse)
 
 
+#: Grid points per ``Candidate.grid`` parameter over its physical range (the others solved at each point).
+GRID_FINE = 9
+
+#: θ -> (prediction (M, 6), Jacobian (M, 6, k)) of one candidate on the fitted samples.
+Model = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def grid_start(c: Candidate, vehicle: Vehicle, model: Model, target: np.ndarray, w: np.ndarray
+               ) -> np.ndarray | None:
+    """The start of a candidate declaring ``grid`` parameters (None: it declares none): the grid point over their
+    physical ranges where the other parameters, solved there by bounded least squares (they enter linearly),
+    leave the least weighted error. A wind is such a parameter: from no wind at all a quadratic drag's fit sees
+    almost no gradient in it, and the error over the wind has other, shallower minima."""
+    names = c.declaration.grid
+    if not names:
+        return None
+    limits = ranges(c, vehicle)
+    gridded = [i for i, n in enumerate(c.params) if n in names]
+    solved = np.array([i for i in range(c.k) if i not in gridded], dtype=int)
+    axes = [np.linspace(max(limits[c.params[i]][0], c.lower[i]), min(limits[c.params[i]][1], c.upper[i]), GRID_FINE)
+            for i in gridded]
+    best: tuple[float, np.ndarray] | None = None
+    for point in itertools.product(*axes):
+        theta = c.initial.astype(float).copy()
+        theta[gridded] = point
+        pred, jac = model(theta)
+        left = (target - pred) * w
+        if len(solved):
+            X = (jac[:, :, solved] * w[None, :, None]).reshape(-1, len(solved))
+            step = np.linalg.lstsq(X, left.ravel(), rcond=None)[0]
+            new = np.clip(theta[solved] + step, c.lower[solved], c.upper[solved])
+            left = left - (jac[:, :, solved] @ (new - theta[solved])) * w
+            theta[solved] = new
+        ss = float(np.sum(left**2))
+        if best is None or ss < best[0]:
+            best = (ss, theta)
+    return None if best is None else best[1]
+
+
 def refit_plausibly(fit: JointFit, cands: list[Candidate], thetas: list[np.ndarray], vehicle: Vehicle
                     ) -> tuple[list[np.ndarray], list[np.ndarray]] | None:
     """The joint fit restarted with each implausible candidate at its plausible points (the others where they

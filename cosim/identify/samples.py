@@ -183,10 +183,12 @@ class Samples:
         return self.smooth(_skew(self.wdot), self.force_passes - 1) + self.smooth(wx @ wx, self.force_passes)
 
     def matrix(self) -> np.ndarray:
-        """(ns, N) inputs of the candidate functions: [p, q, v, w, γ, sf, ẇ, A (column-major)] per column."""
+        """(ns, N) inputs of the candidate functions: [p, q, v, w, γ, sf, ẇ, A (column-major), t − t₀] per
+        column (the time since the first sample: what a term that changes in flight grows with)."""
         acc = self.point_acc.transpose(0, 2, 1).reshape(len(self), 9)
+        elapsed = (self.t - self.t[0])[:, None]
         return np.ascontiguousarray(np.hstack([self.p, self.q, self.v, self.w, self.gamma, self.sf, self.wdot,
-                                               acc]).T)
+                                               acc, elapsed]).T)
 
 
 def _skew(a: np.ndarray) -> np.ndarray:

@@ -10,8 +10,8 @@ parameter look significant.
 Selection (:func:`identify`): the stepwise cross-validated search of :mod:`cosim.identify.search` (its thousands
 of fits see each candidate through cached linearisations, :class:`_Linearised`), then one exact joint fit of the
 chosen set on the fit part (parameters, standard errors; the held-out part gives before / after), the
-physical-range check of :mod:`cosim.identify.ranges` (an effect out of range is dropped with a warning and the
-search rerun without it), shares, ``drop_one_gain`` and evidence.
+physical-range check of :mod:`cosim.identify.ranges` (an effect out of range, or a drift term on a step, is dropped
+with a warning and the search rerun without it: another law stays in the pool), shares, ``drop_one_gain``, evidence.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from cosim.identify import shapes
-from cosim.identify.consistency import drift_warnings, worse_axes
+from cosim.identify.consistency import drift_warnings, step_not_drift, worse_axes
 from cosim.identify.fitting import levenberg_marquardt, stride
 from cosim.identify.library import Candidate
 from cosim.identify.ranges import violations
 from cosim.identify.residual import Residual, rms
-from cosim.identify.restarts import at_bounds, best_start, refit_plausibly
+from cosim.identify.restarts import at_bounds, best_start, grid_start, refit_plausibly
 from cosim.identify.search import CrossValidation, Search, SearchResult, describe, resemblance_function
 
 
@@ -264,11 +264,13 @@ def _identify(residual: Residual, options: SelectOptions) -> Identification:
     pool = [c for c in residual.library if c.searched]
     warnings: list[str] = []
     linearised = _Linearised(residual, residual.strided(residual.valid))  # the search's folds are within it
+    starts: dict[str, np.ndarray] = {}
     for _ in range(4):
-        result = _search(residual, linearised, pool, options)
-        chosen = _final_fit(residual, evaluate, [c for c in pool if c.key in result.keys], options)
+        result = _search(residual, linearised, pool, options, starts)
+        chosen = _final_fit(residual, evaluate, [c for c in pool if c.key in result.keys], options, starts)
         bad = {e.candidate.key: v for e in chosen
                if (v := violations(e.candidate, e.theta, e.stderr, residual.vehicle) + _artefact(e))}
+        bad |= step_not_drift(residual, chosen)
         if not bad:
             break
         for lines in bad.values():
@@ -294,8 +296,9 @@ def _identify(residual: Residual, options: SelectOptions) -> Identification:
     return ident
 
 
-def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], options: SelectOptions
-            ) -> SearchResult:
+def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], options: SelectOptions,
+            starts: dict[str, np.ndarray]) -> SearchResult:
+    """The stepwise search over ``pool``; ``starts`` gets the single fit of each candidate with a gridded start."""
     def fit_fn(cands: list[Candidate], thetas: list[np.ndarray], idx: np.ndarray, target: np.ndarray
                ) -> list[np.ndarray]:
         return fit(evaluate, cands, thetas, idx, target, options)[0]
@@ -309,8 +312,13 @@ def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], op
         return _weighted_ss(target - evaluate(c, idx, theta)[0], residual.weights)
 
     for c in pool:  # each candidate alone: its prediction and the span of its Jacobian (look-alikes)
-        start = best_start(c, residual.vehicle, lambda th, c=c: sse(c, th))  # type: ignore[misc]
+        gridded = grid_start(c, residual.vehicle, lambda th, c=c: evaluate(c, idx, th),  # type: ignore[misc]
+                             target, residual.weights)
+        start = gridded if gridded is not None else best_start(c, residual.vehicle,
+                                                               lambda th, c=c: sse(c, th))  # type: ignore[misc]
         theta = fit_fn([c], [start], idx, target)[0]
+        if gridded is not None:
+            starts[c.key] = theta
         if start is not c.initial:
             cv.warm[c.key] = theta
         preds[c.key], spans[c.key] = evaluate(c, idx, theta)
@@ -319,14 +327,15 @@ def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], op
                   options.max_terms).run()
 
 
-def _final_fit(residual: Residual, evaluate: _Evaluator, cands: list[Candidate], options: SelectOptions
-               ) -> list[FittedEffect]:
-    """Joint fit of the chosen set on the fit part (the held-out part judges it)."""
+def _final_fit(residual: Residual, evaluate: _Evaluator, cands: list[Candidate], options: SelectOptions,
+               starts: dict[str, np.ndarray]) -> list[FittedEffect]:
+    """Joint fit of the chosen set on the fit part (the held-out part judges it), from the declared values or,
+    for a candidate with a gridded start, from that."""
     if not cands:
         return []
     idx = residual.strided(residual.fit)
     target = residual.residual[idx]
-    thetas, errs, _ = fit(evaluate, cands, [c.initial for c in cands], idx, target, options)
+    thetas, errs, _ = fit(evaluate, cands, [starts.get(c.key, c.initial) for c in cands], idx, target, options)
     if any(violations(c, th, se, residual.vehicle) for c, th, se in zip(cands, thetas, errs)):
         found = refit_plausibly(lambda cs, starts: fit(evaluate, cs, starts, idx, target, options), cands, thetas,
                                 residual.vehicle)

@@ -154,6 +154,9 @@ class Candidate:
     plant has one parameter set for all surfaces of the kind (the first model-file entry is used). ``order``:
     place in identification's list (None: the effect's order; the search breaks ties by it). ``via``: the
     plant effect that carries a bias in a model file (per-rotor force offsets, least squares through G).
+    ``grid``: parameters the term is nonlinear in, whose fit starts from the best point of a grid over their
+    physical range (the others must enter linearly: solved by least squares at each point). ``drift``: the term
+    changes with the time since the log's start, so it stands only where the residual changes steadily.
     """
 
     name: str
@@ -177,6 +180,8 @@ class Candidate:
     shared: bool = False
     order: int | None = None
     via: str = ""
+    grid: tuple[str, ...] = ()
+    drift: bool = False
 
     @property
     def surface_kind(self) -> bool:
