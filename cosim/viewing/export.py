@@ -132,11 +132,11 @@ def export_mcap(run_dir: Path, out: Path | None = None, rate_hz: float = RATE_HZ
             cols = _columns(table)
             last = float(cols["t"][-1]) if table.num_rows else float("inf")
             while pending is not None and views.event_time(pending) <= last:
-                views.event(pending)
+                views.log_record(pending)
                 pending = next(events, None)
             views.rows(cols)
         while pending is not None:
-            views.event(pending)
+            views.log_record(pending)
             pending = next(events, None)
         views.finish()
     finally:

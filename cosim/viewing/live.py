@@ -180,7 +180,7 @@ class Publisher(threading.Thread):
             except ValueError:
                 continue
             if isinstance(record, dict):
-                self.views.event(record)
+                self.views.log_record(record)
 
     def columns(self, batch: list[TickRecord]) -> dict[str, np.ndarray]:
         """The ticks of ``batch`` under ticks.parquet's column names (as TickLog records them)."""

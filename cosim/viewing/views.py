@@ -213,7 +213,7 @@ class RunViews:
         tick = record.get("tick")
         return float(tick) * self.period if isinstance(tick, int) else 0.0
 
-    def event(self, record: dict[str, Any]) -> None:
+    def log_record(self, record: dict[str, Any]) -> None:
         """One events.jsonl record as a Log (name: its kind; message: its fields as JSON)."""
         kind = str(record.get("event", ""))
         t = self.event_time(record)
