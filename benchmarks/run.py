@@ -17,6 +17,7 @@ from benchmarks import (
     nmpc_blasfeo,
     nmpc_blasfeo_gp,
     nmpc_shadow,
+    report_memory,
     sweep,
     thesis_pair_builds,
     viewing,
@@ -32,6 +33,7 @@ def main() -> None:
     thesis_pair_builds.main()
     memory.main()
     mcap.main()
+    report_memory.main()
     nmpc.main()
     nmpc_shadow.main()
     nmpc_blasfeo.main()

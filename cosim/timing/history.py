@@ -50,6 +50,8 @@ HEADLINES: dict[str, tuple[str, tuple[str, ...]]] = {
     "gp_nmpc_step_p99_us_avx2": ("nmpc_blasfeo_gp", ("results", "avx2", "step", "p99_us")),
     "viewing_master_p99_ratio": ("viewing", ("master_us_p99_ratio",)),
     "mcap_export_rss_ratio": ("mcap", ("peak_rss_ratio",)),
+    "report_rss_ratio": ("report_memory", ("report", "peak_rss_ratio")),
+    "identify_ulog_10min_s": ("identify_ulog", ("long", "median_wall_s")),
 }
 
 
