@@ -61,3 +61,33 @@ def stats_with_samples(samples_ns: np.ndarray, keep: int = 2000, seed: int = 0) 
     if ns.size > keep:
         ns = np.sort(np.random.default_rng(seed).choice(ns, size=keep, replace=False))
     return {**stats_us(samples_ns), "samples_us": [round(float(x) / 1000.0, 3) for x in ns]}
+
+
+def cli_peak_rss(argv: list[str], result: Path) -> None:
+    """The cosim CLI with ``argv`` in this process (a benchmark's child process); its peak RSS (kB) when a master's
+    run returned and at exit, its wall time and exit code, to ``result`` (JSON)."""
+    import resource
+
+    from cosim.cli import app
+    from cosim.master.loop import Master
+
+    at_run_end: dict[str, int] = {}
+    run = Master.run
+
+    def measured_run(self: Master) -> dict[str, Any]:
+        try:
+            return run(self)
+        finally:
+            at_run_end["kb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    Master.run = measured_run  # type: ignore[method-assign]
+    start = time.perf_counter()
+    code: Any = 0
+    try:
+        app(argv, standalone_mode=False)
+    except SystemExit as exc:
+        code = exc.code
+    finally:
+        result.write_text(json.dumps({"peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                                      "master_peak_rss_kb": at_run_end.get("kb"), "wall_s": time.perf_counter() - start,
+                                      "exit_code": code}))

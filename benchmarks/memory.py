@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import write_result
+from benchmarks.common import cli_peak_rss, write_result
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "pid_shadow.toml"  # the PID shadow demo: two cheap geometric controllers
@@ -31,33 +31,10 @@ TARGET_RATIO = 1.10
 
 
 def _child(duration: float, out: Path, result: Path) -> None:
-    """Run ``cosim run`` in this process and report its own peak RSS (kB) when the master's run returned and
-    at exit (after the CLI's end-of-run summary and story), and the exit code, to ``result``."""
-    import resource
-
-    from cosim.cli import app
-    from cosim.master.loop import Master
-
-    at_run_end: dict[str, int] = {}
-    run = Master.run
-
-    def measured_run(self: Master) -> dict[str, Any]:
-        try:
-            return run(self)
-        finally:
-            at_run_end["kb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-
-    Master.run = measured_run  # type: ignore[method-assign]
-    code: Any = 0
-    try:
-        app(["run", str(SCENARIO), "--mode", "lockstep", "--duration", str(duration), "--out", str(out),
-             "--run-id", "memory"], standalone_mode=False)
-    except SystemExit as exc:
-        code = exc.code
-    finally:
-        peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        result.write_text(json.dumps({"peak_rss_kb": peak_kb, "master_peak_rss_kb": at_run_end.get("kb"),
-                                      "exit_code": code}))
+    """``cosim run`` in this process: its peak RSS when the master's run returned and at exit (after the CLI's
+    end-of-run summary and story), to ``result``."""
+    cli_peak_rss(["run", str(SCENARIO), "--mode", "lockstep", "--duration", str(duration), "--out", str(out),
+                  "--run-id", "memory"], result)
 
 
 def measure(duration: float, tmp: Path) -> dict[str, Any]:

@@ -17,47 +17,16 @@ import json
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import write_result
+from benchmarks.common import cli_peak_rss, write_result
 from benchmarks.mcap import tile
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "pid_shadow.toml"
 DURATIONS = (60.0, 600.0)
 TARGET_RATIO = 1.2
-
-
-def _child(argv: list[str], result: Path) -> None:
-    """The cosim CLI with ``argv`` in this process; its peak RSS (kB) when a master's run returned and at exit,
-    its wall time and exit code, to ``result``."""
-    import resource
-
-    from cosim.cli import app
-    from cosim.master.loop import Master
-
-    at_run_end: dict[str, int] = {}
-    run = Master.run
-
-    def measured_run(self: Master) -> dict[str, Any]:
-        try:
-            return run(self)
-        finally:
-            at_run_end["kb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-
-    Master.run = measured_run  # type: ignore[method-assign]
-    start = time.perf_counter()
-    code: Any = 0
-    try:
-        app(argv, standalone_mode=False)
-    except SystemExit as exc:
-        code = exc.code
-    finally:
-        result.write_text(json.dumps({"peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-                                      "master_peak_rss_kb": at_run_end.get("kb"), "wall_s": time.perf_counter() - start,
-                                      "exit_code": code}))
 
 
 def _measure(argv: list[str], result: Path) -> dict[str, Any]:
@@ -126,6 +95,6 @@ if __name__ == "__main__":
     parser.add_argument("argv", nargs="*", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        _child(args.argv, Path(args.child))
+        cli_peak_rss(args.argv, Path(args.child))
     else:
         main(not args.no_run)
