@@ -1,5 +1,5 @@
 """Flight logs for the identification tests and benchmarks, made by the real plant FMU under the baseline geometric
-controller (in benchmarks/, which tests may import, never the reverse).
+controller, flown by the master's closed loop (in benchmarks/, which tests may import, never the reverse).
 
 Each dataset is a slow excursion (sums of sinusoids with incommensurate periods, so every height or wall distance
 is visited in both the fit and the held-out part) flown with *one* effect the declared vehicle and environment
@@ -13,6 +13,7 @@ Besides the DESIGN.md §3 columns a log holds ``truth_fx … truth_tz``: the tru
 from __future__ import annotations
 
 import math
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,39 +22,50 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from controllers.geometric import GeometricController
-from cosim.config.effects import Effects
-from cosim.config.environment import load_environment
-from cosim.config.vehicle import Vehicle, load_vehicle
-from cosim.fmu.parameters import plant_parameters
-from cosim.fmu.plant_fmu import PlantFMU
+from cosim.config.vehicle import load_vehicle
+from cosim.identify.model_file import vehicle_toml
+from cosim.master import closed_loop
+from cosim.master.state import RunState
 from cosim.physics.plant import POSE_NAMES, WRENCH_NAMES
+from cosim.scenario.loading import scenario_from_dict
+from cosim.scenario.reference import Reference, ReferenceSample
+from cosim.scenario.schema import Scenario
 
 REPO = Path(__file__).resolve().parents[1]
 VEHICLES = REPO / "scenarios" / "vehicles"
 ENVIRONMENTS = REPO / "scenarios" / "environments"
 
-Trajectory = Callable[[float], np.ndarray]
 #: (true position, rotation body->world, actual rotor forces) -> body wrench [F; τ] about the declared origin.
 External = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def sines(center: tuple[float, float, float], amplitude: tuple[float, float, float],
-          periods: tuple[float, float, float] = (11.0, 13.0, 7.0), phases: tuple[float, float, float] = (0.0, 1.0, 0.0)
-          ) -> Trajectory:
-    c, a = np.array(center), np.array(amplitude)
-    w, ph = 2 * math.pi / np.array(periods), np.array(phases)
-    return lambda t: c + a * np.sin(w * t + ph)
+class Sines(Reference):
+    """Sums of sinusoids per axis, yaw 0: a trajectory ``f(t)`` and, as the run's reference, its exact
+    velocity and acceleration."""
+
+    def __init__(self, center: tuple[float, float, float], amplitude: tuple[float, float, float],
+                 periods: tuple[float, float, float] = (11.0, 13.0, 7.0),
+                 phases: tuple[float, float, float] = (0.0, 1.0, 0.0)) -> None:
+        self.c, self.a = np.array(center), np.array(amplitude)
+        self.w, self.ph = 2 * math.pi / np.array(periods), np.array(phases)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.c + self.a * np.sin(self.w * t + self.ph)
+
+    def at(self, t: float) -> ReferenceSample:
+        a, w, phase = self.a, self.w, self.w * t + self.ph
+        return ReferenceSample(self(t), a * w * np.cos(phase), -a * w * w * np.sin(phase), 0.0)
 
 
-ROOM = sines((0.0, 0.0, 1.0), (0.4, 0.4, 0.7))  # z in [0.3, 1.7]
-LOW = sines((0.0, 0.0, 0.95), (0.4, 0.4, 0.7))  # down to 0.25 m: rotors at two radii above the floor
-HIGH = sines((0.0, 0.0, 1.35), (0.4, 0.4, 0.65))  # up to 2.0 m: 0.2 m under a 2.2 m ceiling
-WALL = sines((0.6, 0.0, 1.0), (0.45, 0.3, 0.3), periods=(9.0, 13.0, 7.0))  # x up to 1.05, 0.45 m from x = 1.5
-FAST = sines((0.0, 0.0, 1.0), (0.8, 0.8, 0.6), periods=(6.0, 7.0, 5.0))  # ~1 m/s: drag
-CF_LOW = sines((0.0, 0.0, 0.2), (0.2, 0.2, 0.16))  # Crazyflie: down to 4 cm (1.7 rotor radii) over the floor
-HOVER = sines((1.0, 0.0, 0.6), (0.0, 0.0, 0.0))  # the demo's hover 0.5 m from wall.toml's wall, 0.6 m up
-_TRAJECTORIES = {"hover": HOVER, "room": ROOM, "low": LOW, "high": HIGH, "wall": WALL, "fast": FAST, "cf_low": CF_LOW}
+ROOM = Sines((0.0, 0.0, 1.0), (0.4, 0.4, 0.7))  # z in [0.3, 1.7]
+LOW = Sines((0.0, 0.0, 0.95), (0.4, 0.4, 0.7))  # down to 0.25 m: rotors at two radii above the floor
+HIGH = Sines((0.0, 0.0, 1.35), (0.4, 0.4, 0.65))  # up to 2.0 m: 0.2 m under a 2.2 m ceiling
+WALL = Sines((0.6, 0.0, 1.0), (0.45, 0.3, 0.3), periods=(9.0, 13.0, 7.0))  # x up to 1.05, 0.45 m from x = 1.5
+FAST = Sines((0.0, 0.0, 1.0), (0.8, 0.8, 0.6), periods=(6.0, 7.0, 5.0))  # ~1 m/s: drag
+CF_LOW = Sines((0.0, 0.0, 0.2), (0.2, 0.2, 0.16))  # Crazyflie: down to 4 cm (1.7 rotor radii) over the floor
+HOVER = Sines((1.0, 0.0, 0.6), (0.0, 0.0, 0.0))  # the demo's hover 0.5 m from wall.toml's wall, 0.6 m up
+_TRAJECTORIES: dict[str, Sines] = {"hover": HOVER, "room": ROOM, "low": LOW, "high": HIGH, "wall": WALL,
+                                   "fast": FAST, "cf_low": CF_LOW}
 
 
 @dataclass(frozen=True)
@@ -163,44 +175,58 @@ def _rotation(q: np.ndarray) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def fly(spec: Spec, fmu_path: Path, declared: Vehicle | None = None) -> pd.DataFrame:
-    """Fly ``spec`` in-process (FMU + geometric controller at ``rate``); the log as a DataFrame."""
-    vehicle = declared or load_vehicle(VEHICLES / spec.vehicle)
-    env = load_environment(ENVIRONMENTS / spec.environment)
-    effects = Effects.model_validate({**spec.effects, "noise": {"enabled": True}})
-    plant_vehicle = vehicle if spec.true_mass is None else vehicle.model_copy(update={"mass": spec.true_mass})
-    traj = _TRAJECTORIES[spec.trajectory]
-    external = _EXTERNAL[spec.external]() if spec.external else None
-    h = 1.0 / spec.rate
-    steps = round(spec.duration * spec.rate)
-    n = vehicle.n_rotors
-    rows = np.zeros((steps, 1 + 13 + n + 6))
-    controller = GeometricController(vehicle, h)
-    with PlantFMU(fmu_path) as plant:
-        plant.configure(plant_parameters(plant_vehicle, env, effects, initial_position=tuple(traj(0.0)),
-                                         seed=spec.seed))
-        plant.initialize()
-        idx = plant.output_index
-        i_meas, i_true, i_gamma = idx["meas_px"], idx["true_px"], idx["gamma1"]
-        i_total, i_ext = idx["effects_total.fx"], idx["external.fx"]
-        y = plant.outputs
-        for k in range(steps):
-            t = k * h
-            meas = y[i_meas : i_meas + 13].copy()
-            wrench = y[i_total : i_total + 6].copy()
-            if external is not None and t >= spec.external_from:
-                true = y[i_true : i_true + 13]
-                ext = external(true[0:3], _rotation(true[3:7]), y[i_gamma : i_gamma + n])
-                plant.set_external_wrench(ext)
-                wrench += ext - y[i_ext : i_ext + 6]  # the output holds the previous step's input
-            f = controller.step(meas[0:3], meas[3:7], meas[7:10], meas[10:13], traj(t))
-            rows[k, 0] = t
-            rows[k, 1:14] = meas
-            rows[k, 14 : 14 + n] = f
-            rows[k, 14 + n :] = wrench
-            y = plant.step(f, h)
-    columns = ["t", *POSE_NAMES, *(f"f{i}" for i in range(1, n + 1)), *(f"truth_{w}" for w in WRENCH_NAMES)]
-    return pd.DataFrame(rows, columns=columns)
+class _Truth:
+    """Manipulator: flies the spec's trajectory from t0 and, each tick, sets the external wrench computed from
+    the true state and keeps the true effect wrench at t (the plant's outputs hold only their total)."""
+
+    def __init__(self, spec: Spec) -> None:
+        self.spec, self.rows = spec, list[np.ndarray]()
+        self.external = _EXTERNAL[spec.external]() if spec.external else None
+
+    def apply(self, run: RunState, plant: Any, t: float) -> None:
+        if not self.rows:
+            run.reference = _TRAJECTORIES[self.spec.trajectory]
+        fmu = plant.fmu  # the multirotor FmuPlant's PlantFMU: its full output vector
+        y, idx, n = fmu.outputs, fmu.output_index, run.n_rotors
+        wrench = y[idx["effects_total.fx"] :][:6].copy()
+        if self.external is not None and t >= self.spec.external_from:
+            true, i_ext = y[idx["true_px"] :][:13], idx["external.fx"]
+            ext = self.external(true[0:3], _rotation(true[3:7]), y[idx["gamma1"] :][:n])
+            fmu.set_external_wrench(ext)
+            wrench += ext - y[i_ext : i_ext + 6]  # the output holds the previous step's input
+        self.rows.append(wrench)
+
+
+def scenario(spec: Spec, work_dir: Path) -> Scenario:
+    """The scenario ``spec`` flies: its vehicle (plant with ``true_mass``), environment, effects with sensor noise,
+    seed and rate, the geometric controller, held at the trajectory's start (:class:`_Truth` makes it move)."""
+    data: dict[str, Any] = {
+        "name": spec.name, "duration": spec.duration, "seed": spec.seed,
+        "vehicle": str(VEHICLES / spec.vehicle), "environment": str(ENVIRONMENTS / spec.environment),
+        "timing": {"period": 1.0 / spec.rate, "mode": "lockstep", "fleet": "inprocess"},
+        "safety": {"max_position_error": None}, "effects": {**spec.effects, "noise": {"enabled": True}},
+        "reference": {"kind": "hover", "position": [float(x) for x in _TRAJECTORIES[spec.trajectory](0.0)]},
+        "controllers": [{"name": "geometric", "module": "controllers.geometric", "active": True}]}
+    if spec.true_mass is not None:
+        plant = work_dir / f"{spec.name}_plant_vehicle.toml"
+        declared = load_vehicle(VEHICLES / spec.vehicle)
+        plant.write_text(vehicle_toml(declared.model_copy(update={"mass": spec.true_mass})))
+        data["plant_vehicle"] = str(plant)
+    return scenario_from_dict(data, base_dir=REPO)
+
+
+def fly(spec: Spec, fmu_path: Path) -> pd.DataFrame:
+    """Fly ``spec`` through the master's closed loop (lockstep, in-process geometric controller); the log."""
+    with tempfile.TemporaryDirectory(prefix="identify-data-") as tmp:
+        truth, sc = _Truth(spec), scenario(spec, Path(tmp))
+        flight = closed_loop.fly(sc, Path(tmp), fmu=fmu_path, manipulators=(truth,))
+    manifest = flight.manifest
+    if manifest["status"] != "completed" or len(truth.rows) != len(flight.ticks):
+        raise RuntimeError(f"{spec.name}: the flight ended {manifest['status']}: {manifest['stop_reason']}")
+    forces = [f"f{i}" for i in range(1, sc.vehicle_model.n_rotors + 1)]
+    log = flight.ticks[["t", *POSE_NAMES, *forces]].astype(float).reset_index(drop=True)
+    truth_columns = pd.DataFrame(np.array(truth.rows), columns=[f"truth_{w}" for w in WRENCH_NAMES])
+    return pd.concat([log, truth_columns], axis=1)
 
 
 def make(name: str, fmu_path: Path, out_dir: Path) -> Dataset:

@@ -1,9 +1,8 @@
 """The fixed workloads the timing checks measure: a controller flying the plant FMU in-process (no bus).
 
-:class:`ClosedLoop` steps a controller against the real plant FMU on a scenario's vehicle, environment,
-effects, seed and reference (scenario events are not applied), exactly as ``benchmarks/nmpc.py`` does. Same
-scenario, same controller → the same sequence of measurements, so instruction counts are repeatable and wall
-times compare like with like.
+:class:`ClosedLoop` steps a controller against the plant the master builds for a scenario (its vehicle,
+environment, effects, seed and reference; scenario events are not applied). Same scenario, same controller →
+the same sequence of measurements, so instruction counts are repeatable and wall times compare like with like.
 """
 
 from __future__ import annotations
@@ -15,8 +14,7 @@ import numpy as np
 
 from cosim.config.loading import repo_root
 from cosim.fmu.build import ensure_fmu
-from cosim.fmu.parameters import plant_parameters
-from cosim.fmu.plant_fmu import PlantFMU
+from cosim.plant.build import build_plant
 from cosim.scenario.loading import load_scenario
 from cosim.scenario.schema import Scenario
 from cosim.sdk import Controller, Measurement
@@ -30,23 +28,23 @@ def resolve(path: str | Path) -> Path:
 
 
 class ClosedLoop:
-    """``controller`` flying the plant of ``scenario`` in-process; :meth:`measurement` → ``step`` → :meth:`apply`."""
+    """``controller`` flying the plant of ``scenario`` in-process; :meth:`measurement` → ``step`` → :meth:`apply`.
+
+    Kept apart from the master's closed loop (:func:`cosim.master.closed_loop.fly`) because callgrind and the
+    wall-time pairs must time exactly one ``controller.step`` between the caller's own marks, which the
+    kernel's tick (fleet, wire format, observers, recorder) would wrap in work of its own.
+    """
 
     def __init__(self, controller: Controller, scenario: Scenario, fmu_path: Path | None = None) -> None:
         self.controller = controller
         self.scenario = scenario
         self.period = scenario.timing.period
         self.reference = scenario.build_reference()
-        self.plant = PlantFMU(fmu_path or ensure_fmu()[0])
-        self.plant.configure(plant_parameters(scenario.vehicle_model, scenario.environment_model, scenario.effects,
-                                              initial_position=scenario.initial_position,
-                                              initial_yaw=scenario.initial_yaw, seed=scenario.seed))
-        self.plant.initialize()
-        self._i = self.plant.output_index["meas_px"]
+        self.plant, _ = build_plant(scenario, fmu_path or ensure_fmu()[0])
         self.tick = 0
 
     def measurement(self) -> Measurement:
-        y = self.plant.outputs[self._i : self._i + 13].copy()
+        y = self.plant.measured()
         t = self.tick * self.period
         r = self.reference.at(t)
         return Measurement(self.tick, t, y[0:3], y[3:7], y[7:10], y[10:13], np.asarray(r.p, dtype=float),
