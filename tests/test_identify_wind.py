@@ -7,6 +7,7 @@ sag multiplies every rotor's thrust by (1 − 0.003 t). Neither law is identify'
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -110,3 +111,24 @@ def test_the_gridded_start_leads_the_fit_to_the_wind() -> None:
     assert np.allclose(steps, np.round(steps)) and np.all(np.abs(start[3:] - truth[3:]) <= spacing), start
     found = fit(_Evaluator(residual), [c], [start], idx, target, SelectOptions())[0][0]
     np.testing.assert_allclose(found, truth, rtol=1e-3)
+
+
+def test_the_plant_files_say_what_they_leave_out(tmp_path: Path) -> None:
+    """The model file records air_drag; the plant cannot fly it, and scenario_effects.toml says so."""
+    from cosim.identify.model_file import (
+        load_model_file,
+        model_from_identification,
+        write_model_file,
+        write_plant_files,
+    )
+    from tests.independent_sim.cases import ENVIRONMENTS, VEHICLES
+
+    case = CASES["hex_wind_8"]
+    model = model_from_identification(_ident("hex_wind_8"), VEHICLES / case.vehicle,
+                                      ENVIRONMENTS / case.environment, "hex_wind_8.parquet")
+    back = load_model_file(write_model_file(model, tmp_path / "model.toml"))
+    assert [d.name for d in back.environment.effects] == ["air_drag"]
+    assert back.environment.effects[0].params["wind_x"] == pytest.approx(6.4, rel=0.05)
+    text = write_plant_files(back, _ident("hex_wind_8").residual.vehicle, tmp_path)["scenario_effects"].read_text()
+    assert "# Identified but not simulated by the plant (model.toml records them): air_drag" in text, text
+    assert "\nair_drag" not in text, text

@@ -214,6 +214,17 @@ def vehicle_toml(vehicle: Vehicle) -> str:
     return "\n".join(lines) + "\n"
 
 
+def unflown(model: AugmentedModel) -> list[str]:
+    """The model's effects no plant effect, vehicle field or bias carries (identify-only terms): the plant files
+    leave them out, and say so."""
+    out = []
+    for d in model.environment.effects:
+        e, c = registry.candidate(d.name)
+        if not (e.config or c.vehicle_field or c.bias):
+            out.append(d.name)
+    return list(dict.fromkeys(out))
+
+
 def write_plant_files(model: AugmentedModel, vehicle: Vehicle, out_dir: Path) -> dict[str, Path]:
     """What a scenario needs to fly the augmented plant: ``augmented_vehicle.toml`` (the corrected vehicle, for
     ``vehicle = ...``) and ``scenario_effects.toml`` (an ``[effects]`` table to paste into a scenario)."""
@@ -225,7 +236,11 @@ def write_plant_files(model: AugmentedModel, vehicle: Vehicle, out_dir: Path) ->
     rest = [round(float(x), 6) for x in unrepresented_wrench(model, vehicle)]
     lines = ["# The identified plant effects as a scenario [effects] table (cosim identify); the scenario's own",
              "# turbulence and noise sections are not part of the model. Constant wrench the rotors cannot make",
-             f"# (external-wrench input, body frame): {rest}", "[effects]"]
+             f"# (external-wrench input, body frame): {rest}"]
+    missing = unflown(model)
+    if missing:
+        lines.append(f"# Identified but not simulated by the plant (model.toml records them): {', '.join(missing)}")
+    lines.append("[effects]")
     for name in Effects.model_fields:
         section = getattr(effects, name)
         if section.enabled:
