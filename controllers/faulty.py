@@ -4,16 +4,13 @@ real process under the real runtime (``python -m controllers.faulty --connect ..
 It flies like the geometric controller except on the ticks named in ``params`` (all optional; any other key is
 passed to GeometricGains):
 
-=====================  ==============================================================================
-``slow_ticks``, ``slow_ms``  sleep ``slow_ms`` inside step (so the reported solve_ms includes it; default 10)
-``nan_ticks``          all forces NaN (decode() rejects the command)
-``wrong_length_ticks`` n + 1 forces
-``garbage_ticks``      publish bytes that are not a message instead of the command
-``raise_ticks``        step() raises (the runtime publishes nothing for the tick)
-``degraded_ticks``     status 1 (degraded);  ``failed_ticks``: status 2 (failed), forces still sent
-``hang_from_tick``     sleep forever from that tick on (no more commands; SIGTERM still ends it)
-``die_at_tick``        ``os._exit(1)`` at (or after) that tick: no clean-up, the liveliness token vanishes
-=====================  ==============================================================================
+- ``slow_ticks``, ``slow_ms``: sleep ``slow_ms`` inside step (the reported solve_ms includes it; default 10);
+- ``nan_ticks``: all forces NaN (decode() rejects the command); ``wrong_length_ticks``: n + 1 forces;
+- ``garbage_ticks``: publish bytes that are not a message instead of the command;
+- ``raise_ticks``: step() raises (the runtime publishes nothing for the tick);
+- ``degraded_ticks``: status 1 (degraded); ``failed_ticks``: status 2 (failed), forces still sent;
+- ``hang_from_tick``: sleep forever from that tick on (no more commands; SIGTERM still ends it);
+- ``die_at_tick``: ``os._exit(1)`` at (or after) that tick: no clean-up, the liveliness token vanishes.
 """
 
 from __future__ import annotations

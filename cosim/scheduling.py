@@ -7,13 +7,10 @@ a runaway from locking the machine. Without the privilege (CAP_SYS_NICE) the run
 the manifest says so.
 
 The calling thread and Zenoh's runtime threads (by name: ``rx-0``, ``tx-0``, ``net-0``, …) get the priority;
-every other thread — Python's own helpers (the Parquet writer, a progress display), Arrow's and jemalloc's
-(``jemalloc_bg_thd`` purging memory at the loop's priority caused misses every 250 ticks) — gets
-BACKGROUND_OFFSET less: still above a standby
-controller sharing their CPU, because a background thread that holds the GIL and is preempted would block the
-master's loop behind it (priority inversion through the GIL: measured as misses every 250 ticks, the writer's
-period). The GIL switch interval is cut to 0.2 ms (:func:`realtime_gil`), since a thread holding the GIL delays
-the loop by up to the interval (5 ms by default: 100 ms-periodic misses while a progress bar redrew at 10 Hz).
+every other thread (Python's helpers, Arrow's and jemalloc's) gets BACKGROUND_OFFSET less: still above a standby
+controller sharing their CPU, since a background thread preempted while it holds the GIL would block the
+master's loop behind it. The GIL switch interval is cut to 0.2 ms (:func:`realtime_gil`), since a thread holding
+the GIL delays the loop by up to the interval. The misses each measure removed: docs/timing.md.
 """
 
 from __future__ import annotations

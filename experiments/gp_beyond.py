@@ -2,23 +2,17 @@
 
 Per case: data-collection runs under the nominal NMPC (other seeds than the evaluation), `cosim train-gp` on
 them (the same code, in-process), then the evaluation scenario flown once per controller (each alone and active,
-lockstep), RMS position error per axis and 3-D after ``SKIP_S``; each case gets a `cosim report`.
-
-- (a) erratic proximity disturbances: ``small_room`` (hover near a wall and the ceiling), ``wall_hover``;
-- (b) moving references: ``circle`` (a slow circle past the four walls of the small room), ``wall_pass``;
-- (c) the GP's variance: ``blend`` — a GP trained near the wall only, flown out to where it has no data, with
-  the raw mean and blended back to the nominal model by the latent variance (``blend_ratio``);
-- (d) the extended model ([p, γ, u] → [a_res, ω̇_res]) at full rate: a 60 s realtime run at 250 Hz in the small
-  room, solve time p50 / p99 and overruns from the run manifest; beside it the same without u (``rotor``) and
-  the nominal NMPC, flown the same way.
-
-In (a) and (b) two more runs bound what any model can reach: the nominal NMPC (``bound_perfect_model``) and the
-DO-NMPC (``bound_observer``) with the ground, ceiling and wall effects switched off.
+lockstep), RMS position error per axis and 3-D after ``SKIP_S``; each case gets a `cosim report`. Cases: (a)
+erratic proximity disturbances (``small_room``, ``wall_hover``); (b) moving references (``circle``,
+``wall_pass``); (c) the GP's variance (``blend``: a GP trained near the wall only, flown out to where it has no
+data, raw and blended back to the nominal model by ``blend_ratio``); (d) the extended model at full rate (a 60 s
+realtime run at 250 Hz: solve time p50 / p99 and overruns), beside ``rotor`` and the nominal NMPC. In (a) and
+(b) two more runs bound what any model can reach: the nominal NMPC and the DO-NMPC with the proximity effects
+switched off. Target for (a), (b) and the results: docs/gp_nmpc.md.
 
 Writes runs/beyond/<case>/… (run logs, report/), runs/beyond/summary.md, build/gp/beyond_*.safetensors and
-benchmarks/results/gp_beyond.json. Issue target for (a), (b): GP-NMPC 3-D RMS at least 30 % below the nominal's
-and below the DO-NMPC's. Lockstep runs are deterministic (seeded plant), so the accuracy figures do not depend on
-the machine's load; the realtime run's overruns do.
+benchmarks/results/gp_beyond.json. Lockstep runs are deterministic (seeded plant), so the accuracy figures do
+not depend on the machine's load; the realtime run's overruns do.
 """
 
 from __future__ import annotations

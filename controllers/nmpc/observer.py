@@ -1,20 +1,16 @@
 """Wrench disturbance observer (thesis §4.4), estimating the external force and torque on the body.
 
 Both parts are momentum-based residual observers (De Luca & Mattone 2005 for the torque, thesis eq.
-4.38–4.41), which give first-order estimate dynamics ``ŵ̇ = K (w − ŵ)`` without differentiating measured
-velocities:
+4.38–4.41), which give first-order estimate dynamics ``ŵ̇ = K (w − ŵ)`` without differentiating velocities:
 
     f̂ = L [ m v(t) − m v(t0) − ∫ (R G_F γ − m g e_z + f̂) dt ]          (world frame)
     τ̂ = K [ J ω(t) − J ω(t0) − ∫ (G_τ γ − ω × J ω + τ̂) dt ]            (body frame)
 
-The thesis's force estimator (eq. 4.36) is acceleration-based, f̂̇ = L (m p̈ + m g e₃ − R F₁ γ − f̂) (with our sign
-convention for the thrust), and needs p̈, which the measurement does not carry. Discretised with the
-backward-difference acceleration (v_k − v_{k−1}) / h, it is *identical* step for step to the momentum form used
-here: both give f̂_k − f̂_{k−1} = L [m (v_k − v_{k−1}) − h (R G_F γ − m g e₃ + f̂_{k−1})]. So this is eq. 4.36 with
-that acceleration (R and γ of tick k: the attitude now and the force applied over the last period), written
-without forming the noisy difference quotient — tests/test_observer.py checks the identity; error dynamics: eq. 4.37.
-The estimate in the body frame, W_B = [Rᵀ f̂; τ̂], is mapped to per-rotor force disturbances d = G⁺ W_B and
-fed to the NMPC's prediction (G (γ + d)); it is held at zero for ``hold_time`` while the observer converges.
+The thesis's acceleration-based force estimator (eq. 4.36) with the backward-difference p̈ = (v_k − v_{k−1}) / h
+is identical step for step: both give f̂_k − f̂_{k−1} = L [m (v_k − v_{k−1}) − h (R G_F γ − m g e₃ + f̂_{k−1})],
+here without forming the noisy difference quotient (tests/test_observer.py checks the identity). The estimate
+in the body frame, W_B = [Rᵀ f̂; τ̂], is mapped to per-rotor force disturbances d = G⁺ W_B and fed to the
+NMPC's prediction (G (γ + d)); it is held at zero for ``hold_time`` while the observer converges.
 """
 
 from __future__ import annotations

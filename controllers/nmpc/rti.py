@@ -3,12 +3,10 @@
 Direct multiple shooting over N intervals of ``dt`` with ERK4 (thesis §4.1); one Gauss–Newton SQP step per
 control tick (RTI): linearise the dynamics along the previous solution, solve the structured QP with HPIPM,
 take the full step. Everything — linearisation, QP assembly, HPIPM, update — is one Function, generated to C
-and compiled with gcc, so a control tick costs one call from Python.
-
-QP variables are the absolute trajectory w = [x0, u0, x1, u1, …, xN] (HPIPM's OCP ordering), constraints the
-linearised gaps x_{k+1} = A_k x_k + B_k u_k + c_k, boxes on γ (state) and γ̇ (input), x0 fixed to the
-measurement. The cost is the thesis's eq. 4.20 with the output y = [p, η, ṗ, ω, γ]: a diagonal least-squares
-tracking term per node, a terminal term and an input term.
+and compiled with gcc, so a control tick costs one call from Python. QP variables are the absolute trajectory
+w = [x0, u0, x1, u1, …, xN] (HPIPM's OCP ordering), constraints the linearised gaps
+x_{k+1} = A_k x_k + B_k u_k + c_k, boxes on γ (state) and γ̇ (input), x0 fixed to the measurement; the cost is
+the thesis's eq. 4.20 with y = [p, η, ṗ, ω, γ] (diagonal least squares per node, terminal and input terms).
 
 Pitfalls of CasADi 3.8.2's HPIPM interface handled here (../shared/notes/nmpc-on-this-machine.md): the QP's
 ``lam_a`` output is used (else the MX Function segfaults), ``nu`` has N+1 entries, ``inf`` is 1e3, failures

@@ -2,21 +2,16 @@
 
 Any process that can reach a run's endpoint could otherwise join its key space and steer it. Each run therefore
 gets fresh random passwords, one per participant (``master``, ``cli``, ``ctl-<controller>``); the master's
-listener demands a valid user/password pair (Zenoh ``transport/auth/usrpwd``; a peer without one never gets a
-session) and its access-control list (Zenoh ``access_control``, matched on the authenticated user name) lets
-each participant publish only its own keys:
+listener demands a valid user/password pair (a peer without one never gets a session) and its access-control
+list lets each participant publish only its own keys (controller ``N``: ``cmd/N``, ``status/N``, ``alive/N``;
+``cli``: control requests and status queries); everything else is dropped by Zenoh before our code sees it. The
+ACL lives on the master, the one listener every other session connects to, so it also guards whatever the
+master would forward between peers.
 
-- controller ``N``: ``cmd/N``, ``status/N`` and the liveliness token ``alive/N``; it may subscribe to the state,
-  control messages and the master's token;
-- ``cli`` (``cosim swap``, ``cosim status``, ``cosim stop`` of the run's owner): control requests and status
-  queries;
-- everything else arriving at the master is dropped by Zenoh before our code sees it.
-
-The ACL lives on the master, the one listener every other session connects to, so it also guards whatever the
-master would forward between peers. Secrets never appear on a command line or in an environment: a controller
-the master starts reads its own entries from an inherited pipe (``--credentials-fd``); the dictionary, the CLI's
-entries and those of attached controllers are 0600 files in the run's 0700 ``private/`` directory, removed when
-the run ends (docs/security.md).
+Secrets never appear on a command line or in an environment: a controller the master starts reads its own
+entries from an inherited pipe (``--credentials-fd``); the dictionary, the CLI's entries and those of attached
+controllers are 0600 files in the run's 0700 ``private/`` directory, removed when the run ends. The rules per
+subject and key: docs/security.md.
 """
 
 from __future__ import annotations

@@ -2,14 +2,7 @@
 
 A state goes out every tick to every controller and a command comes back from each, so the per-tick messages
 are fixed binary layouts (about 250 bytes, no parsing) rather than JSON; only the rare control message carries a
-JSON body. The protocol, with units and what a receiver does with another version: docs/wire.md. Layout (all
-little endian)::
-
-    header   magic b"CS" | version u8 (=3) | kind u8 | run id (u8 length + ASCII) | tick i64 | t f64 | seq u64
-    state    pose 13 f64 | reference 10 f64 | budget_s f64 | active (u8 length + ASCII, may be empty) | n u8 (<= 8)
-             | applied n f64
-    command  controller (u8 length + ASCII) | n u8 (<= 8) | forces n f64 | solve_ms f64 | status u8 | sent_ns u64
-    control  action (u8 length + ASCII) | JSON length u32 | JSON object (UTF-8)
+JSON body. The layout of every field, units and what a receiver does with another version: docs/wire.md.
 
 :func:`encode` checks structure only (lengths, names, integer ranges) — a faulty controller must be able to send
 a NaN so that the master sees it. :func:`decode` checks structure *and* values, and on any input whatsoever

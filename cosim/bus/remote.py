@@ -1,27 +1,15 @@
 """Controllers on other hosts: explicit Zenoh endpoints and optional TLS / mutual TLS (zenoh 1.x).
 
-A controller on another machine attaches to a master by an explicit endpoint (docs/remote.md): the master
-listens where it is told (``cosim run … --listen tcp/ADDR:PORT --run-id R``; the default is a free *loopback*
-port, so nothing is reachable from outside unless asked), the scenario marks that controller ``attach = true``,
-and the controller connects (``python -m controllers.geometric --connect tcp/MASTER:PORT --run R``). Deadlines
-include the network: every latency is measured at the master, from the publication of the state to the
-arrival of the command.
+A controller on another machine attaches to a master by an explicit endpoint: the master listens where it is
+told (``cosim run … --listen tcp/ADDR:PORT --run-id R``; the default is a free *loopback* port, so nothing is
+reachable from outside unless asked), the scenario marks that controller ``attach = true``, and the controller
+connects (``--connect tcp/MASTER:PORT --run R``). Deadlines include the network: every latency is measured at
+the master, from the publication of the state to the arrival of the command.
 
-TLS is Zenoh's own ``tls/HOST:PORT`` link, configured under ``transport/link/tls`` (zenoh 1.x names):
-
-=============================  =========================================================================
-``root_ca_certificate``        PEM of the CA that signed the *other* side's certificate
-``listen_certificate`` / ``listen_private_key``    the listener's (master's) certificate chain and key
-``enable_mtls``                the listener demands a client certificate signed by the root CA (mutual TLS)
-``connect_certificate`` / ``connect_private_key``  the connector's (controller's) certificate and key (mTLS)
-``verify_name_on_connect``     the connector checks the listener's certificate names the host it dialled
-=============================  =========================================================================
-
-:func:`tls_entries` returns those entries as ``{config path: value}`` (:func:`master_tls` and
-:func:`controller_tls` for the two roles) and :func:`remote_session_config` builds a peer config like
-``cosim.bus.session.session_config`` (no multicast scouting, only the named endpoints) that also accepts
-``tls/`` endpoints and applies the entries. ``cosim.bus.session`` itself accepts only ``tcp/`` so far; the
-change that lets ``cosim run`` and the controller runtime use TLS is described in docs/remote.md.
+:func:`tls_entries` returns Zenoh's ``transport/link/tls`` entries as ``{config path: value}``
+(:func:`master_tls` and :func:`controller_tls` for the two roles) and :func:`remote_session_config` builds a
+peer config like ``cosim.bus.session.session_config`` (no multicast scouting, only the named endpoints) that also
+accepts ``tls/`` endpoints and applies the entries. Every key, certificates and the steps: docs/remote.md.
 """
 
 from __future__ import annotations

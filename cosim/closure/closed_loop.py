@@ -1,19 +1,18 @@
 """The closed-loop stage of ``cosim identify --closed-loop SCENARIO``: the loop actually closed.
 
-SCENARIO is flown as it is (its plant carries the effect: the FMU with the true effect switched on in its
-``[effects]``, or a true vehicle of its own, ``plant_vehicle``, e.g. heavier than the declared one), in lockstep
-with the in-process fleet (:func:`cosim.master.closed_loop.fly`), under the nominal NMPC (``controllers.nmpc``,
-the scenario's own NMPC params kept) predicting with
+SCENARIO is flown as it is (its plant carries the effect: the true effect switched on in its ``[effects]``, or a
+true vehicle of its own, ``plant_vehicle``), in lockstep with the in-process fleet
+(:func:`cosim.master.closed_loop.fly`), under the nominal NMPC (``controllers.nmpc``, the scenario's own NMPC
+params kept) predicting with
 
 - the declared model (no ``model_file``, or the declared environment's own ``[[effects]]`` where it has some),
 - the identified model (``params.model_file`` = identify's ``model.toml``),
-- where the truth is known, the true model: the scenario's deterministic effect sections (and the plant vehicle's
-  corrections of the declared one) written as a model file; it is "known" when
-  :func:`cosim.identify.model_file.model_effects` (and :func:`~cosim.identify.model_file.augmented_vehicle`) give
-  them back exactly.
+- where the truth is known, the true model: the scenario's deterministic effect sections (and the plant
+  vehicle's corrections of the declared one) written as a model file; it is "known" when
+  :func:`cosim.identify.model_file.model_effects` (and ``augmented_vehicle``) give them back exactly.
 
 Tracking error per axis (median, RMS, max |e|, mm, after a settling time) comes from
-:func:`cosim.master.summary.tracking_error` (the one error function, ``position_error_mm``).
+:func:`cosim.master.summary.tracking_error`.
 """
 
 from __future__ import annotations

@@ -1,26 +1,17 @@
 """GP training data from run logs (thesis §5.1.1, eq. 5.3): the nominal model's one-step residual.
 
 For each tick j the NMPC state x_j = [p, η, ṗ, ω, γ] is rebuilt from the *measured* log (γ = the applied
-commanded forces, u = γ̇ from their differences) and the nominal discrete model φ (the NMPC's own, from the
-physics source) predicts one period ahead; the one-step residual of eq. 5.3, as the accelerations the nominal
-model lacks (what the GP-NMPC adds back), is
+commanded forces, u = γ̇ from their differences) and the nominal discrete model φ (the NMPC's own) predicts one
+period ahead; the residual is the accelerations the nominal model lacks (what the GP-NMPC adds back),
 
     a_j = R_jᵀ (v_{j+1} − φ_v(x_j, u_j)) / h    ω̇_j = (ω_{j+1} − φ_ω(x_j, u_j)) / h
 
-and a sample is its mean over a window of s periods (the stride), with the features at the window's middle.
-One period's residual is mostly velocity noise / h; the window mean divides that by s (the velocity noise of
-the inner ticks cancels). Averaging one-step residuals — every step from the *measured* state — replaces an
-earlier open-loop prediction over the stride, whose attitude drift added a bias growing with s (measured on a
-wall-hover log: at s = 100 the noise fell from 0.113 to 0.040 m/s² and the bias from 0.127 to 0.002 m/s²).
-
-The translational residual is expressed in the body frame: what a model lacks about rotors (offsets, losses,
-proximity gains along the thrust axes) turns with the vehicle, so a body-frame residual stays valid when the
-GP-NMPC flies at another attitude than the data was collected at (a world-frame one left a ~1 cm offset).
-Feature sets:
-
-- ``minimized`` (thesis): [p, u] → a_res           - ``extended`` (thesis): [p, γ, u] → [a_res, ω̇_res]
-- ``position`` (default): [p] → [a_res, ω̇_res] — proximity effects depend on where the vehicle is;
-- any set defined in a TOML file (:mod:`cosim.gp.feature_sets`, e.g. ``scenarios/gp/feature_sets.toml``).
+and a sample is its mean over a window of s periods (the stride), with the features at the window's middle:
+one period's residual is mostly velocity noise / h, which the window mean divides by s. The translational
+residual is in the body frame, because what a model lacks about rotors turns with the vehicle, so it stays
+valid at another attitude than the data's (docs/gp_nmpc.md: why, measured). Feature sets: ``minimized``
+(thesis) [p, u] → a_res; ``extended`` (thesis) [p, γ, u] → [a_res, ω̇_res]; ``position`` (default)
+[p] → [a_res, ω̇_res]; or any set in a TOML file (:mod:`cosim.gp.feature_sets`).
 """
 
 from __future__ import annotations

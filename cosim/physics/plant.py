@@ -1,26 +1,18 @@
 """The plant: rigid body + rotors + every effect, assembled from the parameter table.
 
-State (what the FMU integrates), in this order::
-
-    p_c (3)   centre-of-mass position, world       — the *true* centre of mass (com_offset may move it)
-    q (4)     attitude quaternion, body -> world
-    v_c (3)   centre-of-mass velocity, world
-    ω (3)     body rates
-    γ (8)     actual rotor forces (first-order lag of the saturated command)
-    z (12)    turbulence shaping-filter states
-
-Outputs refer to the *declared* body origin (where a motion-capture marker and the vehicle file's rotor
+State (what the FMU integrates), in this order: p_c (3) the *true* centre-of-mass position, world (com_offset
+may move it); q (4) attitude quaternion, body -> world; v_c (3) centre-of-mass velocity, world; ω (3) body
+rates; γ (8) actual rotor forces (first-order lag of the saturated command); z (12) turbulence shaping-filter
+states. Outputs refer to the *declared* body origin (where a motion-capture marker and the vehicle file's rotor
 positions are referenced), so with ``com_offset`` on, the reported position differs from p_c by R c.
 
-The CasADi functions built here are what the FMU's C code is generated from:
-
-    mr_derive(P) -> D                        parameter-only subexpressions, once per parameter change
-    mr_proximity(x, P, D) -> prox            ground / ceiling / wall wrenches and turbulence weight at x
-    mr_step(x, u, w, prox, P, D, h)          one RK4 step (white-noise samples w and prox held), quaternion
-        -> (x⁺, prox⁺)                       renormalised, and the proximity terms at x⁺
-    mr_outputs(x, u, prox, P, D) -> y        true state, rotor forces, each effect's wrench
-    mr_measure(x, n, P) -> y_meas            measured state from standard-normal samples n
-    mr_init(P, s0) -> x0                     state from an initial pose of the declared origin and rotor forces
+The CasADi functions built here are what the FMU's C code is generated from: ``mr_derive(P) -> D``
+(parameter-only subexpressions, once per parameter change); ``mr_proximity(x, P, D) -> prox`` (ground /
+ceiling / wall wrenches and turbulence weight at x); ``mr_step(x, u, w, prox, P, D, h) -> (x⁺, prox⁺)`` (one RK4
+step, white-noise samples w and prox held, quaternion renormalised, the proximity terms at x⁺);
+``mr_outputs(x, u, prox, P, D) -> y`` (true state, rotor forces, each effect's wrench); ``mr_measure(x, n, P)``
+(measured state from standard-normal samples n); ``mr_init(P, s0) -> x0`` (state from an initial pose of the
+declared origin and rotor forces).
 """
 
 from __future__ import annotations

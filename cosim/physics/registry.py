@@ -3,28 +3,12 @@
 An effect is an :class:`~cosim.physics.effects.Effect` in its own module under ``cosim/physics/effects/``
 (``EFFECT = Effect(...)``, or ``EFFECTS = (...)`` for several): name, parameters with units, defaults and
 physical ranges, its CasADi term, the stage at which the plant evaluates it, its scenario section and its
-identification candidates. From the declarations derive:
-
-- the plant's parameter table and so the FMU's variables (:mod:`cosim.physics.params`, ``cosim.fmu.variables``)
-  and its wrench outputs ``<effect>.fx`` … (:data:`cosim.physics.plant.EFFECTS`);
-- the plant's dynamics (:mod:`cosim.physics.plant` sums the terms stage by stage) and the NMPC family's
-  prediction model with identified effects (:meth:`cosim.physics.prediction.PredictionModel.with_effects`);
-- the scenario's ``[effects]`` sections (:mod:`cosim.config.effects`) and their FMU values
-  (:func:`fmu_values`), ``cosim hover --effect``;
-- identification's vocabulary (:func:`candidates`, ``cosim.config.environment.EffectName``), each candidate's
-  bounds (:func:`candidate_bounds`) and its term with free parameters (:func:`candidate_values`);
-- the table in ``docs/effects.md`` (:func:`markdown_table`; a test checks it is up to date).
-
-Adding an effect
-----------------
-1. Write ``cosim/physics/effects/<name>.py``: the physics as plain CasADi functions of explicit parameters, a
-   ``_term(ctx, values)`` returning the body wrench from an :class:`~cosim.physics.effects.EffectContext`, and
-   ``EFFECT = Effect(name, order, stage, summary, params=(Param(...), ...), term=_term, config="ClassName",
-   candidates=(...))``. ``order`` places it in the FMU's outputs and the logs' columns.
-2. Regenerate the docs table: ``python -m cosim.physics.registry > docs/effects.md``.
-3. Add its tests (the registry's parametrised tests cover config, FMU variables and the wrench output; test the
-   physics law itself against its reference).
-The FMU is rebuilt (its inputs changed), scenarios get a section ``[effects.<name>]``, logs a column group.
+identification candidates. From the declarations derive the plant's parameter table, FMU variables and wrench
+outputs (:mod:`cosim.physics.params`, :data:`cosim.physics.plant.EFFECTS`); the plant's dynamics and the NMPC
+family's prediction model with identified effects; the scenario's ``[effects]`` sections and their FMU values
+(:func:`fmu_values`); identification's vocabulary (:func:`candidates`), bounds (:func:`candidate_bounds`) and
+terms (:func:`candidate_values`); and the table in ``docs/effects.md`` (:func:`markdown_table`, checked by a
+test). Adding an effect, step by step: docs/architecture.md ("Where to add").
 """
 
 from __future__ import annotations

@@ -1,24 +1,17 @@
 """The one runtime every controller process shares: Zenoh plumbing, timing, failure handling.
 
 A controller is a :class:`Controller` subclass with a ``step(measurement) -> rotor forces`` method and a
-``if __name__ == "__main__": raise SystemExit(run_controller(MyController))`` line. Everything else lives here,
-so all controllers behave identically towards the master:
-
-- the process announces itself with a liveliness token ``cosim/<run>/alive/<name>`` (declared *after* its
-  subscribers, so a master that sees the token knows its states will be received);
-- every state is answered (shadow mode) with a command on ``cosim/<run>/cmd/<name>`` echoing tick and t, and
-  ``solve_ms`` = the measured wall time of ``step()``; if states pile up only the newest is answered (the older
-  ones are counted as skipped — answering stale ticks would only make the controller later);
-- Zenoh callbacks only queue the received bytes (calling Zenoh from a Zenoh callback can deadlock); the main
-  thread decodes (undecodable and other-run messages are counted and dropped) and does the rest;
-- it exits 0 on a ``stop`` control message, when the master's liveliness token disappears, after
-  ``--idle-timeout`` seconds without a state, and on SIGTERM / SIGINT (even in the middle of a slow step);
-- a ``status`` control message (payload ``{"controller": name | [names]}`` or ``{}`` for all) is answered with a
-  ControlMsg ``status`` on ``cosim/<run>/status/<name>`` carrying its counters (states, commands, skipped,
-  garbage, foreign, errors, last_tick); ``stop`` takes the same payload; ``swap`` needs nothing here (every
-  state names the active controller);
-- an exception in ``step()`` publishes nothing for that tick and is printed once per distinct message;
-- bad arguments, ``--params`` or vehicle file: one ``error: ...`` line on stderr, exit code 2, no traceback.
+``if __name__ == "__main__": raise SystemExit(run_controller(MyController))`` line; everything else lives here,
+so all controllers behave identically towards the master. The process declares its liveliness token
+``alive/<name>`` after its subscribers (a master that sees it knows its states will be received); it answers
+every state (shadow mode) on ``cmd/<name>`` with tick, t and ``solve_ms`` = the wall time of ``step()``, only
+the newest when states pile up (answering stale ticks would only make it later; the rest count as skipped).
+Zenoh callbacks only queue the bytes (calling Zenoh from a callback can deadlock); the main thread decodes and
+does the rest. It exits 0 on ``stop``, when the master's token disappears, after ``--idle-timeout`` s without a
+state and on SIGTERM / SIGINT (even mid-step); it answers ``status`` with its counters on ``status/<name>``. An
+exception in ``step()`` publishes nothing for that tick (printed once per distinct message); bad arguments,
+``--params`` or vehicle file: one ``error: ...`` line on stderr, exit 2, no traceback. The messages and their
+payloads: docs/wire.md.
 """
 
 from __future__ import annotations

@@ -3,29 +3,10 @@
 A *figure* is one number a check measures (instructions per step, a wall-time ratio, a realtime overrun rate);
 its *budget* is a committed baseline and an allowed ratio (``measured / baseline ≤ max_ratio``) or an absolute
 limit. Every failed check says which controller (or subject), which figure, the measured value, the budget and
-by how much it is over, and how to re-measure the baseline when the change was intended.
-
-File layout (see docs/timing.md; the file itself is commented)::
-
-    version = 1
-    calibration_version = 1                   # cosim.timing.calibration.VERSION of the wall ratios
-
-    [controllers.<name>]                      # one per controller under budget
-    factory = "package.module:Class"          # a cosim.sdk.Controller subclass
-    params = {}                               # its params (as a scenario's [[controllers]].params)
-    scenario = "scenarios/thesis_nmpc.toml"   # the closed-loop workload (vehicle, period, effects, reference)
-    [controllers.<name>.instructions_step]    # callgrind Ir per step(); optional
-    baseline = 10894378
-    max_ratio = 1.25
-    [controllers.<name>.instructions_rti]     # callgrind Ir per call of the compiled ``.rti``; optional
-    [controllers.<name>.wall_step_ratio]      # median wall step / median calibration, interleaved; optional
-
-    [plant.instructions_step]                 # callgrind Ir per PlantFMU.step()
-
-    [realtime.<name>]                         # a short realtime run of a scenario
-    scenario = "..."; duration = 6.0; controller = "nmpc"
-    max_overrun_rate = 0.02 ...               # absolute limits (see RealtimeBudget)
-    [realtime.<name>.p99_solve_ms]            # ratio budget on the controller's p99 solve time
+by how much it is over, and how to re-measure the baseline when the change was intended. The file's tables
+(``[controllers.<name>]`` with ``instructions_step``, ``instructions_rti``, ``wall_step_ratio``;
+``[plant.instructions_step]``; ``[realtime.<name>]``) are laid out in docs/timing.md; the file itself is
+commented.
 """
 
 from __future__ import annotations

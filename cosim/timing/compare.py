@@ -2,21 +2,14 @@
 with a bootstrap confidence interval where both results carry the raw samples.
 
 A result is a ``benchmarks/results/<name>.json`` document (``benchmarks/common.py``); OLD and NEW may also be
-directories of them (``benchmarks/baseline`` vs ``benchmarks/results``), matched by file name.
-
-*Figures* are the numeric leaves whose key (or whose parent's key) carries a time unit (``p50_us``,
-``master_us.p99``, ``solve_in_process.nmpc.p99_ms``), plus counts and rates that are timing outcomes
-(``overruns``, ``missed_cycles``, ``real_time_factor``, ``instructions`` …); ``--all`` shows every number.
-Sections ``machine``, ``targets``, ``thesis`` and ``meets`` are never figures.
-
-*Samples*: a dict holding ``samples_us`` (or ``samples_ms`` / ``samples_ns``: a list of raw values, see
-``benchmarks.common.stats_with_samples``) next to summary statistics (``p50_us``, ``p90_us``, ``p99_us``,
-``mean_us``, ``max_us``) gets, for each of them, a 95 % percentile-bootstrap interval of the ratio (both sample
-sets resampled independently, 1000 times, fixed seed). Without samples the ratio has no interval.
-
-Verdicts (lower is better unless the figure is a ``real_time_factor``), with ``threshold`` t (default 5 %):
-``slower`` / ``faster`` when the whole interval is beyond 1 ± t, ``same`` when it lies within 1 ± t, ``~``
-when it straddles; without an interval ``slower?`` / ``faster?`` when the ratio itself is beyond 1 ± t.
+directories of them (``benchmarks/baseline`` vs ``benchmarks/results``), matched by file name. *Figures* are the
+numeric leaves whose key (or whose parent's key) carries a time unit (``p50_us``, ``master_us.p99``), plus
+counts and rates that are timing outcomes (``overruns``, ``real_time_factor``, ``instructions`` …); ``--all``
+shows every number. A dict with raw ``samples_us`` (``_ms``, ``_ns``) beside its statistics gets a 95 %
+percentile-bootstrap interval of each ratio (1000 resamplings, fixed seed). Verdicts, lower is better except
+``real_time_factor``, with ``threshold`` t (default 5 %): ``slower`` / ``faster`` when the whole interval is
+beyond 1 ± t, ``same`` within, ``~`` straddling; without an interval ``slower?`` / ``faster?`` from the ratio
+alone. Which sections are never figures, and the rest of the rules: docs/timing.md.
 """
 
 from __future__ import annotations

@@ -1,25 +1,18 @@
 """Deterministic instruction counts with valgrind's callgrind, for code that is deterministic.
 
 The workload runs in a child process (``python -m cosim.timing.instructions SPEC_JSON``) under
-``valgrind --tool=callgrind --instr-atstart=no``: start-up, imports and the controller's construction run
-uninstrumented (about 5× slower than native, not 50×); the child then switches instrumentation on through
-callgrind client requests (a tiny C helper compiled once into ``build/timing/``), warms up, and counts only
-the measured calls, each region dumped to its own file and read back here. Counts are guest instructions
-(callgrind ``Ir``), so they do not depend on machine load at all; they do depend a little on the toolchain (gcc
-compiling the generated code, glibc, numpy's SIMD dispatch), which the budgets' tolerances absorb.
+``valgrind --tool=callgrind --instr-atstart=no``: start-up, imports and construction run uninstrumented (about
+5× slower than native, not 50×); the child then switches instrumentation on through callgrind client requests (a
+tiny C helper compiled once into ``build/timing/``), warms up, and counts only the measured calls, each region
+dumped to its own file and read back here. Counts are guest instructions (``Ir``): independent of machine load,
+a little dependent on the toolchain, which the budgets' tolerances absorb.
 
-Regions (per call; the cost of the Python → helper calls that delimit a region is measured in an empty region
-and subtracted):
-
-- controller ``step``: one ``controller.step(m)`` in the closed loop of :mod:`cosim.timing.workload` (Python
-  glue and the compiled solver together), averaged over ``ticks`` ticks after ``warmup`` ticks;
-- controller ``rti``: one call of the compiled RTI step (``controller.rti``: linearisation + HPIPM) on the packed
-  input ``z`` the controller had after the warm-up, repeated ``rti_calls`` times (identical input; the first call
-  settles HPIPM's dual warm start, after which the work repeats);
-- ``plant_step``: one :meth:`cosim.fmu.plant_fmu.PlantFMU.step` (fmi2SetReal, fmi2DoStep of 4 ms — four
-  internal RK steps with every effect —, fmi2GetReal, and the thin Python wrapper around them: what
-  ``benchmarks/fmu_tick.py`` times), over ``ticks`` closed-loop ticks under the baseline geometric controller,
-  0.3 m from a wall of the small room with every effect on.
+Regions, per call, less the cost of the calls that delimit them (measured in an empty region): controller
+``step`` (one ``controller.step(m)`` in the closed loop of :mod:`cosim.timing.workload`, averaged over ``ticks``
+ticks after ``warmup``); controller ``rti`` (one call of the compiled RTI on the packed input ``z`` it had after
+the warm-up, repeated ``rti_calls`` times: the first settles HPIPM's warm start, then the work repeats); and
+``plant_step`` (one :meth:`cosim.fmu.plant_fmu.PlantFMU.step` under the geometric controller 0.3 m from a wall
+of the small room with every effect on: what ``benchmarks/fmu_tick.py`` times).
 """
 
 from __future__ import annotations

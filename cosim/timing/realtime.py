@@ -1,24 +1,17 @@
 """A short realtime run of a scenario (the real master, controller processes, Zenoh) and its timing figures.
 
-Figures of the budget's controller, over the ticks after ``settle_s`` (the first ticks include the
-controllers' first calls and the bus settling, which are not what a regression check is about):
+Figures of the budget's controller, over the ticks after ``settle_s`` (the first ticks hold first calls and the
+bus settling): ``overrun_rate``, the ticks it was active and its command missed the deadline, from every cause
+(from ``ticks.parquet``, cross-checked against the ``overrun`` events); ``solve_over_deadline_rate``, its
+proposals whose own reported solve time exceeded the deadline (active and shadow; the late ones from the
+``late_command`` events): the part it is itself to blame for; ``p50_deadline_fraction`` /
+``p99_deadline_fraction``, its median and p99 solve time over the deadline; ``p50_solve_ms`` / ``p99_solve_ms``
+against ratio budgets. Solve times are ``step()``'s wall time as the controller measured it, so on a contended
+machine the tail is the machine's, the median stays the controller's.
 
-- ``overrun_rate``: ticks it was active and its command missed the deadline / ticks it was active
-  (from ``ticks.parquet``; cross-checked against the ``overrun`` events of ``events.jsonl``) — every cause:
-  the controller's own time, but also the master, the bus and waiting for a CPU;
-- ``solve_over_deadline_rate``: its proposals whose own solve time (as it reported it) exceeded the deadline /
-  its proposals (active and shadow; the on-time ones from ``ticks.parquet``, the late ones from the
-  ``late_command`` events): the part of the overruns the controller itself is to blame for;
-- ``p50_deadline_fraction``, ``p99_deadline_fraction``: its median and p99 solve time / the deadline;
-- ``p50_solve_ms``, ``p99_solve_ms``: the same, against ratio budgets.
-
-Solve times are the wall time of ``step()`` as the controller measured it: a controller process that waits
-for a CPU in the middle of a step reports a long solve, so on a contended machine the tail (p99, the share
-over the deadline) is the machine's, not the controller's; the median stays the controller's.
-
-CPU contention is measured system-wide while the run lasts: the share of wall time in which some task was
-waiting for a CPU (``/proc/pressure/cpu``, "some"), or, without PSI, the 1-minute load average over the CPU
-count. Above ``contended_pressure`` the run counts as *contended* and the looser limits apply.
+CPU contention is measured system-wide while the run lasts: the share of wall time some task waited for a CPU
+(``/proc/pressure/cpu``, "some"), or without PSI the 1-minute load average over the CPU count. Above
+``contended_pressure`` the run counts as *contended* and the looser limits apply (docs/timing.md).
 """
 
 from __future__ import annotations
