@@ -20,6 +20,7 @@ DECLARATIONS = COSIM / "physics" / "effects"
 NOT_EFFECT_NAMES = {
     "cosim/config/environment.py": {"ceiling", "wall"},  # the geometry: the ceiling field, surface kinds/labels
     "cosim/scenario/room.py": {"ceiling"},  # a surface label of the geometry
+    "cosim/viewing/scene.py": {"ceiling"},  # the environment file's ceiling surface, drawn in the 3D scene
     "cosim/fmu/build.py": {"wall"},  # ParamSpec.wall: which wall a geometry parameter belongs to
     "cosim/timing/benchmark.py": {"wall"},  # wall-clock timing
     "cosim/timing/history.py": {"wall"},  # wall-clock timing
