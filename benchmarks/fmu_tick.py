@@ -27,10 +27,10 @@ from benchmarks.common import stats_us, write_result
 from controllers.geometric import GeometricController
 from cosim.config.effects import Effects
 from cosim.config.environment import load_environment
+from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.loading import repo_root
 from cosim.config.vehicle import default_vehicle_path, load_vehicle
 from cosim.fmu.build import OUR_CFLAGS, _compiler, _fmi_headers, ensure_fmu
-from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.fmu.variables import VARIABLES
 

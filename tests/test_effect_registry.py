@@ -17,8 +17,8 @@ from fmpy import read_model_description
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment, load_environment
 from cosim.config.errors import ConfigError
+from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.physics import registry
 from cosim.physics.effects import AXES, EffectContext, RotorContext

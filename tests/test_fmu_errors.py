@@ -10,8 +10,8 @@ import pytest
 
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
+from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import FmuError, PlantFMU
 
 

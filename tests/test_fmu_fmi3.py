@@ -16,9 +16,9 @@ from fmpy.validation import validate_fmu
 
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment
+from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.build import fmi3_path, inputs_hash
-from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import FmuError, PlantFMU
 from tests.test_fmu_defaults import FMUSIM, POSITION, _drift, _dynamic_symbols
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.config.fmu_parameters import Value
 from cosim.fmu.build import fmi3_path
-from cosim.fmu.parameters import Value
 from cosim.fmu.reference_results import REFERENCE_DIR, STEP, read_csv, read_start_values, run, shipped_vehicles
 from cosim.fmu.variables import BY_NAME
 from tests.test_fmu_defaults import FMUSIM

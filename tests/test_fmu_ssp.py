@@ -11,8 +11,8 @@ from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import ParameterSet, read_ssd, read_ssv
 
 from cosim.config.environment import load_environment
+from cosim.config.fmu_parameters import environment_parameters
 from cosim.config.vehicle import load_vehicle
-from cosim.fmu.parameters import environment_parameters
 from cosim.fmu.ssp import COMPONENT, SCENARIOS, SSP_DIR, ensure_ssp
 
 VEHICLES = sorted(p.stem for p in (SCENARIOS / "vehicles").glob("*.toml"))

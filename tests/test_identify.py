@@ -21,8 +21,8 @@ from typer.testing import CliRunner
 from benchmarks.identify_data import SPECS, Dataset, dataset_dir, make
 from cosim.closure.commands import identify_cmd
 from cosim.config.environment import load_environment
+from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import load_vehicle
-from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from cosim.gp.model_file import load_gp
 from cosim.identify.commands import run_identification

@@ -11,8 +11,8 @@ import pytest
 
 from cosim.config.effects import Effects, GroundEffect, WallEffect
 from cosim.config.environment import Environment, load_environment
+from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
-from cosim.fmu.parameters import plant_parameters
 from cosim.fmu.plant_fmu import PlantFMU
 from tests.conftest import ENVIRONMENTS
 

@@ -66,7 +66,7 @@ def inputs_hash() -> str:
     """sha256 over every input of the build, so a cached FMU is reused exactly when it would be identical."""
     sources = sorted((REPO_ROOT / "cosim" / "physics").rglob("*.py"))
     sources += sorted((REPO_ROOT / "cosim" / "config").rglob("*.py"))
-    generators = ("build.py", "variables.py", "parameters.py", "units.py", "description.py", "documentation.py",
+    generators = ("build.py", "variables.py", "units.py", "description.py", "documentation.py",
                   "specialize.py", "prng.py")
     sources += [Path(__file__).with_name(f) for f in generators]
     sources += [default_vehicle_path()]

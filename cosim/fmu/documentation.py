@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from html import escape
 
-from cosim.fmu.parameters import DEFAULT_HOVER_POSITION, hover_commands
+from cosim.config.fmu_parameters import DEFAULT_HOVER_POSITION, hover_commands
 from cosim.fmu.variables import VARIABLES
 from cosim.physics import registry
 

@@ -14,18 +14,23 @@ from __future__ import annotations
 
 import csv
 import math
+import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 from cosim.config.effects import Effects
 from cosim.config.environment import Environment, load_environment
+from cosim.config.fmu_parameters import Value, plant_parameters
 from cosim.config.loading import repo_root
 from cosim.config.vehicle import Vehicle, load_vehicle
-from cosim.fmu.parameters import Value, plant_parameters
-from cosim.fmu.plant_fmu import PlantFMU
 from cosim.fmu.variables import BY_NAME
 from cosim.physics.params import MAX_ROTORS
+from cosim.physics.plant import MEASURED_NAMES, OUTPUT_NAMES
 
 REFERENCE_DIR = repo_root() / "fmus" / "reference"
 VEHICLES_DIR = repo_root() / "scenarios" / "vehicles"
@@ -34,6 +39,8 @@ STEP = 0.004
 STEPS = 125  # 0.5 s
 SEED = 1
 COMMANDS = [f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)]
+_SETTERS = {"Real": "setReal", "Float64": "setFloat64", "Integer": "setInteger", "Int32": "setInt32",
+            "Boolean": "setBoolean"}
 
 
 def shipped_vehicles() -> dict[str, Path]:
@@ -87,16 +94,47 @@ def changed_start_values(params: dict[str, Value]) -> dict[str, Value]:
 
 
 def run(fmu_path: Path, params: dict[str, Value], inputs: np.ndarray) -> tuple[list[str], np.ndarray]:
-    """(output names, (STEPS + 1, n) outputs from t = 0) stepping ``inputs`` through PlantFMU."""
-    with PlantFMU(fmu_path) as plant:
-        plant.configure(params)
-        plant.initialize()
-        rows = [plant.outputs.copy()]
+    """(output names, (STEPS + 1, n) outputs from t = 0): ``inputs`` stepped through FMPy's plain FMI calls.
+
+    The exporter steps its own product with FMPy's API, not through ``cosim.plant``'s importer, so the results
+    importers are checked against (ours included) are not produced by the importer they check."""
+    md = read_model_description(str(fmu_path))
+    variables = {v.name: v for v in md.modelVariables}
+    fmi3 = md.fmiVersion.startswith("3")
+    names = OUTPUT_NAMES + [f"meas_{n}" for n in MEASURED_NAMES]
+    out_vrs = [variables[n].valueReference for n in names]
+    in_vrs = [variables["f_cmd"].valueReference] if fmi3 else [variables[c].valueReference for c in COMMANDS]
+    unzip = extract(str(fmu_path))
+    slave = FMU3Slave if fmi3 else FMU2Slave
+    fmu = slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName="reference")
+    try:
+        fmu.instantiate()
+        for name, value in params.items():
+            _set(fmu, variables[name], value)
+        if fmi3:
+            fmu.enterInitializationMode(startTime=0.0)
+        else:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        get, put = (fmu.getFloat64, fmu.setFloat64) if fmi3 else (fmu.getReal, fmu.setReal)
+        rows, t = [get(out_vrs)], 0.0
         for u in inputs:
-            plant.step(u, STEP)
-            rows.append(plant.outputs.copy())
-        names = list(plant.output_index)
+            put(in_vrs, [float(x) for x in u])
+            fmu.doStep(t, STEP)
+            t += STEP
+            rows.append(get(out_vrs))
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
     return names, np.array(rows)
+
+
+def _set(fmu: Any, var: Any, value: Value) -> None:
+    cast = bool if var.type == "Boolean" else int if var.type in ("Integer", "Int32") else float
+    getattr(fmu, _SETTERS[var.type])([var.valueReference], [cast(value)])
 
 
 def _fmt(x: Value | str) -> str:

@@ -1,7 +1,7 @@
 """SSP parameter sets and packages (SSP 1.0, as FMPy's ``fmpy.ssp`` and OMSimulator read them).
 
 * ``fmus/ssp/vehicles/<vehicle>.ssv`` and ``fmus/ssp/environments/<environment>.ssv``: one parameter set per
-  shipped TOML file, written from it through the same mapping the master uses (``cosim.fmu.parameters``).
+  shipped TOML file, written from it through the same mapping the master uses (``cosim.config.fmu_parameters``).
   A vehicle's set also starts its rotor inputs and initial rotor forces at its hover forces, so the FMU
   hovers with it alone.
 * ``fmus/build/ssp/<vehicle>.ssp``: the FMI 2.0 FMU as component ``plant`` of a one-component system, bound
@@ -17,9 +17,9 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from cosim.config.environment import load_environment
+from cosim.config.fmu_parameters import Value, environment_parameters, physics_baseline, vehicle_parameters
 from cosim.config.loading import repo_root
 from cosim.config.vehicle import Vehicle, load_vehicle
-from cosim.fmu.parameters import Value, environment_parameters, physics_baseline, vehicle_parameters
 from cosim.fmu.units import SI_BASE
 from cosim.fmu.variables import BY_NAME
 from cosim.physics.params import MAX_ROTORS

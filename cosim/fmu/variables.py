@@ -4,7 +4,7 @@ Value references are per base type, in this order for Reals: parameters (in PARA
 skipped), initial-state parameters, ``solver_step_max``, inputs ``f_cmd[i]``, outputs, measured outputs.
 The C layer relies on "every Real vr below the first input is a parameter".
 
-Start values are the flyable default (:func:`cosim.fmu.parameters.flyable_defaults`): the default vehicle
+Start values are the flyable default (:func:`cosim.config.fmu_parameters.flyable_defaults`): the default vehicle
 hovering 1 m over the default floor, every effect off, the rotor inputs at its hover forces.
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from cosim.fmu.parameters import flyable_defaults, hover_commands
+from cosim.config.fmu_parameters import flyable_defaults, hover_commands
 from cosim.physics.params import PARAM_INDEX, PARAMS, ParamSpec
 from cosim.physics.plant import EXTERNAL_NAMES, INITIAL_NAMES, MEASURED_NAMES, OUTPUT_NAMES
 

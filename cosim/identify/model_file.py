@@ -44,9 +44,9 @@ from pydantic import BaseModel, ConfigDict
 from cosim.config.effects import Effects
 from cosim.config.environment import DeclaredEffect, Environment
 from cosim.config.errors import ConfigError
+from cosim.config.fmu_parameters import Value, plant_parameters
 from cosim.config.loading import FiniteFloat, Vec3, load_toml
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.parameters import Value, plant_parameters
 from cosim.identify.library import vehicle_value
 from cosim.identify.select import FittedEffect, Identification
 from cosim.physics import registry

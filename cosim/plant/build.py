@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.config.effects import Effects
-from cosim.fmu.parameters import effect_parameters, plant_parameters
+from cosim.config.fmu_parameters import effect_parameters, plant_parameters
 from cosim.plant.fmi2 import FmuPlant
 from cosim.plant.mapping import ModelVariables, load_mapping, mapping_path
 from cosim.plant.protocol import Plant

@@ -238,9 +238,9 @@ def _plant_child(spec: CountSpec, marks: _Marks) -> None:
 
     from cosim.config.effects import Effects
     from cosim.config.environment import load_environment
+    from cosim.config.fmu_parameters import plant_parameters
     from cosim.config.vehicle import default_vehicle_path, load_vehicle
     from cosim.fmu.build import ensure_fmu
-    from cosim.fmu.parameters import plant_parameters
     from cosim.fmu.plant_fmu import PlantFMU
     from cosim.sdk import Measurement
     from cosim.sdk.loading import controller_class

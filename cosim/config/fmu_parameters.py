@@ -1,7 +1,8 @@
 """How a vehicle file, an environment file and effect settings become the plant FMU's parameter values.
 
-This is the only place that knows both the file formats (``cosim.config``) and the FMU's variable names
-(``cosim.physics.params``); the master, the tests and the benchmarks all go through it.
+The only place that knows both the file formats (``cosim.config``) and the FMU's variable names
+(``cosim.physics.params``). Shared configuration, not importer internals: the exporter (``cosim.fmu``) writes
+its start values and SSP parameter sets from it, the importer (``cosim.plant``) configures a run with it.
 """
 
 from __future__ import annotations
