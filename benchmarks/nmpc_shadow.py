@@ -27,9 +27,19 @@ from cosim.sdk import Measurement
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "thesis_nmpc.toml"
 SETTLE = 300  # ticks: 1 s of observer hold plus its convergence
+TIGHT = {"qp_tol": 1e-10, "qp_max_iter": 100}  # the QPs solved to ~machine precision: what each setting misses
 SETTINGS: dict[str, dict[str, Any]] = {
     "default": {}, "warm_start_primal": {"qp_warm_start": 1}, "no_warm_start": {"qp_warm_start": 0},
     "tol_1e-5": {"qp_tol": 1e-5}, "tol_1e-4": {"qp_tol": 1e-4}, "mode_speed": {"hpipm_mode": "speed"},
+    "floor_1e-4": {"qp_warm_floor": 1e-4}, "floor_1e-2": {"qp_warm_floor": 1e-2}, "floor_1e-1": {"qp_warm_floor": 0.1},
+    "floor_1": {"qp_warm_floor": 1.0},
+    "shift_0.2": {"qp_dual_shift": 0.2}, "shift_0.2_floor_1e-2": {"qp_dual_shift": 0.2, "qp_warm_floor": 1e-2},
+    "bounds_margin_5N": {"qp_bound_margin": 5.0}, "bounds_margin_1N": {"qp_bound_margin": 1.0},
+    "force_x10": {"qp_force_scale": 10.0}, "force_x100": {"qp_force_scale": 100.0},
+    "force_x0.1": {"qp_force_scale": 0.1}, "rate_x0.1": {"qp_rate_scale": 0.1}, "rate_x0.03": {"qp_rate_scale": 0.03},
+    "rate_x0.01": {"qp_rate_scale": 0.01}, "rate_x0.003": {"qp_rate_scale": 0.003},
+    "rate_x0.001": {"qp_rate_scale": 0.001}, "force_x10_rate_x0.01": {"qp_force_scale": 10.0, "qp_rate_scale": 0.01},
+    "rate_x0.01_tol_1e-7": {"qp_rate_scale": 0.01, "qp_tol": 1e-7},
 }
 
 
@@ -90,10 +100,12 @@ def replay(measurements: list[Measurement], vehicle: Any, period: float, params:
 def main(duration: float = 4.0) -> dict[str, Any]:
     measurements, vehicle, period, active = record(duration)
     results = {name: replay(measurements, vehicle, period, p) for name, p in SETTINGS.items()}
-    ref = results["default"]["u0"]
+    ref, tight = results["default"]["u0"], replay(measurements, vehicle, period, TIGHT)["u0"]
     scale = float(np.abs(ref).max())
     for r in results.values():
-        r["u0_max_change_fraction"] = float(np.abs(r.pop("u0") - ref).max() / scale)
+        u0 = r.pop("u0")
+        r["u0_max_change_fraction"] = float(np.abs(u0 - ref).max() / scale)
+        r["u0_max_error_fraction"] = float(np.abs(u0 - tight).max() / scale)
     out = write_result("nmpc_shadow", {"description": __doc__.strip().splitlines()[0], "duration_s": duration,
                                        "ticks_compared": len(measurements) - SETTLE, "settings": SETTINGS,
                                        "active_nominal": active, "results": results})
@@ -102,7 +114,7 @@ def main(duration: float = 4.0) -> dict[str, Any]:
     for name, r in results.items():
         print(f"{name:18s} {r['iterations_mean']:5.2f} QP iterations/tick, step p50 {r['step_us_p50']:6.0f} us, "
               f"{r['nodes_on_lower_bound_mean']:4.1f} plan nodes at the 0 N bound, first input moved "
-              f"{r['u0_max_change_fraction']:.2%} at most")
+              f"{r['u0_max_change_fraction']:.2%} at most, {r['u0_max_error_fraction']:.2%} from the tight solve")
     print(f"-> {out}")
     return results
 

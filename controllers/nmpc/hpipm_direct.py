@@ -72,6 +72,8 @@ class DirectRti:
         self._lib.rti_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self._lib.rti_free.argtypes = [ctypes.c_void_p]
         self._lib.rti_reset.argtypes = [ctypes.c_void_p]
+        self._lib.rti_tune.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double]
+        self._lib.rti_scale.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
         ric = {"square_root": 1, "classical": 0}[shape.riccati]
         handle = self._lib.rti_create(MODES[shape.hpipm_mode], shape.max_iter, shape.tol, shape.warm_start, ric)
         if not handle:
@@ -88,6 +90,15 @@ class DirectRti:
             raise ValueError(f"rti: z must be a contiguous float64 vector of {self.layout.n_in}")
         self._step(self._handle, z.ctypes.data, self._out_ptr)
         return self.out
+
+    def tune(self, warm_floor: float = 0.0, dual_shift: float = 0.0, bound_margin: float = 0.0,
+             force_scale: float = 1.0, rate_scale: float = 1.0) -> None:
+        """Warm-start tuning of hpipm_rti.c's rti_tune and rti_scale (defaults: HPIPM's own start on the
+        unscaled QP): a floor under the kept multipliers and slacks, their shift by a fraction of a stage, a margin
+        beyond which the previous plan's γ bounds are dropped, and the units of γ and γ̇ inside the QP. Runtime
+        settings, so not part of the compiled library's key."""
+        self._lib.rti_tune(self._handle, warm_floor, dual_shift, bound_margin)
+        self._lib.rti_scale(self._handle, force_scale, rate_scale)
 
     def reset(self) -> None:
         self._lib.rti_reset(self._handle)

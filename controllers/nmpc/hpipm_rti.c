@@ -47,11 +47,15 @@ typedef struct {
     double A[NX * NX], B[NX * NU], xn[NX], b[NX];
     double Q[NX * NX], S[NU * NX], R[NU * NU], qv[NX], rv[NU];
     double lbx[NBX], ubx[NBX], lbu[NU], ubu[NU];
+    double warm_floor, dual_shift, bound_margin, mask_lo[NBX], mask_hi[NBX];
+    double force_scale, rate_scale, dx[NX], du[NU], xs[NX], us[NU];
     const casadi_real *lin_arg[8];
     casadi_real *lin_res[8];
     casadi_int lin_iw[64];
     casadi_real *lin_w;
 } rti_t;
+
+void rti_scale(rti_t *h, double force_scale, double rate_scale);
 
 static void *aligned(size_t size) {
     void *p = NULL;
@@ -93,6 +97,7 @@ rti_t *rti_create(int mode, int iter_max, double tol, int warm_start, int ric_al
     h->mem[0] = aligned(d_ocp_qp_dim_memsize(N));
     if (!h->mem[0]) goto fail;
     d_ocp_qp_dim_create(N, &h->dim, h->mem[0]);
+    rti_scale(h, 1.0, 1.0);
 #if RTI_HPIPM_SOFT_SPLIT  /* older HPIPM: soft-constraint counts per kind (none here either way) */
     d_ocp_qp_dim_set_all(h->nx, h->nu, h->nbx, h->nbu, h->ng, h->ns, h->ns, h->ns, &h->dim);
 #else
@@ -126,14 +131,96 @@ fail:
     return NULL;
 }
 
+/* Warm-start tuning, all 0 by default (today's start exactly): warm_floor clips the kept multipliers and slacks
+   from below (HPIPM clips at its own floor, 1e-9 or a fixed one in older versions); dual_shift moves them that
+   fraction of a stage towards the next stage's (the plan is re-solved every fraction of a shooting interval);
+   bound_margin > 0 drops (masks) each γ bound at the nodes whose previous plan is further than that from it. */
+void rti_tune(rti_t *h, double warm_floor, double dual_shift, double bound_margin) {
+    h->warm_floor = warm_floor;
+    h->dual_shift = dual_shift;
+    h->bound_margin = bound_margin;
+}
+
+/* The QP in scaled variables γ' = force_scale γ, u' = rate_scale u (1, 1: unscaled, today's QP): the same
+   solution in exact arithmetic, but HPIPM's fixed warm-start clip of slacks and multipliers acts in the scaled
+   units. */
+void rti_scale(rti_t *h, double force_scale, double rate_scale) {
+    h->force_scale = force_scale;
+    h->rate_scale = rate_scale;
+    for (int i = 0; i < NX; ++i) h->dx[i] = i >= RTI_IBX0 && i < RTI_IBX0 + NBX ? force_scale : 1.0;
+    for (int i = 0; i < NU; ++i) h->du[i] = rate_scale;
+}
+
+static int scaled(const rti_t *h) { return h->force_scale != 1.0 || h->rate_scale != 1.0; }
+
+/* Node k's A, B, b, Q, S, R, q, r (as computed) in the scaled variables. */
+static void scale_stage(rti_t *h, int k) {
+    const double *dx = h->dx, *du = h->du;
+    for (int j = 0; j < NX; ++j)
+        for (int i = 0; i < NX; ++i) {
+            h->A[i + NX * j] *= dx[i] / dx[j];
+            h->Q[i + NX * j] /= dx[i] * dx[j];
+        }
+    for (int j = 0; j < NU; ++j)
+        for (int i = 0; i < NX; ++i) h->B[i + NX * j] *= dx[i] / du[j];
+    for (int j = 0; j < NX; ++j)
+        for (int i = 0; i < NU; ++i) h->S[i + NU * j] /= du[i] * dx[j];
+    for (int j = 0; j < NU; ++j)
+        for (int i = 0; i < NU; ++i) h->R[i + NU * j] /= du[i] * du[j];
+    for (int i = 0; i < NX; ++i) { h->qv[i] /= dx[i]; if (k < N) h->b[i] *= dx[i]; }
+    for (int i = 0; i < NU; ++i) h->rv[i] /= du[i];
+}
+
+/* Stage k's multiplier (or slack) vector v: lower bounds [0, nb), upper [nb, 2 nb); the inputs' bounds come
+   first (idxb in ux order), the states' after; nb = NU at stage 0, NU + NBX between, NBX at N. */
+static void shift_stage(double *v, const double *next, int k, double f) {
+    int nu_k = k == N ? 0 : NU, nbx_k = k == 0 ? 0 : NBX, nb = nu_k + nbx_k;
+    int nu_n = k + 1 == N ? 0 : NU, nb_n = nu_n + NBX;
+    for (int side = 0; side < 2; ++side) {
+        double *a = v + side * nb;
+        const double *b = next + side * nb_n;
+        if (nu_k && nu_n) for (int i = 0; i < NU; ++i) a[i] += f * (b[i] - a[i]);
+        for (int i = 0; i < nbx_k; ++i) a[nu_k + i] += f * (b[nu_n + i] - a[nu_k + i]);
+    }
+}
+
+static void tune_warm_start(rti_t *h) {
+    if (h->dual_shift > 0.0)
+        for (int k = 0; k < N; ++k) {
+            shift_stage(h->sol.lam[k].pa, h->sol.lam[k + 1].pa, k, h->dual_shift);
+            shift_stage(h->sol.t[k].pa, h->sol.t[k + 1].pa, k, h->dual_shift);
+        }
+    if (h->warm_floor > 0.0)
+        for (int k = 0; k <= N; ++k) {
+            int n2 = 2 * ((k == N ? 0 : NU) + (k == 0 ? 0 : NBX));
+            double *lam = h->sol.lam[k].pa, *t = h->sol.t[k].pa;
+            for (int i = 0; i < n2; ++i) {
+                if (lam[i] < h->warm_floor) lam[i] = h->warm_floor;
+                if (t[i] < h->warm_floor) t[i] = h->warm_floor;
+            }
+        }
+}
+
+/* Masks of the γ bounds at node k from the previous plan (bound_margin > 0 only). */
+static void mask_bounds(rti_t *h, int k, const double *xk) {
+    for (int i = 0; i < NBX; ++i) {
+        double g = (scaled(h) ? h->force_scale : 1.0) * xk[RTI_IBX0 + i];
+        h->mask_lo[i] = g - h->lbx[i] > h->bound_margin ? 0.0 : 1.0;
+        h->mask_hi[i] = h->ubx[i] - g > h->bound_margin ? 0.0 : 1.0;
+    }
+    d_ocp_qp_set_lbx_mask(k, h->mask_lo, &h->qp);
+    d_ocp_qp_set_ubx_mask(k, h->mask_hi, &h->qp);
+}
+
 /* One RTI step on the packed z; writes the new X, U and the QP's stats to out. Returns HPIPM's status. */
 int rti_step(rti_t *h, const double *z, double *out) {
     const double *x0 = z, *X = x0 + NX, *U = X + NX * (N + 1), *Yref = U + NU * N;
     const double *q = Yref + NY * (N + 1), *qN = q + NY, *r = qN + NY, *d = r + NU, *bounds = d + NP;
     double *Xo = out, *Uo = Xo + NX * (N + 1), *stats = Uo + NU * N;
 
-    for (int i = 0; i < NBX; ++i) { h->lbx[i] = bounds[0]; h->ubx[i] = bounds[1]; }
-    for (int i = 0; i < NU; ++i) { h->lbu[i] = bounds[2]; h->ubu[i] = bounds[3]; }
+    const double fs = scaled(h) ? h->force_scale : 1.0, rs = scaled(h) ? h->rate_scale : 1.0;
+    for (int i = 0; i < NBX; ++i) { h->lbx[i] = fs * bounds[0]; h->ubx[i] = fs * bounds[1]; }
+    for (int i = 0; i < NU; ++i) { h->lbu[i] = rs * bounds[2]; h->ubu[i] = rs * bounds[3]; }
     for (int k = 0; k < N; ++k) {
         const double *xk = k == 0 ? x0 : X + NX * k, *uk = U + NU * k;
         const casadi_real *arg[5] = {xk, uk, d, Yref + NY * k, q};
@@ -153,6 +240,7 @@ int rti_step(rti_t *h, const double *z, double *out) {
         if (k == 0)  /* x0 is a constant: e = y − y_ref − D ū, so r_y = DᵀW(e_generated + C x0) = r_y + S x0 */
             for (int i = 0; i < NU; ++i)
                 for (int j = 0; j < NX; ++j) h->rv[i] += h->S[i + NU * j] * x0[j];
+        if (scaled(h)) scale_stage(h, k);
         if (k > 0) {
             d_ocp_qp_set_A(k, h->A, &h->qp);
             d_ocp_qp_set_Q(k, h->Q, &h->qp);
@@ -160,6 +248,7 @@ int rti_step(rti_t *h, const double *z, double *out) {
             d_ocp_qp_set_q(k, h->qv, &h->qp);
             d_ocp_qp_set_lbx(k, h->lbx, &h->qp);
             d_ocp_qp_set_ubx(k, h->ubx, &h->qp);
+            if (h->bound_margin > 0.0) mask_bounds(h, k, xk);
         }
         d_ocp_qp_set_B(k, h->B, &h->qp);
         d_ocp_qp_set_b(k, h->b, &h->qp);
@@ -175,16 +264,25 @@ int rti_step(rti_t *h, const double *z, double *out) {
         memcpy(h->lin_arg, arg, sizeof(arg));
         memcpy(h->lin_res, res, sizeof(res));
         nmpc_out(h->lin_arg, h->lin_res, h->lin_iw, h->lin_w, 0);
+        if (scaled(h)) scale_stage(h, N);
         d_ocp_qp_set_Q(N, h->Q, &h->qp);
         d_ocp_qp_set_q(N, h->qv, &h->qp);
         d_ocp_qp_set_lbx(N, h->lbx, &h->qp);
         d_ocp_qp_set_ubx(N, h->ubx, &h->qp);
+        if (h->bound_margin > 0.0) mask_bounds(h, N, X + NX * N);
     }
     /* primal warm start: the trajectory the caller passed (its previous solution); duals stay from last solve */
     for (int k = 0; k <= N; ++k) {
-        if (k > 0) d_ocp_qp_sol_set_x(k, (double *)(X + NX * k), &h->sol);
-        if (k < N) d_ocp_qp_sol_set_u(k, (double *)(U + NU * k), &h->sol);
+        const double *xk = X + NX * k, *uk = U + NU * k;
+        if (scaled(h)) {
+            for (int i = 0; i < NX; ++i) h->xs[i] = h->dx[i] * xk[i];
+            for (int i = 0; i < NU && k < N; ++i) h->us[i] = h->du[i] * uk[i];
+            xk = h->xs, uk = h->us;
+        }
+        if (k > 0) d_ocp_qp_sol_set_x(k, (double *)xk, &h->sol);
+        if (k < N) d_ocp_qp_sol_set_u(k, (double *)uk, &h->sol);
     }
+    tune_warm_start(h);
     d_ocp_qp_ipm_solve(&h->qp, &h->sol, &h->arg, &h->ws);
     int status = 0, iter = 0;
     d_ocp_qp_ipm_get_status(&h->ws, &status);
@@ -193,6 +291,10 @@ int rti_step(rti_t *h, const double *z, double *out) {
     for (int k = 0; k <= N; ++k) {
         if (k > 0) d_ocp_qp_sol_get_x(k, &h->sol, Xo + NX * k);
         if (k < N) d_ocp_qp_sol_get_u(k, &h->sol, Uo + NU * k);
+        if (scaled(h)) {
+            for (int i = 0; i < NX && k > 0; ++i) Xo[NX * k + i] /= h->dx[i];
+            for (int i = 0; i < NU && k < N; ++i) Uo[NU * k + i] /= h->du[i];
+        }
     }
     stats[0] = status;
     stats[1] = iter;
