@@ -1,8 +1,8 @@
 """µs per control tick of the plant FMU from Python, side by side with a trivial FMU through the same calls.
 
-One tick is ``PlantFMU.step``: setReal (rotor commands + external wrench) + doStep (4 ms) + getReal (every
+One tick is ``FmiInstance.step``: setReal (rotor commands + external wrench) + doStep (4 ms) + getReal (every
 output), the master's own path. The trivial FMU (``benchmarks/trivial_fmu/trivial.c``, built here, cached by a
-hash of its inputs) declares the plant's Real variables with the same value references, so ``PlantFMU`` drives
+hash of its inputs) declares the plant's Real variables with the same value references, so ``FmiInstance`` drives
 it through the same Python and ctypes calls; its doStep only advances time. Both run the same closed loop: the
 baseline controller computes 6 rotor commands between ticks (outside the timed region; the trivial FMU's
 controller sees a fixed hover pose), so both ticks meet the same cache state, in alternating blocks so machine
@@ -31,8 +31,8 @@ from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.loading import repo_root
 from cosim.config.vehicle import default_vehicle_path, load_vehicle
 from cosim.fmu.build import OUR_CFLAGS, _compiler, _fmi_headers, ensure_fmu
-from cosim.fmu.plant_fmu import PlantFMU
 from cosim.fmu.variables import VARIABLES
+from cosim.plant.fmi import FmiInstance
 
 TARGET_RATIO = 2.5
 TRIVIAL_SOURCE = Path(__file__).with_name("trivial_fmu") / "trivial.c"
@@ -78,7 +78,7 @@ def ensure_trivial_fmu(directory: Path) -> Path:
     return path
 
 
-def _block(plant: PlantFMU, controller: GeometricController, ref: np.ndarray, ticks: int, out: list[int],
+def _block(plant: FmiInstance, controller: GeometricController, ref: np.ndarray, ticks: int, out: list[int],
            pose: np.ndarray | None = None) -> None:
     """``ticks`` closed-loop ticks; the controller runs between ticks in both loops (same cache pressure).
     With ``pose`` (the trivial FMU, whose outputs are zeros) the controller sees that fixed pose."""
@@ -101,7 +101,7 @@ def measure(effects: Effects, ticks: int, block: int = 500) -> tuple[np.ndarray,
     controller = GeometricController(vehicle, PERIOD)
     plant_ns: list[int] = []
     trivial_ns: list[int] = []
-    with PlantFMU(path) as plant, PlantFMU(ensure_trivial_fmu(path.parent), "trivial") as trivial:
+    with FmiInstance(path) as plant, FmiInstance(ensure_trivial_fmu(path.parent), "trivial") as trivial:
         plant.configure(plant_parameters(vehicle, env, effects, initial_position=position, seed=1))
         plant.initialize()
         trivial.initialize()

@@ -186,7 +186,7 @@ class _Truth:
     def apply(self, run: RunState, plant: Any, t: float) -> None:
         if not self.rows:
             run.reference = _TRAJECTORIES[self.spec.trajectory]
-        fmu = plant.fmu  # the multirotor FmuPlant's PlantFMU: its full output vector
+        fmu = plant.fmu  # the multirotor FmiPlant's FmiInstance: its full output vector
         y, idx, n = fmu.outputs, fmu.output_index, run.n_rotors
         wrench = y[idx["effects_total.fx"] :][:6].copy()
         if self.external is not None and t >= self.spec.external_from:

@@ -11,7 +11,7 @@ from cosim.config.effects import Effects
 from cosim.config.environment import Environment, load_environment
 from cosim.config.vehicle import Vehicle, default_vehicle_path, load_vehicle
 from cosim.fmu.build import ensure_fmu
-from cosim.fmu.plant_fmu import PlantFMU
+from cosim.plant.fmi import FmiInstance
 
 REPO = Path(__file__).resolve().parents[1]
 ENVIRONMENTS = REPO / "scenarios" / "environments"
@@ -39,8 +39,8 @@ def small_room() -> Environment:
 
 
 @pytest.fixture
-def plant(fmu_path: Path) -> Iterator[PlantFMU]:
-    fmu = PlantFMU(fmu_path)
+def plant(fmu_path: Path) -> Iterator[FmiInstance]:
+    fmu = FmiInstance(fmu_path)
     yield fmu
     fmu.close()
 

@@ -19,10 +19,10 @@ from cosim.config.environment import Environment, load_environment
 from cosim.config.errors import ConfigError
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.plant_fmu import PlantFMU
 from cosim.physics import registry
 from cosim.physics.effects import AXES, EffectContext, RotorContext
 from cosim.physics.prediction import PredictionModel, continuous_model, surfaces_of
+from cosim.plant.fmi import FmiInstance
 from tests.conftest import ENVIRONMENTS, REPO
 
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
@@ -81,7 +81,7 @@ def test_each_effect_alone_moves_only_its_own_wrench(name: str, fmu_path: Path, 
     position, values = EXERCISE[name]
     section = Effects().section(name).model_copy(update={"enabled": True, **values})
     effects = Effects(**{name: section})
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(plant_parameters(fiberthex, small_room, effects, initial_position=position, seed=3))
         fmu.initialize()
         for _ in range(25):
@@ -102,7 +102,7 @@ def test_prediction_model_effect_equals_the_plants(name: str, fmu_path: Path, fi
     section = Effects().section(name).model_copy(update={"enabled": True, **values})
     yaw = 0.3
     gamma = fiberthex.hover_forces() * 1.05
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         params = plant_parameters(fiberthex, small_room, Effects(**{name: section}), initial_position=position,
                                   initial_yaw=yaw)
         params |= {f"initial.gamma{i + 1}": float(g) for i, g in enumerate(gamma)}

@@ -10,8 +10,8 @@ from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.plant_fmu import PlantFMU
 from cosim.fmu.reference import ReferencePlant
+from cosim.plant.fmi import FmiInstance
 
 
 def test_fmu_matches_casadi_over_1000_steps_all_effects(
@@ -27,7 +27,7 @@ def test_fmu_matches_casadi_over_1000_steps_all_effects(
     reference = ReferencePlant(params)
     hover = fiberthex.hover_forces()
     rng = np.random.default_rng(1)
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(params)
         fmu.initialize()
         n_out = len(reference.outputs)

@@ -12,7 +12,8 @@ from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.plant_fmu import FmuError, PlantFMU
+from cosim.plant.fmi import FmiInstance
+from cosim.plant.protocol import FmuError
 
 
 def _params(vehicle: Vehicle) -> dict:
@@ -39,7 +40,7 @@ def _params(vehicle: Vehicle) -> dict:
 def test_invalid_parameter_is_an_error_status_with_message(
     fmu_path: Path, fiberthex: Vehicle, override: dict, message: str
 ) -> None:
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(_params(fiberthex) | override)
         with pytest.raises(FmuError) as err:
             fmu.initialize()
@@ -48,14 +49,14 @@ def test_invalid_parameter_is_an_error_status_with_message(
 
 def test_unused_rotor_slots_are_not_validated(fmu_path: Path, fiberthex: Vehicle) -> None:
     """Rotor 8 does not exist on a hexarotor, so its (default) values must not be range-checked."""
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(_params(fiberthex) | {"rotor[8].axis.z": 0.0})
         fmu.initialize()
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_values_are_rejected_when_set(fmu_path: Path, fiberthex: Vehicle, bad: float) -> None:
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         with pytest.raises(FmuError) as err:
             fmu.configure({"mass": bad})
         assert "not finite" in str(err.value)
@@ -67,7 +68,7 @@ def test_non_finite_values_are_rejected_when_set(fmu_path: Path, fiberthex: Vehi
 
 
 def test_fixed_parameter_cannot_change_mid_run_tunable_can(fmu_path: Path, fiberthex: Vehicle) -> None:
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(_params(fiberthex))
         fmu.initialize()
         fmu.step(fiberthex.hover_forces(), 0.004)
@@ -80,7 +81,7 @@ def test_fixed_parameter_cannot_change_mid_run_tunable_can(fmu_path: Path, fiber
 
 
 def test_invalid_tunable_value_mid_run_is_an_error(fmu_path: Path, fiberthex: Vehicle) -> None:
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(_params(fiberthex))
         fmu.initialize()
         with pytest.raises(FmuError) as err:
@@ -90,7 +91,7 @@ def test_invalid_tunable_value_mid_run_is_an_error(fmu_path: Path, fiberthex: Ve
 
 def test_diverging_state_is_an_error_not_nan_outputs(fmu_path: Path, fiberthex: Vehicle) -> None:
     params = plant_parameters(fiberthex, Environment(), Effects()) | {"initial.wx": 1e200}
-    with PlantFMU(fmu_path) as fmu:
+    with FmiInstance(fmu_path) as fmu:
         fmu.configure(params)
         fmu.initialize()
         with pytest.raises(FmuError) as err:
@@ -100,5 +101,5 @@ def test_diverging_state_is_an_error_not_nan_outputs(fmu_path: Path, fiberthex: 
 
 
 def test_unknown_variable_name_is_a_clear_error(fmu_path: Path) -> None:
-    with PlantFMU(fmu_path) as fmu, pytest.raises(KeyError, match="no variable 'masss'"):
+    with FmiInstance(fmu_path) as fmu, pytest.raises(KeyError, match="no variable 'masss'"):
         fmu.configure({"masss": 1.0})

@@ -19,7 +19,8 @@ from cosim.config.environment import Environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.build import fmi3_path, inputs_hash
-from cosim.fmu.plant_fmu import FmuError, PlantFMU
+from cosim.plant.fmi import FmiInstance
+from cosim.plant.protocol import FmuError
 from tests.test_fmu_defaults import FMUSIM, POSITION, _drift, _dynamic_symbols
 
 
@@ -74,10 +75,10 @@ def test_fmi3_fmusim_hovers_with_no_options(fmu3_path: Path) -> None:
 
 def test_fmi2_and_fmi3_step_to_the_same_outputs(fmu_path: Path, fmu3_path: Path, fiberthex: Vehicle,
                                                 small_room: Environment) -> None:
-    """Same parameters and inputs, every effect on, through PlantFMU (the master's stepping path)."""
+    """Same parameters and inputs, every effect on, through FmiInstance (the master's stepping path)."""
     params = plant_parameters(fiberthex, small_room, Effects.all_on(), initial_position=(0.5, 0.3, 0.4), seed=7)
     rng = np.random.default_rng(3)
-    with PlantFMU(fmu_path) as a, PlantFMU(fmu3_path) as b:
+    with FmiInstance(fmu_path) as a, FmiInstance(fmu3_path) as b:
         assert (a.fmi_version, b.fmi_version) == (2, 3)
         for plant in (a, b):
             plant.configure(params)
@@ -99,10 +100,10 @@ def test_fmi2_and_fmi3_step_to_the_same_outputs(fmu_path: Path, fmu3_path: Path,
 
 
 def test_fmi3_errors_are_statuses_with_messages(fmu3_path: Path, fiberthex: Vehicle) -> None:
-    with PlantFMU(fmu3_path) as plant, pytest.raises(FmuError, match="mass"):
+    with FmiInstance(fmu3_path) as plant, pytest.raises(FmuError, match="mass"):
         plant.configure({"mass": -1.0})
         plant.initialize()
-    with PlantFMU(fmu3_path) as plant:
+    with FmiInstance(fmu3_path) as plant:
         plant.configure(plant_parameters(fiberthex, Environment(), Effects()))
         plant.initialize()
         with pytest.raises(FmuError, match="fixed parameter"):
@@ -111,9 +112,9 @@ def test_fmi3_errors_are_statuses_with_messages(fmu3_path: Path, fiberthex: Vehi
 
 def test_the_master_plant_steps_either_fmu(fmu_path: Path, fmu3_path: Path, fiberthex: Vehicle,
                                             small_room: Environment) -> None:
-    """The kernel's FmuPlant, built from each model description and the packaged mapping, gives the same
+    """The kernel's FmiPlant, built from each model description and the packaged mapping, gives the same
     measured state, true state and recorded columns from the FMI 2.0 and the FMI 3.0 FMU."""
-    from cosim.plant.fmi2 import FmuPlant
+    from cosim.plant.fmi_plant import FmiPlant
     from cosim.plant.mapping import ModelVariables, load_mapping, mapping_path
 
     params = plant_parameters(fiberthex, small_room, Effects.all_on(), initial_position=(0.5, 0.3, 0.4), seed=2)
@@ -121,7 +122,7 @@ def test_the_master_plant_steps_either_fmu(fmu_path: Path, fmu3_path: Path, fibe
     for path in (fmu_path, fmu3_path):
         variables = ModelVariables.read(path)
         assert "f_cmd[1]" in variables.inputs
-        plant = FmuPlant(path, variables, load_mapping(mapping_path(path, variables.model_name), variables, 6))
+        plant = FmiPlant(path, variables, load_mapping(mapping_path(path, variables.model_name), variables, 6))
         plant.configure(params)
         plant.initialize()
         plants.append(plant)

@@ -23,7 +23,6 @@ from cosim.closure.commands import identify_cmd
 from cosim.config.environment import load_environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import load_vehicle
-from cosim.fmu.plant_fmu import PlantFMU
 from cosim.gp.model_file import load_gp
 from cosim.identify.commands import run_identification
 from cosim.identify.gp import MAX_INDUCING, TARGETS
@@ -38,6 +37,7 @@ from cosim.identify.model_file import (
 )
 from cosim.identify.residual import AXES, compute_residual
 from cosim.identify.select import Identification, identify
+from cosim.plant.fmi import FmiInstance
 
 PLANT_FORM = ["ground", "ceiling", "wall", "rotor_loss", "com_offset", "drag_wind", "mass_error", "ground_com"]
 OTHER_FORM = ["exp_ground", "exp_wall"]
@@ -186,7 +186,7 @@ def test_model_file_round_trip_and_plant_flies_it(identified: dict[str, tuple[Da
     forces = {}
     for label, params in (("model", augmented_plant_parameters(loaded, vehicle, initial_position=(0, 0, 0.3))),
                           ("truth", plant_parameters(vehicle, env, true_effects, initial_position=(0, 0, 0.3)))):
-        with PlantFMU(fmu_path) as plant:
+        with FmiInstance(fmu_path) as plant:
             plant.configure(params)
             plant.initialize()
             forces[label] = plant.get("ground.fz")

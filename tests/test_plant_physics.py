@@ -13,20 +13,20 @@ from cosim.config.effects import Effects, GroundEffect, WallEffect
 from cosim.config.environment import Environment, load_environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import STANDARD_GRAVITY, Vehicle
-from cosim.fmu.plant_fmu import PlantFMU
+from cosim.plant.fmi import FmiInstance
 from tests.conftest import ENVIRONMENTS
 
 OPEN = Environment()  # an infinite floor at z = 0 and nothing else
 
 
-def _start(fmu_path: Path, params: dict) -> PlantFMU:
-    fmu = PlantFMU(fmu_path)
+def _start(fmu_path: Path, params: dict) -> FmiInstance:
+    fmu = FmiInstance(fmu_path)
     fmu.configure(params)
     fmu.initialize()
     return fmu
 
 
-def _pose(fmu: PlantFMU, prefix: str = "true_") -> np.ndarray:
+def _pose(fmu: FmiInstance, prefix: str = "true_") -> np.ndarray:
     return np.array([fmu.get(f"{prefix}{n}") for n in
                      ["px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]])
 
@@ -63,7 +63,7 @@ def test_torque_free_spin_conserves_momentum_and_energy(fmu_path: Path, fiberthe
     params |= {"initial.wx": w0[0], "initial.wy": w0[1], "initial.wz": w0[2]}
     J = fiberthex.inertia_matrix
 
-    def invariants(fmu: PlantFMU) -> tuple[np.ndarray, float]:
+    def invariants(fmu: FmiInstance) -> tuple[np.ndarray, float]:
         pose = _pose(fmu)
         qw, qx, qy, qz = pose[3:7]
         R = np.array([[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],

@@ -75,8 +75,8 @@ def hover(
 ) -> None:
     """Fly a short hover with the baseline geometric controller in-process and print a summary."""
     from cosim.fmu.build import FmuBuildError, ensure_fmu
-    from cosim.fmu.plant_fmu import FmuError
     from cosim.hover import fly_hover, summary_rows
+    from cosim.plant.protocol import FmuError
 
     try:
         veh = load_vehicle(vehicle)

@@ -22,7 +22,7 @@ from cosim.master.accounting import OverrunAccounting
 from cosim.master.clocks import Clock
 from cosim.master.fleet import ControllerFleet, Got
 from cosim.master.state import RunState
-from cosim.plant.protocol import Plant
+from cosim.plant.protocol import Plant, PlantEventKind
 
 
 @dataclass
@@ -112,6 +112,8 @@ class Execution:
         true_pose, extras = plant.true_state(), plant.record()
         self.applied = applied
         plant.step(applied, run.period)
+        if any(e.kind is PlantEventKind.TERMINATE for e in plant.events()):
+            run.end("completed", "the plant ended the simulation")
         waited += clock.after_step(k, t, fleet, got, run)
         tick = TickRecord(k, t, pose, true_pose, extras, ref, applied, active, got, solve_ms, latency_ms, late,
                           clock.wall_lag_ms(t, publish_ns), start, prepared, base, publish_ns, published, waited)

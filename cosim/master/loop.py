@@ -22,7 +22,6 @@ from typing import Any
 from cosim.bus import keys
 from cosim.bus.session import free_port
 from cosim.fmu.build import ensure_fmu
-from cosim.fmu.plant_fmu import FmuError
 from cosim.log.events import EventKind
 from cosim.master.accounting import OverrunAccounting
 from cosim.master.clocks import Clock, LockstepClock, RealtimeClock
@@ -35,7 +34,7 @@ from cosim.master.outcome import RUNNING
 from cosim.master.recorder import EventLog, write_manifest
 from cosim.master.state import Roles, RunState
 from cosim.plant.build import build_plant
-from cosim.plant.protocol import Plant
+from cosim.plant.protocol import FmuError, Plant
 from cosim.scenario.schema import Scenario
 from cosim.scheduling import (
     ACTIVE_PRIORITY,

@@ -18,7 +18,7 @@ from cosim.log.events import EventKind
 from cosim.master.kernel import TickRecord
 from cosim.master.recorder import TickRecorder
 from cosim.master.state import RunState
-from cosim.plant.mapping import POSE_NAMES
+from cosim.plant.protocol import POSE_NAMES
 from cosim.sdk.collector import SlackCollector
 from cosim.sdk.trace import TickTrace
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from cosim.config.effects import Effects
 from cosim.config.fmu_parameters import effect_parameters, plant_parameters
-from cosim.plant.fmi2 import FmuPlant
+from cosim.plant.fmi_plant import FmiPlant
 from cosim.plant.mapping import ModelVariables, load_mapping, mapping_path
 from cosim.plant.protocol import Plant
 from cosim.plant.reference import CasadiPlant
@@ -47,7 +47,7 @@ def build_plant(scenario: Scenario, fmu: Path, kind: str = "fmu") -> tuple[Plant
         return CasadiPlant(params, n), effects
     variables = ModelVariables.read(fmu)
     mapping = load_mapping(mapping_path(fmu, variables.model_name), variables, n)
-    plant = FmuPlant(fmu, variables, mapping)
+    plant = FmiPlant(fmu, variables, mapping)
     if mapping.kind == "multirotor":
         plant.configure(params)
     else:

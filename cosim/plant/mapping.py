@@ -16,11 +16,8 @@ from typing import Any
 from fmpy import read_model_description
 
 from cosim.config.errors import ConfigError
+from cosim.plant.protocol import POSE_NAMES
 
-#: The state message's pose, in wire order (cosim/bus/messages.py): position, quaternion (w first), velocity,
-#: body rates. Entries a mapping leaves out take these values (identity attitude, zero otherwise).
-POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
-POSE_DEFAULTS = {name: (1.0 if name == "qw" else 0.0) for name in POSE_NAMES}
 MAPPINGS_DIR = Path(__file__).resolve().parent / "mappings"
 
 
@@ -41,7 +38,7 @@ class ModelVariables:
         start: dict[str, float | None] = {}
         for v in md.modelVariables:
             real = v.type in ("Real", "Float64")
-            # An FMI 3 array a of n is named a[1]..a[n], as FMI 2 names them (PlantFMU steps either).
+            # An FMI 3 array a of n is named a[1]..a[n], as FMI 2 names them (FmiInstance steps either).
             names = [f"{v.name}[{k}]" for k in range(1, int(v.dimensions[0].start) + 1)] if v.dimensions else [v.name]
             starts = str(v.start).split() if v.start is not None and real else [None] * len(names)
             for name, value in zip(names, starts, strict=True):

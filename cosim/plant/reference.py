@@ -12,6 +12,7 @@ import numpy as np
 
 from cosim.fmu.reference import ReferencePlant
 from cosim.physics.plant import EFFECTS, OUTPUT_NAMES, WRENCH_NAMES
+from cosim.plant.protocol import PlantEvent
 
 
 class CasadiPlant:
@@ -38,6 +39,9 @@ class CasadiPlant:
 
     def step(self, commands: np.ndarray, step_size: float) -> None:
         self.ref.step(np.asarray(commands, dtype=float), step_size)
+
+    def events(self) -> list[PlantEvent]:
+        return []
 
     def configure(self, values: Mapping[str, float | int | bool]) -> None:
         if values:

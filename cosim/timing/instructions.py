@@ -11,7 +11,7 @@ Regions, per call, less the cost of the calls that delimit them (measured in an 
 ``step`` (one ``controller.step(m)`` in the closed loop of :mod:`cosim.timing.workload`, averaged over ``ticks``
 ticks after ``warmup``); controller ``rti`` (one call of the compiled RTI on the packed input ``z`` it had after
 the warm-up, repeated ``rti_calls`` times: the first settles HPIPM's warm start, then the work repeats); and
-``plant_step`` (one :meth:`cosim.fmu.plant_fmu.PlantFMU.step` under the geometric controller 0.3 m from a wall
+``plant_step`` (one :meth:`cosim.plant.fmi.FmiInstance.step` under the geometric controller 0.3 m from a wall
 of the small room with every effect on: what ``benchmarks/fmu_tick.py`` times).
 """
 
@@ -241,7 +241,7 @@ def _plant_child(spec: CountSpec, marks: _Marks) -> None:
     from cosim.config.fmu_parameters import plant_parameters
     from cosim.config.vehicle import default_vehicle_path, load_vehicle
     from cosim.fmu.build import ensure_fmu
-    from cosim.fmu.plant_fmu import PlantFMU
+    from cosim.plant.fmi import FmiInstance
     from cosim.sdk import Measurement
     from cosim.sdk.loading import controller_class
 
@@ -250,7 +250,7 @@ def _plant_child(spec: CountSpec, marks: _Marks) -> None:
     position = (0.6, 0.0, 0.5)
     period = 0.004
     controller = controller_class("controllers.geometric")(vehicle, period, {})  # by name (layering)
-    with PlantFMU(ensure_fmu()[0]) as plant:
+    with FmiInstance(ensure_fmu()[0]) as plant:
         plant.configure(plant_parameters(vehicle, env, Effects.all_on(), initial_position=position, seed=1))
         plant.initialize()
         i = plant.output_index["meas_px"]

@@ -189,7 +189,7 @@ class Publisher(threading.Thread):
         true = np.array([b.true_pose for b in batch]).reshape(rows, 13)
         ref = np.array([b.reference for b in batch]).reshape(rows, -1)
         applied = np.array([b.applied if len(b.applied) == n else np.full(n, np.nan) for b in batch])
-        from cosim.plant.mapping import POSE_NAMES
+        from cosim.plant.protocol import POSE_NAMES
 
         cols: dict[str, np.ndarray] = {"t": np.array([b.t for b in batch]), "tick": np.array([b.k for b in batch])}
         for j, name in enumerate(POSE_NAMES):

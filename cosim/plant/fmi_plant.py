@@ -1,8 +1,9 @@
-"""Any FMI 2 co-simulation FMU as a :class:`~cosim.plant.protocol.Plant`, through FMPy (PlantFMU's fast path).
+"""Any FMI 2.0 or FMI 3.0 co-simulation FMU as a :class:`~cosim.plant.protocol.Plant`, through
+:class:`~cosim.plant.fmi.FmiInstance`'s fast path.
 
 Inputs and outputs come from the model description; a :class:`~cosim.plant.mapping.PlantMapping` says which
 form the pose, which take rotor commands and what else is recorded. Per tick: the commands are written into the
-input array in place, one ``fmi2DoStep``, and the mapped outputs are read as slices where they are contiguous.
+input array in place, one doStep, and the mapped outputs are read as slices where they are contiguous.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.fmu.plant_fmu import PlantFMU
-from cosim.plant.mapping import POSE_DEFAULTS, POSE_NAMES, ModelVariables, PlantMapping
+from cosim.plant.fmi import FmiInstance
+from cosim.plant.mapping import ModelVariables, PlantMapping
+from cosim.plant.protocol import POSE_DEFAULTS, POSE_NAMES, PlantEvent
 
 
 class _Picker:
@@ -35,15 +37,15 @@ class _Picker:
         return out
 
 
-class FmuPlant:
-    """An FMI 2 FMU stepped through :class:`PlantFMU` with the interface named by ``mapping``."""
+class FmiPlant:
+    """An FMI 2.0 or 3.0 FMU stepped through :class:`FmiInstance` with the interface named by ``mapping``."""
 
     def __init__(self, fmu: Path, variables: ModelVariables, mapping: PlantMapping) -> None:
         self.mapping = mapping
         inputs = list(mapping.rotor_inputs) + ([mapping.total_input] if mapping.total_input else [])
         # The FMU's other inputs (an external wrench...) are driven too, at their start values.
         inputs += [n for n in variables.inputs if n not in inputs]
-        self.fmu = PlantFMU(fmu, inputs=inputs, outputs=list(variables.outputs))
+        self.fmu = FmiInstance(fmu, inputs=inputs, outputs=list(variables.outputs))
         self._input_index = {name: k for k, name in enumerate(inputs)}
         for k, name in enumerate(inputs):
             self.fmu.inputs[k] = variables.start.get(name) or 0.0
@@ -88,6 +90,9 @@ class FmuPlant:
         if self._total is not None:
             u[self._total] = float(np.sum(commands))
         self.fmu.advance(step_size)
+
+    def events(self) -> list[PlantEvent]:
+        return self.fmu.events()
 
     def close(self) -> None:
         self.fmu.close()

@@ -1,10 +1,10 @@
-"""Thin, fast wrapper around FMPy's ``FMU2Slave`` / ``FMU3Slave`` for stepping the plant FMU in our own loop.
+"""One FMI 2.0 or FMI 3.0 co-simulation FMU instance, stepped in our own loop: the importer's FMI binding.
 
-The same class steps the FMI 2.0 and the FMI 3.0 FMU (read from the model description); only the bound
-functions differ. FMPy loads the binary and binds the FMI functions; the per-tick path (setReal inputs, doStep, getReal
-outputs) calls the raw C functions with preallocated ctypes arrays that share memory with numpy, so a tick
-costs a few microseconds instead of the tens that building arrays per call would. Every non-OK status raises
-:class:`FmuError` carrying the FMU's own log messages.
+The version is read from the model description; only the bound functions differ. FMPy loads the binary and
+binds the FMI functions; the per-tick path (set inputs, doStep, get outputs) calls the raw C functions with
+preallocated ctypes arrays that share memory with numpy, so a tick costs a few microseconds instead of the
+tens that building arrays per call would. Every non-OK status raises :class:`FmuError` carrying the FMU's own
+log messages.
 """
 
 from __future__ import annotations
@@ -28,18 +28,7 @@ from fmpy.fmi3 import FMU3Slave
 
 from cosim.physics.params import MAX_ROTORS
 from cosim.physics.plant import EXTERNAL_NAMES, MEASURED_NAMES, NU, OUTPUT_NAMES
-
-_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-
-
-class FmuError(RuntimeError):
-    """An FMI call returned an error; ``messages`` holds what the FMU logged."""
-
-    def __init__(self, call: str, status: int, messages: list[str]) -> None:
-        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        detail = "; ".join(messages[-3:]) if messages else "no message logged"
-        super().__init__(f"{call} returned {label}: {detail}")
-        self.call, self.status, self.messages = call, status, messages
+from cosim.plant.protocol import FmuError, PlantEvent, PlantEventKind
 
 
 def _address(fn: Any) -> int:
@@ -49,10 +38,10 @@ def _address(fn: Any) -> int:
     return address
 
 
-class PlantFMU:
-    """One instance of the plant FMU.
+class FmiInstance:
+    """One instance of an FMI 2.0 or 3.0 co-simulation FMU (by default the multirotor's inputs and outputs).
 
-    Usage: ``PlantFMU(path)`` → :meth:`configure` parameters by FMI name → :meth:`initialize` → repeated
+    Usage: ``FmiInstance(path)`` → :meth:`configure` parameters by FMI name → :meth:`initialize` → repeated
     :meth:`step` (read :attr:`outputs` / :attr:`measured` after each) → :meth:`close`.
     """
 
@@ -69,7 +58,7 @@ class PlantFMU:
         self._component = self._fmu.component
 
         commands = [f"f_cmd[{i}]" for i in range(1, MAX_ROTORS + 1)]
-        # inputs / outputs: another FMU's scalar variables by name (cosim/plant/); default the multirotor's.
+        # inputs / outputs: another FMU's scalar variables by name (fmi_plant.py); default the multirotor's.
         # Elements of an FMI 3 array are named name[k] as in FMI 2 (and must come whole and in order).
         self.n_inputs = NU if inputs is None else len(inputs)
         self._in_vr = self._vrs(commands + EXTERNAL_NAMES if inputs is None else inputs)
@@ -227,6 +216,14 @@ class PlantFMU:
             raise FmuError("fmi2GetReal", status, list(self.messages))
         return self._out_values
 
+    def events(self) -> list[PlantEvent]:
+        """What the last :meth:`advance` reported besides its outputs: FMI 3's doStep flags (FMI 2 has none)."""
+        if self.fmi_version == 2 or not any(self._flags):
+            return []
+        kinds = (PlantEventKind.EVENT_HANDLING_NEEDED, PlantEventKind.TERMINATE, PlantEventKind.EARLY_RETURN)
+        t = self._last_time.value if self._flags[2] else self.time
+        return [PlantEvent(kind, t) for kind, flag in zip(kinds, self._flags, strict=True) if flag]
+
     def step(self, commands: np.ndarray, step_size: float) -> np.ndarray:
         """Apply rotor force commands (N; n_rotors or 8 values) for one communication step; return outputs."""
         n = len(commands)
@@ -265,7 +262,7 @@ class PlantFMU:
         self._fmu = None
         shutil.rmtree(self._unzip_dir, ignore_errors=True)
 
-    def __enter__(self) -> PlantFMU:
+    def __enter__(self) -> FmiInstance:
         return self
 
     def __exit__(self, *exc: object) -> None:
