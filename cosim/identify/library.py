@@ -322,7 +322,8 @@ def _shape(c: Declared, vehicle: Vehicle, env: Environment, samples: Samples, su
     if knots is None:
         return None
     pull = c.shape == "pull_loss"
-    names = shapes.param_names("pull") + shapes.param_names("loss") if pull else shapes.param_names()
+    names = shapes.param_names("pull") + shapes.param_names("loss") + shapes.param_names("moment") if pull \
+        else shapes.param_names()
     extent = _surfaces(env, None).floor_extent
     ext = extent if surface.label == "floor" and extent != (-FAR, FAR, -FAR, FAR) else None  # only a floor is bounded
     k = len(names)

@@ -10,7 +10,9 @@ S the cubic smoothstep clipped to [0, 1]. Every φ_j falls monotonically from 1 
 monotone non-increasing and vanishes beyond the last knot: a monotone spline, linear in w (one Jacobian fits
 it), able to follow inverse-square, exponential and saturating laws alike. Each hub sees its own distance:
 ground and ceiling change the thrust along the rotor axis at the hub (force and moment, thrust column), a wall
-pulls each hub towards it (and may cut its thrust). Beside the shape, :func:`named_law` reports the named
+pulls each hub towards it, may cut its thrust, and may tilt each rotor towards it by a hub moment about n × axis
+(γ·k_m(d) metres: the disc's flapping under the wall's asymmetric inflow, which no hub force's lever arm
+carries). Beside the shape, :func:`named_law` reports the named
 physical law that best matches it.
 """
 
@@ -131,7 +133,8 @@ def proximity_builder(pull: bool, positions: list[np.ndarray], axes: list[np.nda
                       plane: tuple[np.ndarray, np.ndarray], extent: tuple[float, float, float, float] | None = None
                       ) -> Any:
     """(sym, θ) -> body wrench of a shape-free thrust gain near a surface (θ: K weights; a ground or ceiling) or,
-    with ``pull``, a pull towards it plus a thrust loss (θ: 2K: pull, loss; a wall).
+    with ``pull``, a pull towards it, a thrust loss and a hub moment tilting each rotor towards it (θ: 3K: pull,
+    loss, moment; a wall).
 
     ``plane`` = (a point, the unit normal pointing to the side flown): each hub's distance is (hub − point)·n.
     """
@@ -152,10 +155,12 @@ def proximity_builder(pull: bool, positions: list[np.ndarray], axes: list[np.nda
                 forces.append(f)
             return _thrust_change(positions, axes, forces)
         pull_b = sym.R.T @ ca.DM(-normal)
-        out = _thrust_change(positions, axes, [-g * gain_expr(d, th[K:], knots) for d, g in zip(dist, sym.gamma)])
-        for r, d, g in zip(positions, dist, sym.gamma):
+        out = _thrust_change(positions, axes,
+                             [-g * gain_expr(d, th[K:2 * K], knots) for d, g in zip(dist, sym.gamma)])
+        for r, a, d, g in zip(positions, axes, dist, sym.gamma):
             f = g * gain_expr(d, th[:K], knots) * pull_b
-            out = out + ca.vertcat(f, ca.cross(ca.DM(r), f))
+            tilt = g * gain_expr(d, th[2 * K:3 * K], knots) * ca.cross(-pull_b, ca.DM(a))  # about n × a, body
+            out = out + ca.vertcat(f, ca.cross(ca.DM(r), f) + tilt)
         return out
 
     return build

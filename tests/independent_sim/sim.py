@@ -23,7 +23,8 @@ class Effect:
     Proximity gains (thrust × (1 + gain)) by ``form``: ``exp`` A e^(−d/L); ``saturating`` A / (1 + (d/L)⁴)
     (flat near the surface); ``inverse_square`` A·x/(1 − x), x = (R/4d)², d ≥ 0.6 R (Cheeseman–Bennett image
     rotor). d is each hub's own distance. A wall pulls every hub towards it by ``pull`` · γ_i e^(−d/L) and
-    may cut its thrust by ``thrust_loss`` e^(−d/L).
+    may cut its thrust by ``thrust_loss`` e^(−d/L), and tilt each rotor towards it by a hub moment ``moment`` (m)
+    · γ_i e^(−d/L) about n × a_i (the disc's in-plane flapping under asymmetric inflow, as in forward flight).
     """
 
     kind: str
@@ -149,6 +150,7 @@ class _Plant:
         self.wall_pull = np.array([w.get("pull", 0.0) for w in wall], float)
         self.wall_loss = np.array([w.get("thrust_loss", 0.0) for w in wall], float)
         self.wall_length = np.array([w.get("length", 1.0) for w in wall], float)
+        self.wall_moment = np.array([w.get("moment", 0.0) for w in wall], float)
         drag = [e.get("drag", {}) for e in eff]
         self.drag = np.array([d.get("coefficient", (0.0, 0.0, 0.0)) for d in drag], float)
         self.wind = np.array([d.get("wind", (0.0, 0.0, 0.0)) for d in drag], float)
@@ -206,6 +208,9 @@ class _Plant:
         hub_f = rotor_f + pull_b
         force_b = hub_f.sum(axis=1)
         torque_b = _cross(arm, hub_f).sum(axis=1) - np.einsum("k,bk,ki->bi", g.s * g.k_tau, made + self.offset, g.a)
+        # hub moment tilting each disc towards the wall: about n × a_i, body frame (R^T n) × a_i
+        tilt = _cross(np.broadcast_to(_mtv(R, self.wall_normal)[:, None, :], hub_f.shape), g.a[None])
+        torque_b = torque_b + np.einsum("bk,bki->bi", self.wall_moment[:, None] * gamma * near_wall, tilt)
         scale = np.sqrt(np.maximum(gamma.sum(axis=1), 0.0) / self.hover_sum)
         rel = _mtv(R, v - self.wind)
         force_b = force_b - self.drag * rel * np.stack([scale, scale, np.ones_like(scale)], axis=1)
