@@ -4,8 +4,10 @@ In scenarios/thesis_nmpc.toml the DO-NMPC shadows the nominal NMPC, whose model 
 in-process fleet's critical path (benchmarks/fleet.py). The measurements it got in a lockstep run are recorded,
 then replayed through fresh DO-NMPCs with other HPIPM settings, side by side: QP iterations per tick, step time,
 how far the first planned input moves from the default setting's, and how many of the plan's rotor-force nodes
-rest on the lower force bound (the reason for the iterations). A shadow's measurements do not depend on its own
-answers, so the replay is exact. The first ``SETTLE`` ticks (the observer's hold and its convergence) are left out.
+rest on the lower force bound (the reason for the iterations). The settings include the QP's units of γ and γ̇
+(``qp_force_scale``, ``qp_rate_scale``: same QP, another interior-point path). A shadow's measurements do not
+depend on its own answers, so the replay is exact. The first ``SETTLE`` ticks (the observer's hold and its
+convergence) are left out.
 """
 
 from __future__ import annotations
@@ -21,23 +23,23 @@ import numpy as np
 from benchmarks.common import write_result
 from controllers.do_nmpc import DONMPCController
 from controllers.nmpc.controller import NMPCController
+from cosim import blasfeo
 from cosim.master.closed_loop import fly
 from cosim.scenario.loading import load_scenario
 from cosim.sdk import Measurement
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "thesis_nmpc.toml"
 SETTLE = 300  # ticks: 1 s of observer hold plus its convergence
-TIGHT = {"qp_tol": 1e-10, "qp_max_iter": 100}  # the QPs solved to ~machine precision: what each setting misses
+# The same replay with every QP solved to 1e-10: each setting's distance from it. In RTI a difference carries over
+# from tick to tick (the next QP is linearised at this one's plan), so even the default's is ~4e-4.
+TIGHT = {"qp_tol": 1e-10, "qp_max_iter": 100}
+AB = ("default", "rate_x0.01")  # timed again in turns, ROUNDS times each: step p50 differences of ~10 %
+ROUNDS = 5
 SETTINGS: dict[str, dict[str, Any]] = {
     "default": {}, "warm_start_primal": {"qp_warm_start": 1}, "no_warm_start": {"qp_warm_start": 0},
     "tol_1e-5": {"qp_tol": 1e-5}, "tol_1e-4": {"qp_tol": 1e-4}, "mode_speed": {"hpipm_mode": "speed"},
-    "floor_1e-4": {"qp_warm_floor": 1e-4}, "floor_1e-2": {"qp_warm_floor": 1e-2}, "floor_1e-1": {"qp_warm_floor": 0.1},
-    "floor_1": {"qp_warm_floor": 1.0},
-    "shift_0.2": {"qp_dual_shift": 0.2}, "shift_0.2_floor_1e-2": {"qp_dual_shift": 0.2, "qp_warm_floor": 1e-2},
-    "bounds_margin_5N": {"qp_bound_margin": 5.0}, "bounds_margin_1N": {"qp_bound_margin": 1.0},
     "force_x10": {"qp_force_scale": 10.0}, "force_x100": {"qp_force_scale": 100.0},
-    "force_x0.1": {"qp_force_scale": 0.1}, "rate_x0.1": {"qp_rate_scale": 0.1}, "rate_x0.03": {"qp_rate_scale": 0.03},
-    "rate_x0.01": {"qp_rate_scale": 0.01}, "rate_x0.003": {"qp_rate_scale": 0.003},
+    "force_x0.1": {"qp_force_scale": 0.1}, "rate_x0.1": {"qp_rate_scale": 0.1}, "rate_x0.01": {"qp_rate_scale": 0.01},
     "rate_x0.001": {"qp_rate_scale": 0.001}, "force_x10_rate_x0.01": {"qp_force_scale": 10.0, "qp_rate_scale": 0.01},
     "rate_x0.01_tol_1e-7": {"qp_rate_scale": 0.01, "qp_tol": 1e-7},
 }
@@ -97,9 +99,19 @@ def replay(measurements: list[Measurement], vehicle: Any, period: float, params:
             "nodes_on_lower_bound_mean": float(a[:, 2].mean()), "u0": a[:, 3:]}
 
 
+def interleaved(measurements: list[Measurement], vehicle: Any, period: float) -> dict[str, float]:
+    """Median over ROUNDS of the step p50 of each AB setting, the settings taking turns (same machine state)."""
+    p50: dict[str, list[float]] = {name: [] for name in AB}
+    for _ in range(ROUNDS):
+        for name in AB:
+            p50[name].append(replay(measurements, vehicle, period, SETTINGS[name])["step_us_p50"])
+    return {name: float(np.median(v)) for name, v in p50.items()}
+
+
 def main(duration: float = 4.0) -> dict[str, Any]:
     measurements, vehicle, period, active = record(duration)
     results = {name: replay(measurements, vehicle, period, p) for name, p in SETTINGS.items()}
+    ab = interleaved(measurements, vehicle, period)
     ref, tight = results["default"]["u0"], replay(measurements, vehicle, period, TIGHT)["u0"]
     scale = float(np.abs(ref).max())
     for r in results.values():
@@ -108,13 +120,16 @@ def main(duration: float = 4.0) -> dict[str, Any]:
         r["u0_max_error_fraction"] = float(np.abs(u0 - tight).max() / scale)
     out = write_result("nmpc_shadow", {"description": __doc__.strip().splitlines()[0], "duration_s": duration,
                                        "ticks_compared": len(measurements) - SETTLE, "settings": SETTINGS,
-                                       "active_nominal": active, "results": results})
+                                       "blasfeo": blasfeo.select().name,
+                                       "active_nominal": active, "results": results,
+                                       "interleaved_step_us_p50": ab, "rounds": ROUNDS})
     print(f"active nominal NMPC: {active['iterations_mean']:.2f} QP iterations/tick, "
           f"{active['nodes_on_lower_bound_mean']:.1f} plan nodes at the 0 N bound; the shadow DO-NMPC replayed:")
     for name, r in results.items():
         print(f"{name:18s} {r['iterations_mean']:5.2f} QP iterations/tick, step p50 {r['step_us_p50']:6.0f} us, "
               f"{r['nodes_on_lower_bound_mean']:4.1f} plan nodes at the 0 N bound, first input moved "
               f"{r['u0_max_change_fraction']:.2%} at most, {r['u0_max_error_fraction']:.2%} from the tight solve")
+    print("in turns, median of", ROUNDS, "step p50s:", ", ".join(f"{k} {v:.0f} us" for k, v in ab.items()))
     print(f"-> {out}")
     return results
 

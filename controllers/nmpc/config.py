@@ -32,12 +32,6 @@ class NmpcParams(BaseModel):
     qp_tol: float = Field(1e-6, gt=0.0, le=1e-1, description="HPIPM exit tolerance (speed_abs: on μ)")
     qp_max_iter: int = Field(30, ge=1, le=200)
     qp_warm_start: int = Field(2, ge=0, le=2, description="HPIPM warm start: 0 none, 1 primal, 2 primal-dual")
-    qp_warm_floor: float = Field(0.0, ge=0.0, le=10.0, description="floor under the warm-started multipliers "
-                                 "and slacks (0: HPIPM's own); hpipm_direct only")
-    qp_dual_shift: float = Field(0.0, ge=0.0, le=1.0, description="warm-started multipliers and slacks moved this "
-                                 "fraction of a stage ahead (0: unshifted); hpipm_direct only")
-    qp_bound_margin: float = Field(0.0, ge=0.0, description="N: γ bounds dropped at nodes whose previous plan is "
-                                   "further than this from them (0: all kept); hpipm_direct only")
     qp_force_scale: float = Field(1.0, gt=0.0, le=1e3, description="γ in the QP in units of 1/scale N "
                                   "(1: unscaled); hpipm_direct only")
     qp_rate_scale: float = Field(1.0, gt=0.0, le=1e3, description="γ̇ in the QP in units of 1/scale N/s "

@@ -134,14 +134,11 @@ class NMPCController(Controller):
             rti = compile_direct(phi, self.output_model(), self.dims, self.shape, self.n_model_params,
                                  self.cache_key())
             self.library = rti.library
-            c = self.cfg
-            rti.tune(c.qp_warm_floor, c.qp_dual_shift, c.qp_bound_margin, c.qp_force_scale, c.qp_rate_scale)
+            rti.scale(self.cfg.qp_force_scale, self.cfg.qp_rate_scale)
             return rti
-        fields = NmpcParams.model_fields
-        tuned = [k for k in ("qp_warm_floor", "qp_dual_shift", "qp_bound_margin", "qp_force_scale", "qp_rate_scale")
-                 if getattr(self.cfg, k) != fields[k].default]
-        if tuned:
-            raise ConfigError(f'{tuned[0]} needs qp_backend "hpipm_direct"', field=f"--params.{tuned[0]}")
+        for k in ("qp_force_scale", "qp_rate_scale"):
+            if getattr(self.cfg, k) != 1.0:
+                raise ConfigError(f'{k} needs qp_backend "hpipm_direct"', field=f"--params.{k}")
         if self.cfg.output != "states":
             raise ConfigError('qp_backend "casadi_conic" tracks the states only: set output = "states"',
                               field="--params.output")

@@ -72,7 +72,6 @@ class DirectRti:
         self._lib.rti_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self._lib.rti_free.argtypes = [ctypes.c_void_p]
         self._lib.rti_reset.argtypes = [ctypes.c_void_p]
-        self._lib.rti_tune.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double]
         self._lib.rti_scale.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
         ric = {"square_root": 1, "classical": 0}[shape.riccati]
         handle = self._lib.rti_create(MODES[shape.hpipm_mode], shape.max_iter, shape.tol, shape.warm_start, ric)
@@ -91,13 +90,10 @@ class DirectRti:
         self._step(self._handle, z.ctypes.data, self._out_ptr)
         return self.out
 
-    def tune(self, warm_floor: float = 0.0, dual_shift: float = 0.0, bound_margin: float = 0.0,
-             force_scale: float = 1.0, rate_scale: float = 1.0) -> None:
-        """Warm-start tuning of hpipm_rti.c's rti_tune and rti_scale (defaults: HPIPM's own start on the
-        unscaled QP): a floor under the kept multipliers and slacks, their shift by a fraction of a stage, a margin
-        beyond which the previous plan's γ bounds are dropped, and the units of γ and γ̇ inside the QP. Runtime
-        settings, so not part of the compiled library's key."""
-        self._lib.rti_tune(self._handle, warm_floor, dual_shift, bound_margin)
+    def scale(self, force_scale: float = 1.0, rate_scale: float = 1.0) -> None:
+        """γ and γ̇ inside the QP in units of 1/scale N and N/s (hpipm_rti.c's rti_scale; 1, 1: today's QP): the
+        same solution, another interior-point path (fewer iterations where γ rests on its bounds, docs/timing.md).
+        A runtime setting, so not part of the compiled library's key."""
         self._lib.rti_scale(self._handle, force_scale, rate_scale)
 
     def reset(self) -> None:

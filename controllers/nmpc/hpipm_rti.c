@@ -13,7 +13,8 @@ accelerations. The terminal node evaluates y at the last input.
 
 Compile-time sizes (-D): RTI_N shooting intervals, RTI_NX states, RTI_NU inputs, RTI_NY outputs, RTI_NP model
 parameters, RTI_NBX bounded states starting at index RTI_IBX0; RTI_HPIPM_SOFT_SPLIT 1 for an HPIPM whose
-d_ocp_qp_dim_set_all takes nsbx, nsbu, nsg (the one beside the AVX2 BLASFEO, cosim/blasfeo.py). Packed input z (column-major matrices):
+d_ocp_qp_dim_set_all takes nsbx, nsbu, nsg (the one beside the AVX2 BLASFEO, cosim/blasfeo.py). rti_scale (after
+rti_create) may put γ and γ̇ into other units inside the QP. Packed input z (column-major matrices):
     x0[NX] X[NX*(N+1)] U[NU*N] Yref[NY*(N+1)] q[NY] qN[NY] r[NU] d[NP] bounds[4] = (γ_min, γ_max, γ̇_min, γ̇_max)
 Output: X[NX*(N+1)] U[NU*N] stats[RTI_NSTATS] = (HPIPM status, iterations, max residuals stat/eq/ineq/comp).
 */
@@ -47,7 +48,6 @@ typedef struct {
     double A[NX * NX], B[NX * NU], xn[NX], b[NX];
     double Q[NX * NX], S[NU * NX], R[NU * NU], qv[NX], rv[NU];
     double lbx[NBX], ubx[NBX], lbu[NU], ubu[NU];
-    double warm_floor, dual_shift, bound_margin, mask_lo[NBX], mask_hi[NBX];
     double force_scale, rate_scale, dx[NX], du[NU], xs[NX], us[NU];
     const casadi_real *lin_arg[8];
     casadi_real *lin_res[8];
@@ -131,19 +131,11 @@ fail:
     return NULL;
 }
 
-/* Warm-start tuning, all 0 by default (today's start exactly): warm_floor clips the kept multipliers and slacks
-   from below (HPIPM clips at its own floor, 1e-9 or a fixed one in older versions); dual_shift moves them that
-   fraction of a stage towards the next stage's (the plan is re-solved every fraction of a shooting interval);
-   bound_margin > 0 drops (masks) each γ bound at the nodes whose previous plan is further than that from it. */
-void rti_tune(rti_t *h, double warm_floor, double dual_shift, double bound_margin) {
-    h->warm_floor = warm_floor;
-    h->dual_shift = dual_shift;
-    h->bound_margin = bound_margin;
-}
-
-/* The QP in scaled variables γ' = force_scale γ, u' = rate_scale u (1, 1: unscaled, today's QP): the same
-   solution in exact arithmetic, but HPIPM's fixed warm-start clip of slacks and multipliers acts in the scaled
-   units. */
+/* The QP in scaled variables γ' = force_scale γ, u' = rate_scale u (1, 1: unscaled, today's QP and arithmetic):
+   the same solution in exact arithmetic, a different interior-point path. HPIPM's primal-dual warm start raises
+   every kept slack and multiplier to at least 0.1 in the QP's own units (both HPIPM versions), which puts
+   complementarity of 0.1 × (distance to the bound) into every inactive γ̇ bound (±120 N/s); in units of
+   100 N/s it is 100 times smaller, the likely reason for the fewer iterations measured (docs/timing.md). */
 void rti_scale(rti_t *h, double force_scale, double rate_scale) {
     h->force_scale = force_scale;
     h->rate_scale = rate_scale;
@@ -169,47 +161,6 @@ static void scale_stage(rti_t *h, int k) {
         for (int i = 0; i < NU; ++i) h->R[i + NU * j] /= du[i] * du[j];
     for (int i = 0; i < NX; ++i) { h->qv[i] /= dx[i]; if (k < N) h->b[i] *= dx[i]; }
     for (int i = 0; i < NU; ++i) h->rv[i] /= du[i];
-}
-
-/* Stage k's multiplier (or slack) vector v: lower bounds [0, nb), upper [nb, 2 nb); the inputs' bounds come
-   first (idxb in ux order), the states' after; nb = NU at stage 0, NU + NBX between, NBX at N. */
-static void shift_stage(double *v, const double *next, int k, double f) {
-    int nu_k = k == N ? 0 : NU, nbx_k = k == 0 ? 0 : NBX, nb = nu_k + nbx_k;
-    int nu_n = k + 1 == N ? 0 : NU, nb_n = nu_n + NBX;
-    for (int side = 0; side < 2; ++side) {
-        double *a = v + side * nb;
-        const double *b = next + side * nb_n;
-        if (nu_k && nu_n) for (int i = 0; i < NU; ++i) a[i] += f * (b[i] - a[i]);
-        for (int i = 0; i < nbx_k; ++i) a[nu_k + i] += f * (b[nu_n + i] - a[nu_k + i]);
-    }
-}
-
-static void tune_warm_start(rti_t *h) {
-    if (h->dual_shift > 0.0)
-        for (int k = 0; k < N; ++k) {
-            shift_stage(h->sol.lam[k].pa, h->sol.lam[k + 1].pa, k, h->dual_shift);
-            shift_stage(h->sol.t[k].pa, h->sol.t[k + 1].pa, k, h->dual_shift);
-        }
-    if (h->warm_floor > 0.0)
-        for (int k = 0; k <= N; ++k) {
-            int n2 = 2 * ((k == N ? 0 : NU) + (k == 0 ? 0 : NBX));
-            double *lam = h->sol.lam[k].pa, *t = h->sol.t[k].pa;
-            for (int i = 0; i < n2; ++i) {
-                if (lam[i] < h->warm_floor) lam[i] = h->warm_floor;
-                if (t[i] < h->warm_floor) t[i] = h->warm_floor;
-            }
-        }
-}
-
-/* Masks of the γ bounds at node k from the previous plan (bound_margin > 0 only). */
-static void mask_bounds(rti_t *h, int k, const double *xk) {
-    for (int i = 0; i < NBX; ++i) {
-        double g = (scaled(h) ? h->force_scale : 1.0) * xk[RTI_IBX0 + i];
-        h->mask_lo[i] = g - h->lbx[i] > h->bound_margin ? 0.0 : 1.0;
-        h->mask_hi[i] = h->ubx[i] - g > h->bound_margin ? 0.0 : 1.0;
-    }
-    d_ocp_qp_set_lbx_mask(k, h->mask_lo, &h->qp);
-    d_ocp_qp_set_ubx_mask(k, h->mask_hi, &h->qp);
 }
 
 /* One RTI step on the packed z; writes the new X, U and the QP's stats to out. Returns HPIPM's status. */
@@ -248,7 +199,6 @@ int rti_step(rti_t *h, const double *z, double *out) {
             d_ocp_qp_set_q(k, h->qv, &h->qp);
             d_ocp_qp_set_lbx(k, h->lbx, &h->qp);
             d_ocp_qp_set_ubx(k, h->ubx, &h->qp);
-            if (h->bound_margin > 0.0) mask_bounds(h, k, xk);
         }
         d_ocp_qp_set_B(k, h->B, &h->qp);
         d_ocp_qp_set_b(k, h->b, &h->qp);
@@ -269,7 +219,6 @@ int rti_step(rti_t *h, const double *z, double *out) {
         d_ocp_qp_set_q(N, h->qv, &h->qp);
         d_ocp_qp_set_lbx(N, h->lbx, &h->qp);
         d_ocp_qp_set_ubx(N, h->ubx, &h->qp);
-        if (h->bound_margin > 0.0) mask_bounds(h, N, X + NX * N);
     }
     /* primal warm start: the trajectory the caller passed (its previous solution); duals stay from last solve */
     for (int k = 0; k <= N; ++k) {
@@ -282,7 +231,6 @@ int rti_step(rti_t *h, const double *z, double *out) {
         if (k > 0) d_ocp_qp_sol_set_x(k, (double *)xk, &h->sol);
         if (k < N) d_ocp_qp_sol_set_u(k, (double *)uk, &h->sol);
     }
-    tune_warm_start(h);
     d_ocp_qp_ipm_solve(&h->qp, &h->sol, &h->arg, &h->ws);
     int status = 0, iter = 0;
     d_ocp_qp_ipm_get_status(&h->ws, &status);
