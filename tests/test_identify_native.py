@@ -98,12 +98,12 @@ def test_px4_sitl_landing_is_excluded_not_a_ground_effect(px4_run: dict[str, obj
 
 
 @real
-@pytest.mark.xfail(strict=True, reason="measured: identify names drag_wind (coefficient_x 0.34 +- 0.37, wind_x "
-                   "-0.65 +- 8.1 m/s, share 107 %, with the 'effects cancelling' and 'fz predicted worse' "
-                   "warnings) on a ~0.035 N lateral body-force residual the SITL's attitude estimate leaves over a "
-                   "0.7 s held-out part; the selection is identify's fitting, not the log assembly")
 def test_px4_sitl_nothing_undeclared(px4_run: dict[str, object]) -> None:
+    """The SITL's attitude estimate leaves a ~0.035 N lateral residual; the best set for it (a drag) explains ~1 %
+    of the held-out part: the log cannot tell, and says so."""
     assert px4_run["effects"] == [], px4_run["effects"]
+    warnings = px4_run["warnings"]
+    assert isinstance(warnings, list) and any(w.startswith("the log cannot tell") for w in warnings), warnings
 
 
 # --- an independent-simulator flight written natively -----------------------------------------------------------

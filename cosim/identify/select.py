@@ -22,11 +22,12 @@ from typing import Any
 import numpy as np
 
 from cosim.identify import shapes
-from cosim.identify.consistency import drift_warnings, step_not_drift, worse_axes
+from cosim.identify.consistency import drift_warnings, step_not_drift
 from cosim.identify.fitting import levenberg_marquardt, stride
+from cosim.identify.heldout import summarise_or_refuse, weighted_ss
 from cosim.identify.library import Candidate
 from cosim.identify.ranges import violations
-from cosim.identify.residual import Residual, rms
+from cosim.identify.residual import Residual
 from cosim.identify.restarts import at_bounds, best_start, grid_start, refit_plausibly
 from cosim.identify.search import CrossValidation, Search, SearchResult, describe, resemblance_function
 
@@ -209,10 +210,6 @@ class _Linearised:
 Evaluate = _Evaluator | _Linearised
 
 
-def _weighted_ss(x: np.ndarray, w: np.ndarray) -> float:
-    return float(np.sum((x * w) ** 2))
-
-
 def fit(evaluate: Evaluate, cands: list[Candidate], thetas: list[np.ndarray], idx: np.ndarray,
         target: np.ndarray, options: SelectOptions) -> tuple[list[np.ndarray], list[np.ndarray], float]:
     """Joint bounded least squares of ``cands`` to ``target`` (M, 6) at ``idx``: (θs, standard errors, SS)."""
@@ -290,7 +287,7 @@ def _identify(residual: Residual, options: SelectOptions) -> Identification:
     ident.settings = {"selection": "stepwise add/remove/swap, blocked cross-validation, one-standard-error rule",
                       "folds": options.folds, "z": options.z, "min_relative": options.min_relative,
                       "min_explained": options.min_explained, **describe(result)}
-    _summarise(ident, residual.weights)
+    summarise_or_refuse(ident, residual.weights, options.min_relative)
     _evidence(ident, evaluate)
     ident.warnings[:0] = drift_warnings(ident)  # first: a change in flight explains most other warnings
     return ident
@@ -309,7 +306,7 @@ def _search(residual: Residual, evaluate: _Linearised, pool: list[Candidate], op
     target = residual.residual[idx]
 
     def sse(c: Candidate, theta: np.ndarray) -> float:
-        return _weighted_ss(target - evaluate(c, idx, theta)[0], residual.weights)
+        return weighted_ss(target - evaluate(c, idx, theta)[0], residual.weights)
 
     for c in pool:  # each candidate alone: its prediction and the span of its Jacobian (look-alikes)
         gridded = grid_start(c, residual.vehicle, lambda th, c=c: evaluate(c, idx, th),  # type: ignore[misc]
@@ -349,27 +346,6 @@ def _artefact(e: FittedEffect) -> list[str]:
     if not e.candidate.declaration.surface_kind:
         return []
     return [f"{line.split(' (')[0]}: an artefact" for line in at_bounds(e.candidate, e.theta)]
-
-
-def _summarise(ident: Identification, w: np.ndarray) -> None:
-    """Held-out RMS before/after; each effect's share: its projection on the residual, Σ_w pred·r / Σ_w r²
-    (the shares add up to the explained fraction; a negative one means effects cancel each other)."""
-    r = ident.residual
-    idx = np.flatnonzero(r.held)
-    before = r.residual[idx]
-    ss_before = _weighted_ss(before, w)
-    current = before.copy()
-    for e in ident.effects:
-        pred = e.candidate.evaluate(r.samples, idx, e.theta)[0]
-        current = current - pred
-        e.explained_fraction = float(np.sum(pred * before * w**2) / ss_before) if ss_before > 0 else 0.0
-        if not -0.02 <= e.explained_fraction <= 1.02:
-            ident.warnings.append(f"{e.candidate.key}: share {e.explained_fraction:.0%} of the held-out residual "
-                                  "is outside [0, 100 %] (effects cancelling each other)")
-    ident.rmse_before = rms(before)
-    ident.rmse_after = rms(current)
-    ident.unexplained_fraction = _weighted_ss(current, w) / ss_before if ss_before > 0 else 0.0
-    ident.warnings.extend(worse_axes(ident.rmse_before, ident.rmse_after))
 
 
 def _evidence(ident: Identification, evaluate: _Evaluator) -> None:
