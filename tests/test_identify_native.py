@@ -200,3 +200,17 @@ def test_bad_native_input_is_one_line_and_exit_2(short_flight: pd.DataFrame, tmp
     line = _one_line(*_cli(str(ulog), "--vehicle", str(no_max), "--env", str(env), "--no-gp", "--out", out))
     assert line.startswith(f"error: {no_max}: motor.max_thrust: not in the vehicle file's [motor] table")
     assert not (tmp_path / "out").exists()
+
+
+def test_dataflash_without_motor_outputs_is_one_line_and_exit_2(short_flight: pd.DataFrame, tmp_path: Path) -> None:
+    """A DataFlash log without RCOU: the reader returns what it has, the assembly names what is missing."""
+    from tests.log_writers.common import ARDUPILOT_QUAD_X
+    from tests.log_writers.dataflash import write_dataflash
+
+    curve = ThrustCurve(f_max=0.2, expo=0.65, spin_min=0.15, spin_max=0.95, pwm_min=1100.0, pwm_max=1900.0)
+    log = write_dataflash(short_flight, tmp_path / "f.bin", Airframe(ARDUPILOT_QUAD_X, curve), motors=False)
+    vehicle = _with_motor(tmp_path, "cf_ardu.toml", 'kind = "ardupilot"\nmax_thrust = 0.2\n')
+    env, out = ENVIRONMENTS / CASES[CASE].environment, tmp_path / "out"
+    line = _one_line(*_cli(str(log), "--vehicle", str(vehicle), "--env", str(env), "--no-gp", "--out", str(out)))
+    assert line.startswith(f"error: {log}: motors: no motors signal in the log"), line
+    assert not out.exists()
