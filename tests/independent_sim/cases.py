@@ -104,21 +104,28 @@ def cache_dir() -> Path:
     return path
 
 
+def cached_log(cases: dict[str, Case], name: str, prefix: str = "", duration: float = DURATION,
+               names: list[str] | None = None) -> Path:
+    """The log (Parquet) of ``cases[name]``, flying it — with every missing case of the same vehicle among
+    ``names`` (default: all of ``cases``) — when not cached; ``prefix`` keeps case sets apart in the cache."""
+    out = cache_dir()
+    path = out / f"{prefix}{name}.parquet"
+    if not path.exists():
+        vehicle = cases[name].vehicle
+        todo = [n for n in (names or list(cases)) if cases[n].vehicle == vehicle
+                and not (out / f"{prefix}{n}.parquet").exists()]
+        todo = todo if name in todo else [name, *todo]
+        logs = simulate(VEHICLES / vehicle, [(cases[n].effects, cases[n].flight) for n in todo], duration)
+        for n, df in zip(todo, logs):
+            tmp = out / f".{prefix}{n}.tmp.parquet"
+            df.to_parquet(tmp)
+            tmp.replace(out / f"{prefix}{n}.parquet")
+    return path
+
+
 def log_path(name: str, names: list[str] | None = None) -> Path:
     """The case's log (Parquet), flying it — with every missing case of the same vehicle — when not cached."""
-    out = cache_dir()
-    path = out / f"{name}.parquet"
-    if not path.exists():
-        vehicle = CASES[name].vehicle
-        todo = [n for n in (names or list(CASES)) if CASES[n].vehicle == vehicle
-                and not (out / f"{n}.parquet").exists()]
-        todo = todo if name in todo else [name, *todo]
-        logs = simulate(VEHICLES / vehicle, [(CASES[n].effects, CASES[n].flight) for n in todo], DURATION)
-        for n, df in zip(todo, logs):
-            tmp = out / f".{n}.tmp.parquet"
-            df.to_parquet(tmp)
-            tmp.replace(out / f"{n}.parquet")
-    return path
+    return cached_log(CASES, name, names=names)
 
 
 def load(name: str) -> pd.DataFrame:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from tests.independent_sim.cases import DURATION, HEX, QUAD, VEHICLES, WALL_H, WALL_Q, Case, cache_dir
-from tests.independent_sim.sim import Effect, simulate
+from tests.independent_sim.cases import DURATION, HEX, QUAD, WALL_H, WALL_Q, Case, cached_log
+from tests.independent_sim.sim import Effect
 
 #: Hub moments (m, × γ_i e^(−d/L)): 3 % of the hexarotor's 0.315 m arm, 3 % of the quadrotor's 0.046 m.
 HEX_MOMENT, QUAD_MOMENT = 0.0095, 0.0014
@@ -29,17 +29,7 @@ CASES: dict[str, Case] = {c.name: c for c in [
 
 def log_path(name: str) -> Path:
     """The case's log, flying it with every missing case of the same vehicle when not cached."""
-    out = cache_dir()
-    path = out / f"moment_{name}.parquet"
-    if not path.exists():
-        vehicle = CASES[name].vehicle
-        todo = [n for n in CASES if CASES[n].vehicle == vehicle and not (out / f"moment_{n}.parquet").exists()]
-        logs = simulate(VEHICLES / vehicle, [(CASES[n].effects, CASES[n].flight) for n in todo], DURATION)
-        for n, df in zip(todo, logs):
-            tmp = out / f".moment_{n}.tmp.parquet"
-            df.to_parquet(tmp)
-            tmp.replace(out / f"moment_{n}.parquet")
-    return path
+    return cached_log(CASES, name, "moment_", DURATION)
 
 
 def load(name: str) -> pd.DataFrame:

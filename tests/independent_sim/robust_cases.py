@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from tests.independent_sim.cases import HEX, QUAD, VEHICLES, Case, cache_dir
-from tests.independent_sim.sim import Effect, Flight, simulate
+from tests.independent_sim.cases import HEX, QUAD, Case, cached_log
+from tests.independent_sim.sim import Effect, Flight
 
 DURATION = 30.0
 # figure-8s: x at one period, y at half of it (3-5 m/s², 17-27° tilt), a vertical sine for the specific force
@@ -50,17 +50,7 @@ TRUE_MASS = {"hex_fig8_mass": 2.7, "hex_fig8_heavy": 3.3, "hex_fig8_payload": 3.
 
 def log_path(name: str) -> Path:
     """The case's log, flying it with every missing case of the same vehicle when not cached."""
-    out = cache_dir()
-    path = out / f"robust_{name}.parquet"
-    if not path.exists():
-        vehicle = CASES[name].vehicle
-        todo = [n for n in CASES if CASES[n].vehicle == vehicle and not (out / f"robust_{n}.parquet").exists()]
-        logs = simulate(VEHICLES / vehicle, [(CASES[n].effects, CASES[n].flight) for n in todo], DURATION)
-        for n, df in zip(todo, logs):
-            tmp = out / f".robust_{n}.tmp.parquet"
-            df.to_parquet(tmp)
-            tmp.replace(out / f"robust_{n}.parquet")
-    return path
+    return cached_log(CASES, name, "robust_", DURATION)
 
 
 def load(name: str) -> pd.DataFrame:
