@@ -17,9 +17,9 @@ from benchmarks.identify_data import ENVIRONMENTS, REPO, SPECS, VEHICLES, make
 from cosim.closure.closed_loop import fly_closed_loop
 from cosim.closure.commands import run_closure
 from cosim.config.environment import load_environment
+from cosim.config.model_file import vehicle_toml
 from cosim.config.vehicle import load_vehicle
 from cosim.fmu.build import ensure_fmu
-from cosim.identify.model_file import vehicle_toml
 from cosim.scenario.loading import load_scenario, scenario_from_dict
 from cosim.scenario.schema import Scenario
 

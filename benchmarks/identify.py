@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 TARGET_S = 5.0
 #: What ``cosim identify`` imports before its first stage (the report's matplotlib and Plotly come later).
 IDENTIFY_IMPORTS = ("import cosim.cli; from cosim.closure.commands import run_closure; import cosim.identify.select, "
-                    "cosim.identify.residual, cosim.identify.sanity, cosim.identify.logs, cosim.identify.model_file, "
+                    "cosim.identify.residual, cosim.identify.sanity, cosim.identify.logs, cosim.identify.augment, "
                     "cosim.identify.predict, cosim.config.vehicle")
 SPEC = Spec("bench_ground_com", "ceiling.toml", "low",
             {"ground": {"enabled": True, "body_coefficient": 2.0},

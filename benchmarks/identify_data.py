@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cosim.config.model_file import vehicle_toml
 from cosim.config.vehicle import load_vehicle
-from cosim.identify.model_file import vehicle_toml
 from cosim.master import closed_loop
 from cosim.master.state import RunState
 from cosim.physics.plant import POSE_NAMES, WRENCH_NAMES

@@ -31,6 +31,7 @@ from cosim.gp.model import GPModel
 from cosim.gp.model_file import file_sha256, load_gp
 from cosim.physics.rigid_body import euler_to_rotation
 from cosim.sdk import Measurement, run_controller
+from cosim.sdk.controller import ModelFileRef
 
 
 class GpNmpcParams(NmpcParams):
@@ -65,6 +66,13 @@ def _features(names: list[str], x: Any, u: Any) -> Any:
 class GPNMPCController(NMPCController):
     name = "gp_nmpc"
     params_model = GpNmpcParams
+
+    @classmethod
+    def model_files(cls, params: dict[str, Any]) -> list[ModelFileRef]:
+        """``model``: the GP model file (refused if it was trained for another vehicle), then the NMPC's own."""
+        path = params.get("model")
+        own = [ModelFileRef("model", Path(path), load_gp)] if isinstance(path, str) else []
+        return own + super().model_files(params)
 
     def prepare(self, cfg: NmpcParams) -> None:
         assert isinstance(cfg, GpNmpcParams)

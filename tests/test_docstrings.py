@@ -15,7 +15,7 @@ MAX_LINES = 15
 #: File-format references: the format is documented where it is parsed, in full.
 FORMAT_REFERENCES = {
     "cosim/config/motor.py",
-    "cosim/identify/model_file.py",
+    "cosim/config/model_file.py",
     "cosim/scenario/schema.py",
     "cosim/sweep/spec.py",
 }

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from cosim.config.effects import Effects
-from cosim.identify.model_file import VehicleCorrections
+from cosim.config.model_file import VehicleCorrections
 from cosim.physics import registry
 from tests.conftest import REPO
 

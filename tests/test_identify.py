@@ -22,19 +22,19 @@ from benchmarks.identify_data import SPECS, Dataset, dataset_dir, make
 from cosim.closure.commands import identify_cmd
 from cosim.config.environment import load_environment
 from cosim.config.fmu_parameters import plant_parameters
-from cosim.config.vehicle import load_vehicle
-from cosim.gp.model_file import load_gp
-from cosim.identify.commands import run_identification
-from cosim.identify.gp import MAX_INDUCING, TARGETS
-from cosim.identify.logs import read_log
-from cosim.identify.model_file import (
+from cosim.config.model_file import (
     augmented_plant_parameters,
     augmented_vehicle,
     load_model_file,
     model_effects,
-    model_from_identification,
     write_model_file,
 )
+from cosim.config.vehicle import load_vehicle
+from cosim.gp.model_file import load_gp
+from cosim.identify.augment import model_from_identification
+from cosim.identify.commands import run_identification
+from cosim.identify.gp import MAX_INDUCING, TARGETS
+from cosim.identify.logs import read_log
 from cosim.identify.residual import AXES, compute_residual
 from cosim.identify.select import Identification, identify
 from cosim.plant.fmi import FmiInstance

@@ -11,8 +11,9 @@ import pytest
 
 from controllers.nmpc.config import NmpcParams, prediction_from_model_file
 from cosim.config.errors import ConfigError
+from cosim.config.model_file import write_model_file
 from cosim.config.vehicle import load_vehicle
-from cosim.identify.model_file import model_from_identification, write_model_file
+from cosim.identify.augment import model_from_identification
 from cosim.physics.prediction import PredictionModel
 from tests.independent_sim.cases import CASES, ENVIRONMENTS, VEHICLES
 from tests.test_identify_independent import _identify

@@ -115,12 +115,8 @@ def test_the_gridded_start_leads_the_fit_to_the_wind() -> None:
 
 def test_the_plant_files_say_what_they_leave_out(tmp_path: Path) -> None:
     """The model file records air_drag; the plant cannot fly it, and scenario_effects.toml says so."""
-    from cosim.identify.model_file import (
-        load_model_file,
-        model_from_identification,
-        write_model_file,
-        write_plant_files,
-    )
+    from cosim.config.model_file import load_model_file, write_model_file, write_plant_files
+    from cosim.identify.augment import model_from_identification
     from tests.independent_sim.cases import ENVIRONMENTS, VEHICLES
 
     case = CASES["hex_wind_8"]

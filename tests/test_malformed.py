@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from cosim.cli import app
 from cosim.config.errors import ConfigError
-from cosim.identify.model_file import load_model_file
+from cosim.config.model_file import load_model_file
 from tests.master_helpers import REPO
 
 M = REPO / "tests" / "malformed"

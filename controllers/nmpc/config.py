@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -42,10 +43,18 @@ class NmpcParams(BaseModel):
                                    "its effects and vehicle corrections join the prediction model")
 
 
+def check_model_file(path: Path, vehicle: Any) -> None:
+    """``model_file`` as the master's preflight checks it: it loads as an augmented model (ConfigError naming
+    the file and field otherwise), without building the prediction model."""
+    from cosim.config.model_file import load_model_file
+
+    load_model_file(path)
+
+
 def prediction_from_model_file(path: str, vehicle: Any) -> Any:
     """The registry's prediction model with an identified model's effects (the plant's own terms, fitted
     parameters) and its vehicle corrections; ConfigError naming the file when it cannot be read."""
-    from cosim.identify.model_file import augmented_vehicle, load_model_file, model_effects
+    from cosim.config.model_file import augmented_vehicle, load_model_file, model_effects
     from cosim.physics.prediction import PredictionModel
     from cosim.physics.registry import deterministic
 

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import math
 import threading
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from controllers.nmpc.config import NmpcParams, parse, prediction_from_model_file
+from controllers.nmpc.config import NmpcParams, check_model_file, parse, prediction_from_model_file
 from controllers.nmpc.hpipm_direct import STATUS_NAN, DirectRti, compile_direct
 from controllers.nmpc.output import state_output, thesis_output
 from controllers.nmpc.rti import RtiLayout, RtiShape, build_rti, compile_rti
@@ -25,6 +26,7 @@ from cosim.physics.numeric import NumericFunction
 from cosim.physics.prediction import ModelDims, PredictionModel, allocation, quaternion_to_euler
 from cosim.physics.rigid_body import euler_to_rotation
 from cosim.sdk import Controller, Measurement
+from cosim.sdk.controller import ModelFileRef
 
 
 class NMPCController(Controller):
@@ -90,6 +92,12 @@ class NMPCController(Controller):
                 z[s["lam_a"]], z[s["lam_x"]] = out[self.s_out["lam_a"]], out[self.s_out["lam_x"]]
         for name in ("x0", "X", "U", "Yref", "d"):
             z[s[name]] = 0.0
+
+    @classmethod
+    def model_files(cls, params: dict[str, Any]) -> list[ModelFileRef]:
+        """``model_file``: an identified model (``cosim identify``'s model.toml) the prediction model takes."""
+        path = params.get("model_file")
+        return [ModelFileRef("model_file", Path(path), check_model_file)] if isinstance(path, str) else []
 
     # --- hooks for the DO- and GP-NMPC ---------------------------------------------------------------------
     def prepare(self, cfg: NmpcParams) -> None:

@@ -9,7 +9,7 @@ params kept) predicting with
 - the identified model (``params.model_file`` = identify's ``model.toml``),
 - where the truth is known, the true model: the scenario's deterministic effect sections (and the plant
   vehicle's corrections of the declared one) written as a model file; it is "known" when
-  :func:`cosim.identify.model_file.model_effects` (and ``augmented_vehicle``) give them back exactly.
+  :func:`cosim.config.model_file.model_effects` (and ``augmented_vehicle``) give them back exactly.
 
 Tracking error per axis (median, RMS, max |e|, mm, after a settling time) comes from
 :func:`cosim.master.summary.tracking_error`.
@@ -24,8 +24,8 @@ from cosim.physics import registry
 
 if TYPE_CHECKING:
     from cosim.config.environment import DeclaredEffect, Environment
+    from cosim.config.model_file import AugmentedModel, VehicleCorrections
     from cosim.config.vehicle import Vehicle
-    from cosim.identify.model_file import AugmentedModel, VehicleCorrections
     from cosim.scenario.schema import Scenario
 
 #: The NMPC every variant flies (the nominal one: only its prediction model differs between variants).
@@ -54,8 +54,7 @@ def _vehicle_truth(plant: Vehicle, vehicle: Vehicle) -> tuple[VehicleCorrections
     import numpy as np
 
     from cosim.config.environment import Environment
-    from cosim.identify.library import vehicle_value
-    from cosim.identify.model_file import FORMAT, AugmentedModel, VehicleCorrections, augmented_vehicle
+    from cosim.config.model_file import FORMAT, AugmentedModel, VehicleCorrections, augmented_vehicle, vehicle_value
 
     fields = {c.vehicle_field for c in registry.corrections()}
     found = {f: vehicle_value(plant, f) for f in sorted(fields)
@@ -73,7 +72,7 @@ def true_model(scenario: Scenario, vehicle: Vehicle) -> tuple[AugmentedModel | N
     """The scenario's deterministic effects (and its plant vehicle's corrections of ``vehicle``) as a model file,
     or None and why it cannot be one."""
     from cosim.config.environment import Environment, load_environment
-    from cosim.identify.model_file import FORMAT, AugmentedModel, model_effects
+    from cosim.config.model_file import FORMAT, AugmentedModel, model_effects
 
     corrections, why = _vehicle_truth(scenario.plant_vehicle_model, vehicle)
     if corrections is None:
@@ -121,7 +120,7 @@ def fly_closed_loop(scenario_path: Path | Scenario, vehicle: Vehicle, env: Envir
     """Fly ``scenario_path`` (a file, or a loaded scenario) under the NMPC with the declared, the identified and
     (where known) the true model; ``residual`` ({"before": …, "after": …}, held-out residual RMS) is reported
     beside the tracking figures."""
-    from cosim.identify.model_file import FORMAT, AugmentedModel, write_model_file
+    from cosim.config.model_file import FORMAT, AugmentedModel, write_model_file
     from cosim.master.closed_loop import fly
     from cosim.scenario.loading import load_scenario
     from cosim.scenario.schema import Scenario

@@ -7,8 +7,8 @@
 2. :mod:`~cosim.identify.library` holds the candidate effects (the plant's own CasADi effect terms with free
    parameters, plus vehicle faults); :mod:`~cosim.identify.select` fits them and picks the significant ones by
    greedy forward selection on the held-out part.
-3. :mod:`~cosim.identify.model_file` writes / loads the augmented model (declared environment + identified
-   ``[[effects]]`` + vehicle corrections) and maps it onto the plant FMU's parameters.
+3. :mod:`~cosim.identify.augment` builds the augmented model (declared environment + identified ``[[effects]]``
+   + vehicle corrections) in the format :mod:`cosim.config.model_file` writes, loads and maps onto the FMU.
 4. :mod:`~cosim.identify.predict` compares declared and augmented models in open-loop prediction;
    :mod:`~cosim.identify.report` writes the markdown report and figures.
 5. :mod:`~cosim.identify.gp` fits a sparse GP to what no effect explains and saves it for the GP-NMPC.
@@ -27,8 +27,7 @@ _EXPORTS = {
     "commands": ["Outcome", "print_summary", "run_identification", "write_outcome_report"],
     "gp": ["fit_residual_gp", "residual_dataset"],
     "logs": ["FlightLog", "LogMap", "load_log_map", "read_log"],
-    "model_file": ["AugmentedModel", "augmented_plant_parameters", "augmented_vehicle", "load_model_file",
-                   "model_effects", "model_from_identification", "unrepresented_wrench", "write_model_file"],
+    "augment": ["model_from_identification"],
     "residual": ["Residual", "ResidualOptions", "compute_residual"],
     "select": ["FittedEffect", "Identification", "SelectOptions", "identify"],
 }

@@ -18,8 +18,8 @@ from cosim.console import StageHook
 
 if TYPE_CHECKING:  # the heavy modules (CasADi models, matplotlib, torch) load when a command runs, not at import
     from cosim.config.environment import Environment
+    from cosim.config.model_file import AugmentedModel
     from cosim.config.vehicle import Vehicle
-    from cosim.identify.model_file import AugmentedModel
     from cosim.identify.predict import PredictionError
     from cosim.identify.residual import Residual, ResidualOptions
     from cosim.identify.select import Identification, SelectOptions
@@ -140,7 +140,8 @@ def run_identification(
 def _write_model(ident: Identification, log_path: Path, vehicle: Vehicle, vehicle_file: str | Path,
                  environment_file: str | Path, out_dir: str | Path | None) -> Outcome:
     """Model file, plant files, residual table and result.json under ``out_dir`` (default: a new directory)."""
-    from cosim.identify.model_file import model_from_identification, write_model_file, write_plant_files
+    from cosim.config.model_file import write_model_file, write_plant_files
+    from cosim.identify.augment import model_from_identification
     from cosim.identify.tables import write_residual_table
 
     out = Path(out_dir) if out_dir is not None else default_out_dir(log_path)
@@ -188,7 +189,7 @@ def write_outcome_report(outcome: Outcome) -> Path:
 def open_loop_errors(residual: Residual, vehicle: Vehicle, env: Environment, model: AugmentedModel,
                      horizon_s: float) -> dict[str, dict[str, PredictionError]]:
     """Open-loop position error over ``horizon_s`` of the declared and the augmented model, both attitudes."""
-    from cosim.identify.model_file import augmented_vehicle
+    from cosim.config.model_file import augmented_vehicle
     from cosim.identify.predict import predict, starts
 
     span = residual.t_end - residual.t_heldout_start

@@ -19,11 +19,8 @@ from pydantic import BaseModel, ValidationError
 from cosim.bus.keys import check_name
 from cosim.config.errors import ConfigError, format_validation_error
 from cosim.scenario.schema import Scenario
-from cosim.sdk.controller import Controller
+from cosim.sdk.controller import Controller, ModelFileRef
 from cosim.sdk.loading import controller_class
-
-#: Parameter names that hold a model file (GP model of the GP-NMPC family, identified models).
-MODEL_PARAMS = ("model", "model_file")
 
 
 def preflight(scenario: Scenario, source: Path | None, out: Path, run_id: str | None) -> None:
@@ -38,9 +35,8 @@ def preflight(scenario: Scenario, source: Path | None, out: Path, run_id: str | 
             continue  # started elsewhere; its module only documents what runs there
         cls = _controller_class(c.module, source, f"{where}.module")
         _check_params(cls, c.params, source, f"{where}.params")
-        for key in MODEL_PARAMS:
-            if isinstance(c.params.get(key), str):
-                _check_model_file(Path(c.params[key]), scenario, source, f"{where}.params.{key}")
+        for ref in cls.model_files(c.params):  # the files the class says its params name
+            _check_model_file(ref, scenario, source, f"{where}.params.{ref.field}")
     check_output(out, run_id)
 
 
@@ -71,20 +67,13 @@ def _check_params(cls: type[Controller], params: dict[str, Any], source: Path | 
         raise ConfigError(exc.message, path=source, field=f"{field}.{sub}" if sub else field) from None
 
 
-def _check_model_file(path: Path, scenario: Scenario, source: Path | None, field: str) -> None:
-    """``model``: a GP model file (the GP-NMPC family); ``model_file``: an identified model (cosim identify)."""
-    if not path.exists():
-        raise ConfigError(f"model file {path} not found (relative paths are from the directory cosim run is "
+def _check_model_file(ref: ModelFileRef, scenario: Scenario, source: Path | None, field: str) -> None:
+    """One declared model file: it exists, and the controller's own check loads it for the scenario's vehicle."""
+    if not ref.path.exists():
+        raise ConfigError(f"model file {ref.path} not found (relative paths are from the directory cosim run is "
                           "started in)", path=source, field=field)
     try:
-        if field.endswith(".model"):
-            from cosim.gp.model_file import load_gp
-
-            load_gp(path, scenario.vehicle_model)
-        else:
-            from cosim.identify.model_file import load_model_file
-
-            load_model_file(path)
+        ref.check(ref.path, scenario.vehicle_model)
     except ConfigError as exc:
         raise ConfigError(f"{exc}", path=source, field=field) from None
 

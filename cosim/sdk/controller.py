@@ -7,7 +7,9 @@ any process (a test, a benchmark, an in-process fleet) without a bus.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -44,6 +46,16 @@ class Measurement:
                    msg.budget_s, msg.active == name, msg.applied if msg.applied.size else None)
 
 
+@dataclass(frozen=True)
+class ModelFileRef:
+    """A model file a controller's ``params`` name: ``params[field]`` is ``path``; ``check(path, vehicle)`` loads
+    and validates it without building the controller, raising ConfigError naming the file on any problem."""
+
+    field: str
+    path: Path
+    check: Callable[[Path, Vehicle], object]
+
+
 class Controller(ABC):
     """Base of every controller process. ``step`` returns the rotor forces (``vehicle.n_rotors``, N).
 
@@ -61,6 +73,12 @@ class Controller(ABC):
         self.params = dict(params)
         self.status: int = 0
         self.raw_payload: bytes | None = None
+
+    @classmethod
+    def model_files(cls, params: dict[str, Any]) -> list[ModelFileRef]:
+        """The model files ``params`` name (none by default): the master's preflight checks each before any
+        process starts, so a missing or malformed one is one line naming the scenario field."""
+        return []
 
     @abstractmethod
     def step(self, m: Measurement) -> np.ndarray:

@@ -29,6 +29,10 @@ Format (TOML, ``format = "cosim-augmented-model/1"``)::
 what G cannot make (e.g. a lateral force on a quadrotor) is returned by :func:`unrepresented_wrench`, for the
 FMU's external-wrench input. The plant has one wall-effect parameter set for all walls: the first wall entry
 (the one that explained most) is used.
+
+The format sits in config, below everything that reads or writes it: identify writes it
+(:mod:`cosim.identify.augment` builds it from an identification), closure writes declared and true models,
+controllers and the master's preflight read it.
 """
 
 from __future__ import annotations
@@ -42,13 +46,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from cosim.config.effects import Effects
-from cosim.config.environment import DeclaredEffect, Environment
+from cosim.config.environment import Environment
 from cosim.config.errors import ConfigError
 from cosim.config.fmu_parameters import Value, plant_parameters
 from cosim.config.loading import FiniteFloat, Vec3, load_toml
 from cosim.config.vehicle import Vehicle
-from cosim.identify.library import vehicle_value
-from cosim.identify.select import FittedEffect, Identification
 from cosim.physics import registry
 
 FORMAT: Literal["cosim-augmented-model/1"] = "cosim-augmented-model/1"
@@ -83,16 +85,13 @@ def load_model_file(path: str | Path) -> AugmentedModel:
     return load_toml(path, AugmentedModel)
 
 
-def _same(a: DeclaredEffect, name: str, rotor: int | None, surface: str | None) -> bool:
-    return a.name == name and a.rotor == rotor and (a.surface is None or surface is None or a.surface == surface)
+def vehicle_value(vehicle: Vehicle, field_name: str) -> np.ndarray:
+    """A vehicle field as a vector (a matrix: its diagonal), what a vehicle correction replaces."""
+    value = np.asarray(getattr(vehicle, field_name), dtype=float)
+    return np.diag(value) if value.ndim == 2 else np.atleast_1d(value)
 
 
-def _effect_entry(e: FittedEffect) -> DeclaredEffect:
-    params = e.model_params if e.model_params is not None else {**e.candidate.fixed, **e.params}
-    return DeclaredEffect(name=e.name, params=params, rotor=e.candidate.rotor, surface=e.candidate.surface)
-
-
-def _correction(name: str, params: dict[str, float], current: np.ndarray) -> tuple[str, Any] | None:
+def vehicle_correction(name: str, params: dict[str, float], current: np.ndarray) -> tuple[str, Any] | None:
     """(vehicle field, value) a vehicle-correction entry sets, None if it sets nothing (or is no correction): one
     parameter replaces the field, several its diagonal components (the missing ones keep ``current``)."""
     c = registry.candidate(name)[1]
@@ -103,36 +102,13 @@ def _correction(name: str, params: dict[str, float], current: np.ndarray) -> tup
     return c.vehicle_field, tuple(params.get(k, current[i]) for i, k in enumerate(c.params))
 
 
-def model_from_identification(ident: Identification, vehicle_file: str | Path, environment_file: str | Path,
-                              source_log: str | Path) -> AugmentedModel:
-    """The augmented model of an identification: declared environment + identified effects + vehicle fixes."""
-    env = ident.residual.environment
-    effects = list(env.effects)
-    declared = {c.vehicle_field: vehicle_value(ident.residual.vehicle, c.vehicle_field)
-                for c in registry.corrections()}
-    corrections: dict[str, Any] = {}
-    for name, params in [*((d.name, d.params) for d in env.effects), *((e.name, e.params) for e in ident.effects)]:
-        found = _correction(name, params, declared.get(registry.candidate(name)[1].vehicle_field, np.zeros(0)))
-        if found is not None:
-            corrections[found[0]] = found[1]
-    for e in ident.effects:
-        if e.name not in VEHICLE_EFFECTS:
-            entry = _effect_entry(e)
-            effects = [d for d in effects if not _same(d, entry.name, entry.rotor, entry.surface)] + [entry]
-    effects = [d for d in effects if d.name not in VEHICLE_EFFECTS]
-    return AugmentedModel(
-        format=FORMAT, source_log=str(source_log), vehicle_file=str(vehicle_file),
-        environment_file=str(environment_file), vehicle=VehicleCorrections(**corrections),
-        environment=env.model_copy(update={"effects": effects}), identification=ident.to_json(),
-    )
-
-
 def augmented_vehicle(model: AugmentedModel, vehicle: Vehicle) -> Vehicle:
     """The declared vehicle with the model's corrections (and vehicle-level effects it declares) applied."""
     current = {c.vehicle_field: vehicle_value(vehicle, c.vehicle_field) for c in registry.corrections()}
     changed: set[str] = set()
     for e in model.environment.effects:  # vehicle effects declared in the environment's list (hand-written files)
-        found = _correction(e.name, e.params, current.get(registry.candidate(e.name)[1].vehicle_field, np.zeros(0)))
+        field = registry.candidate(e.name)[1].vehicle_field
+        found = vehicle_correction(e.name, e.params, current.get(field, np.zeros(0)))
         if found is not None:
             current[found[0]] = np.atleast_1d(np.asarray(found[1], dtype=float))
             changed.add(found[0])
@@ -276,7 +252,7 @@ def _key(k: str) -> str:
 def write_model_file(model: AugmentedModel, path: str | Path) -> Path:
     """Write ``model`` as TOML (what :func:`load_model_file` reads)."""
     env = model.environment
-    lines = ["# Augmented model written by `cosim identify` (cosim.identify.model_file documents the format).",
+    lines = ["# Augmented model written by `cosim identify` (cosim.config.model_file documents the format).",
              f"format = {_toml_value(model.format)}", f"source_log = {_toml_value(model.source_log)}",
              f"vehicle_file = {_toml_value(model.vehicle_file)}",
              f"environment_file = {_toml_value(model.environment_file)}", "", "[vehicle]"]
