@@ -45,31 +45,6 @@ SETTINGS: dict[str, dict[str, Any]] = {
 }
 EFFECTS = [e.name for e in registry.deterministic()]
 COMBINATIONS = [(e,) for e in EFFECTS] + list(itertools.combinations(EFFECTS, 2))
-#: Disagreements measured (largest |Δẋ| / (1 + |ẋ|) over the samples) where an assembly differs from the FMU's.
-GAPS = {
-    "com_offset": "the NMPC and identify leave out the declared origin's acceleration R (ω̇ × c + ω × (ω × c)) "
-                  "(v̇ off by up to 1.6), identify holds c_z at 0 in the torque (ω̇ off by up to 2.5)",
-    "rotor_loss+proximity": "identify's proximity terms see γ, not the rotor-loss thrust η γ (ω̇ off by up to "
-                            "0.9 with ground, 0.7 ceiling, 0.05 wall)",
-}
-
-
-def _known_gap(names: tuple[str, ...]) -> str | None:
-    if "com_offset" in names:
-        return GAPS["com_offset"]
-    proximity = {e.name for e in registry.stage("proximity")}
-    return GAPS["rotor_loss+proximity"] if "rotor_loss" in names and proximity & set(names) else None
-
-
-def _cases() -> list[Any]:
-    out = []
-    for names in COMBINATIONS:
-        gap = _known_gap(names)
-        marks = [pytest.mark.xfail(strict=True, reason=gap)] if gap else []
-        out.append(pytest.param(names, marks=marks, id="+".join(names)))
-    return out
-
-
 def _sections(names: tuple[str, ...]) -> Effects:
     update = {n: Effects().section(n).model_copy(update={"enabled": True, **SETTINGS[n]}) for n in names}
     return Effects().model_copy(update=update)
@@ -116,7 +91,7 @@ def _fmu_side(vehicle: Vehicle) -> ca.Function:
     Pv = ca.SX.sym("P", len(default_vector()))
     P = ParamView(Pv)
     R = rigid_body.quat_to_rotation(q)
-    c = plant.enabled(registry.effect("com_offset"), P) * plant.values(registry.effect("com_offset"), P)["offset"]
+    c = plant.model(P).centre_of_mass()
     pad = ca.SX.zeros(MAX_ROTORS - n)
     xs = ca.vertcat(p + R @ c, q, v + R @ ca.cross(w, c), w, gamma, pad, ca.SX.zeros(plant.NX - 13 - MAX_ROTORS))
     u = ca.vertcat(f, pad, ca.SX.zeros(plant.N_EXTERNAL))
@@ -197,7 +172,7 @@ def _gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / (1.0 + np.abs(b))))
 
 
-@pytest.mark.parametrize("names", _cases())
+@pytest.mark.parametrize("names", COMBINATIONS, ids=["+".join(c) for c in COMBINATIONS])
 def test_three_assemblies_give_the_same_derivatives(names: tuple[str, ...], setup: Any) -> None:
     vehicle, env, fmu_side, x, f = setup
     P = _plant_vector(vehicle, env, names)

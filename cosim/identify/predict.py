@@ -9,19 +9,19 @@ over each sample interval through the rotor lag) and their positions compared wi
 - ``measured`` attitude: q and ω are reset to the log's at every sample, so only the force model is judged
   (what identification mostly changes: proximity thrust, mass, drag).
 
-The models are built with the same candidate terms identification fits (:mod:`cosim.identify.library`), from an
-environment with ``[[effects]]`` and a (corrected) vehicle — i.e. from what the augmented model file holds.
-The step is compiled to C like the candidates (cached under build/identify/ by its expression, whose parameters
-are an input, so a new log with the same effects hits the cache): the model file + prediction stage of the
-120 s benchmark log took 0.67 s on CasADi's virtual machine, 0.17 s compiled (same numbers to 1e-15).
+Each model is the one vehicle model (:mod:`cosim.physics.vehicle_model`, as the FMU and the NMPC assemble it)
+from an environment with ``[[effects]]`` and a (corrected) vehicle — what the augmented model file holds — plus
+the declared terms no plant carries (biases, identification-only laws) from :mod:`cosim.identify.library`. The
+step is compiled to C like the candidates (cached under build/identify/ by its expression, whose parameters are
+an input, so a new log with the same effects hits the cache).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -32,8 +32,11 @@ from cosim.identify.evaluation import compiled
 from cosim.identify.library import Candidate, Sym, build_library
 from cosim.identify.residual import Residual
 from cosim.identify.samples import lagged_forces
+from cosim.physics import registry
 from cosim.physics.numeric import Buffers
+from cosim.physics.prediction import vehicle_model
 from cosim.physics.rigid_body import quat_derivative, quat_to_rotation
+from cosim.physics.vehicle_model import Body, include
 
 SUBSTEP_MAX = 5e-3
 
@@ -46,49 +49,90 @@ def _match(library: list[Candidate], effect: DeclaredEffect) -> Candidate | None
     return None
 
 
-def _terms(vehicle: Vehicle, env: Environment) -> list[tuple[Candidate, np.ndarray]]:
-    """The environment's declared effects as whole library terms (not relative to a reference), with their
-    parameter values (vehicle corrections are applied to the vehicle instead)."""
-    library = build_library(vehicle, env)  # fixed parameters (z_min_ratio, d_min_ratio) as the file gives them
+def _extra_terms(vehicle: Vehicle, env: Environment) -> list[tuple[Candidate, np.ndarray]]:
+    """The declared effects no plant carries (biases, identification-only laws) as whole library terms (not
+    relative to a reference), with their parameter values; vehicle corrections are applied to the vehicle."""
+    library = build_library(vehicle, env)
+    carried = {e.name for e in registry.deterministic()}
     terms: list[tuple[Candidate, np.ndarray]] = []
     for e in env.effects:
         cand = _match(library, e)
-        if cand is None or cand.kind == "vehicle" or cand.builder is None:
+        if cand is None or cand.kind == "vehicle" or cand.builder is None or registry.candidate(e.name)[0].name \
+                in carried:
             continue
         absolute = dataclasses.replace(cand, reference=None, _maps={})  # the whole term, not relative to itself
         terms.append((absolute, np.array([e.params.get(k, d) for k, d in zip(cand.params, cand.initial)])))
     return terms
 
 
+def _sections(vehicle: Vehicle, env: Environment) -> dict[str, dict[str, Any]]:
+    """The declared effects a plant carries, folded into their scenario sections (what the FMU would get)."""
+    carried = {e.name for e in registry.deterministic()}
+    sections: dict[str, dict[str, Any]] = {}
+    for declared in env.effects:
+        e, c = registry.candidate(declared.name)
+        if e.name in carried:
+            registry.fold_entry(e, c, sections, declared.params, declared.rotor, vehicle.n_rotors)
+    return sections
+
+
+def _numbers(sections: dict[str, dict[str, Any]], n: int) -> list[tuple[str, str, list[float]]]:
+    """(effect, Param key, its numbers) of every parameter of the carried effects, defaults where not given."""
+    out = []
+    for name, section in sections.items():
+        for p in registry.effect(name).params:
+            value = section.get(p.key, p.default)
+            if p.shape == "rotor":
+                seq = list(value) if isinstance(value, (list, tuple)) else [value] * n
+                value = [seq[i] if i < len(seq) else p.component_default() for i in range(n)]
+            out.append((name, p.key, [float(v) for v in np.atleast_1d(value)]))
+    return out
+
+
+def _effect_values(numbers: list[tuple[str, str, list[float]]], P: ca.SX, n: int) -> dict[str, dict[str, Any]]:
+    """The term values of the carried effects as slices of the parameter symbol ``P`` (laid out as ``numbers``)."""
+    out: dict[str, dict[str, Any]] = {}
+    k = 0
+    for name, key, value in numbers:
+        shape = registry.effect(name).param(key).shape
+        piece = P[k:k + len(value)]
+        out.setdefault(name, {})[key] = [piece[i] for i in range(n)] if shape == "rotor" else (
+            piece if shape == "vec3" else piece[0])
+        k += len(value)
+    return out
+
+
 def model_dynamics(vehicle: Vehicle, env: Environment) -> tuple[ca.Function, np.ndarray]:
-    """ẋ = f(x, f_cmd, P) for x = [p, q, v, ω, γ]: rigid body + rotor lag + the environment's declared effects,
-    and P's value. P (the effects' parameters, mass, J, J⁻¹, τ) is an input, not a constant: the compiled step
-    (keyed by its expression) then serves every log identified with the same effects on this vehicle."""
+    """ẋ = f(x, f_cmd, P) for x = [p, q, v, ω, γ] of the declared origin: the one vehicle model
+    (:mod:`cosim.physics.vehicle_model`) with the environment's declared effects, plus the declared terms no
+    plant carries, and P's value. P (the effects' parameters, mass, J, J⁻¹, τ) is an input, not a constant: the
+    compiled step (keyed by its expression) then serves every log identified with the same effects."""
     n = vehicle.n_rotors
     x, u = ca.SX.sym("x", 13 + n), ca.SX.sym("u", n)
-    terms = _terms(vehicle, env)
+    numbers, extras = _numbers(_sections(vehicle, env), n), _extra_terms(vehicle, env)
     J = np.asarray(vehicle.inertia_matrix, dtype=float)
-    values = np.concatenate([*(th for _, th in terms), [vehicle.mass], J.ravel(order="F"),
-                             np.linalg.inv(J).ravel(order="F"), [vehicle.rotor_time_constant]])
+    values = np.concatenate([*(v for _, _, v in numbers), *(th for _, th in extras), [vehicle.mass],
+                             J.ravel(order="F"), np.linalg.inv(J).ravel(order="F"), [vehicle.rotor_time_constant]])
     P = ca.SX.sym("P", len(values))
-    cuts = np.cumsum([0, *(len(th) for _, th in terms)])
-    thetas = [P[int(a):int(b)] for a, b in itertools.pairwise(cuts)]
+    k0 = sum(len(v) for _, _, v in numbers)
+    cuts = np.cumsum([k0, *(len(th) for _, th in extras)])
     k = int(cuts[-1])
-    mass, J_sym, J_inv, tau = P[k], ca.reshape(P[k + 1:k + 10], 3, 3), ca.reshape(P[k + 10:k + 19], 3, 3), P[k + 19]
+    body = Body(P[k], ca.reshape(P[k + 1:k + 10], 3, 3), STANDARD_GRAVITY, ca.reshape(P[k + 10:k + 19], 3, 3))
+    model = vehicle_model(vehicle, env, include(_effect_values(numbers, P, n)), body)
+    model = dataclasses.replace(model, rotors=dataclasses.replace(model.rotors, time_constant=P[k + 19]))
     p, q, v, w, gamma = x[0:3], x[3:7], x[7:10], x[10:13], x[13:]
     R = quat_to_rotation(q)
-    wrench = ca.DM(vehicle.allocation_matrix) @ gamma
-    sym = Sym(p, q, R, v, w, [gamma[i] for i in range(n)], ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3, 3))
-    # a term of the total force (a CoM offset) comes last, from the total of the others
-    staged = [(c.builder, c, th) for (c, _), th in zip(terms, thetas) if c.builder is not None]
-    others = wrench + sum((build(sym, th) for build, c, th in staged if c.stage != "total"), ca.SX.zeros(6))
-    com_sym = Sym(p, q, R, v, w, sym.gamma, others[0:3] / mass, ca.SX.zeros(3), ca.skew(w) @ ca.skew(w))  # ω̇ ≈ 0
-    total = others + sum((build(com_sym, th) for build, c, th in staged if c.stage == "total"), ca.SX.zeros(6))
-    acc = R @ total[0:3] / mass - ca.vertcat(0, 0, STANDARD_GRAVITY)
-    wdot = J_inv @ (total[3:6] - ca.cross(w, J_sym @ w))
-    lo, hi = vehicle.force_limits
-    gdot = (ca.fmin(ca.fmax(u, lo), hi) - gamma) / tau
-    return ca.Function("dynamics", [x, u, P], [ca.vertcat(v, quat_derivative(q, w), acc, wdot, gdot)]), values
+    gammas = [gamma[i] for i in range(n)]
+    ctx = model.context(R, p, v, gammas)
+    nominal = ca.DM(vehicle.allocation_matrix) @ gamma
+    sym = Sym(p, q, R, v, w, gammas, ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3, 3))
+    extra = {c.key: c.builder(sym, P[int(a):int(b)]) for (c, _), a, b in zip(extras, cuts[:-1], cuts[1:])
+             if c.builder is not None}
+    effects = model.with_total(nominal, {**model.terms("proximity", ctx), **model.terms("live", ctx), **extra}, ctx)
+    acc, wdot = model.accelerations(R, w, nominal + sum(effects.values(), ca.SX.zeros(6)))
+    xdot = ca.vertcat(v, quat_derivative(q, w), model.origin_acceleration(R, w, acc, wdot), wdot,
+                      model.rotor_lag(gamma, u))
+    return ca.Function("dynamics", [x, u, P], [xdot]), values
 
 
 def step_function(dynamics: ca.Function, h: float) -> ca.Function:

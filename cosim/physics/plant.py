@@ -23,13 +23,11 @@ from dataclasses import dataclass
 import casadi as ca
 
 from cosim.physics import registry, rigid_body
-from cosim.physics.effects import Effect, EffectContext, RotorContext, Surfaces, turbulence, values_from
-from cosim.physics.effects import com_offset as com_offset_effect
+from cosim.physics.effects import Effect, EffectContext, Surfaces, turbulence, values_from
 from cosim.physics.effects import noise as noise_effect
-from cosim.physics.effects import rotor_loss as rotor_loss_effect
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, ParamView, symbolic
-from cosim.physics.rotors import allocation_column, rotor_lag
 from cosim.physics.types import Expr
+from cosim.physics.vehicle_model import Body, Included, Rotors, VehicleModel
 
 NX = 13 + MAX_ROTORS + turbulence.N_STATES
 N_EXTERNAL = 6  # external wrench input [F; τ], body frame, about the declared origin
@@ -92,43 +90,36 @@ def enabled(e: Effect, P: ParamView) -> ca.SX:
     return P[e.enabled_name] if e.fmu_enabled is not None else ca.SX(1)
 
 
-def _com_offset(P: ParamView) -> ca.SX:
-    e = com_offset_effect.EFFECT
-    return enabled(e, P) * values(e, P)["offset"]
+def model(P: ParamView) -> VehicleModel:
+    """The vehicle model with every plant effect, its numbers and switches read from the parameter vector."""
+    def each(field: str) -> list[ca.SX]:
+        return [P.rotor(i, field) for i in range(MAX_ROTORS)]
 
-
-def _origin_pose(s: StateView, P: ParamView) -> tuple[ca.SX, ca.SX, ca.SX]:
-    """(rotation, origin position, origin velocity) of the declared body origin."""
-    R = rigid_body.quat_to_rotation(s.q)
-    c = _com_offset(P)
-    return R, s.p - R @ c, s.v - R @ ca.cross(s.w, c)
-
-
-def _context(s: StateView, P: ParamView, weight: Expr = None, external: Expr = None) -> EffectContext:
-    R, origin, origin_velocity = _origin_pose(s, P)
-    loss = rotor_loss_effect.EFFECT
-    efficiency, loss_on = values(loss, P)["efficiency"], enabled(loss, P)
-    positions = [P.rotor(i, "position") for i in range(MAX_ROTORS)]
-    axes = [P.rotor(i, "axis") for i in range(MAX_ROTORS)]
-    active = [P.rotor(i, "active") for i in range(MAX_ROTORS)]
-    gamma = [s.gamma[i] for i in range(MAX_ROTORS)]
-    thrust = [rotor_loss_effect.thrust(gamma[i], efficiency[i], loss_on) for i in range(MAX_ROTORS)]
-    rotors = RotorContext(R, positions, axes, [origin + R @ r for r in positions], active, thrust, P["rotor_radius"])
+    rotors = Rotors(each("position"), each("axis"), each("spin"), each("active"), P["rotor_radius"],
+                    P["torque_coefficient"], P["rotor_time_constant"], P["force_min"], P["force_max"])
     extent = (P["floor.x_min"], P["floor.x_max"], P["floor.y_min"], P["floor.y_max"])
     walls = [(P.wall(j, "point"), P.wall(j, "normal"), P.wall(j, "active")) for j in range(MAX_WALLS)]
     surfaces = Surfaces(P["floor.z"], extent, P["ceiling.z"], walls)
-    kt = P["torque_coefficient"]
-    columns = [active[i] * allocation_column(positions[i], axes[i], P.rotor(i, "spin"), kt) for i in range(MAX_ROTORS)]
-    return EffectContext(rotors, surfaces, origin, origin_velocity, columns, gamma, s.z, weight, external)
+    effects = tuple(Included(e, values(e, P), enabled(e, P)) for e in registry.plant_effects())
+    return VehicleModel(Body(P["mass"], P.inertia(), P["gravity"]), rotors, surfaces, effects)
 
 
-def _terms(stage: str, ctx: EffectContext, P: ParamView) -> dict[str, ca.SX]:
-    """Each effect of ``stage``: its switch times its term."""
-    out: dict[str, ca.SX] = {}
-    for e in registry.stage(stage):
-        assert e.term is not None, e.name
-        out[e.name] = enabled(e, P) * e.term(ctx, values(e, P))
-    return out
+def _centre_of_mass(m: VehicleModel) -> ca.SX:
+    c = m.centre_of_mass()
+    return ca.SX.zeros(3) if c is None else c
+
+
+def _origin_pose(s: StateView, m: VehicleModel) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(rotation, origin position, origin velocity) of the declared body origin."""
+    R = rigid_body.quat_to_rotation(s.q)
+    origin, velocity = m.origin(R, s.p, s.v, s.w)
+    return R, origin, velocity
+
+
+def _context(s: StateView, m: VehicleModel, weight: Expr = None, external: Expr = None) -> EffectContext:
+    R, origin, origin_velocity = _origin_pose(s, m)
+    gamma = [s.gamma[i] for i in range(MAX_ROTORS)]
+    return m.context(R, origin, origin_velocity, gamma, weight, external, s.z)
 
 
 def proximity_terms(s: StateView, P: ParamView) -> tuple[dict[str, ca.SX], ca.SX]:
@@ -139,31 +130,23 @@ def proximity_terms(s: StateView, P: ParamView) -> tuple[dict[str, ca.SX], ca.SX
     vary with position on a scale of rotor radii, i.e. far slower than the step, and this keeps a 4 ms
     communication step within the per-tick budget.
     """
-    ctx = _context(s, P)
+    m = model(P)
+    ctx = _context(s, m)
     surf = ctx.surfaces
     distances = [ctx.origin[2] - surf.floor_z, surf.ceiling_z - ctx.origin[2]]
     distances += [ca.dot(ctx.origin - point, normal) for point, normal, _ in surf.walls]
     surface_on = [ca.SX(1), ca.SX(1)] + [on for _, _, on in surf.walls]
     length = values(turbulence.EFFECT, P)["proximity_length"] * ctx.rotors.radius
     weight = turbulence.proximity_weight(distances, surface_on, length)
-    return _terms("proximity", ctx, P), weight
+    return m.terms("proximity", ctx), weight
 
 
-def live_terms(s: StateView, P: ParamView, weight: ca.SX, external: ca.SX) -> tuple[ca.SX, EffectContext,
-                                                                                   dict[str, ca.SX]]:
+def live_terms(s: StateView, m: VehicleModel, weight: ca.SX, external: ca.SX) -> tuple[ca.SX, EffectContext,
+                                                                                     dict[str, ca.SX]]:
     """Nominal rotor wrench G γ, the context, and the cheap effects evaluated at every RK4 stage (with the input
     ones: the external wrench)."""
-    ctx = _context(s, P, weight, external)
-    nominal = sum((c * g for c, g in zip(ctx.columns, ctx.gamma)), ca.SX.zeros(6))
-    return nominal, ctx, {**_terms("live", ctx, P), **_terms("input", ctx, P)}
-
-
-def _with_total_stage(nominal: ca.SX, effects: dict[str, ca.SX], ctx: EffectContext, P: ParamView
-                      ) -> dict[str, ca.SX]:
-    """Add the effects of the total body force (com_offset: rotation about the true centre of mass sees
-    τ_c = τ_O − c × F, a torque residual −c × F seen from the declared origin)."""
-    ctx.force = nominal[0:3] + sum((e[0:3] for e in effects.values()), ca.SX.zeros(3))
-    return {**effects, **_terms("total", ctx, P)}
+    ctx = _context(s, m, weight, external)
+    return m.nominal(ctx), ctx, {**m.terms("live", ctx), **m.terms("input", ctx)}
 
 
 def continuous_dynamics(
@@ -174,15 +157,12 @@ def continuous_dynamics(
     ``white`` are the turbulence samples held over the current step of length h.
     """
     s = StateView(x)
-    nominal, ctx, effects = live_terms(s, P, weight, u[MAX_ROTORS:])
-    effects = _with_total_stage(nominal, {**effects, "held proximity terms": held}, ctx, P)
+    m = model(P)
+    nominal, ctx, effects = live_terms(s, m, weight, u[MAX_ROTORS:])
+    effects = m.with_total(nominal, {**effects, "held proximity terms": held}, ctx)
     total = nominal + sum(effects.values(), ca.SX.zeros(6))
-    R = rigid_body.quat_to_rotation(s.q)
-    acc, omega_dot = rigid_body.newton_euler(
-        R, s.w, total[0:3], total[3:6], P["mass"], P.inertia(), P["gravity"]
-    )
-    active = ca.vertcat(*(P.rotor(i, "active") for i in range(MAX_ROTORS)))
-    gamma_dot = active * rotor_lag(s.gamma, u[0:MAX_ROTORS], P["force_min"], P["force_max"], P["rotor_time_constant"])
+    acc, omega_dot = m.accelerations(rigid_body.quat_to_rotation(s.q), s.w, total)
+    gamma_dot = ca.vertcat(*m.rotors.active) * m.rotor_lag(s.gamma, u[0:MAX_ROTORS])
     tv = values(turbulence.EFFECT, P)
     z_dot = turbulence.filter_derivative(s.z, white, h, tv["lf_corner"], tv["hf_center"], tv["hf_bandwidth"])
     return ca.vertcat(s.v, rigid_body.quat_derivative(s.q, s.w), acc, omega_dot, gamma_dot, z_dot)
@@ -228,10 +208,11 @@ def outputs(x: ca.SX, u: ca.SX, P: ParamView, prox: ca.SX) -> ca.SX:
     """True state of the declared origin, rotor forces and each effect's wrench (``prox`` evaluated at x;
     ``u`` the inputs held over the step that led here, for the external wrench)."""
     s = StateView(x)
-    _, origin, origin_velocity = _origin_pose(s, P)
+    m = model(P)
+    _, origin, origin_velocity = _origin_pose(s, m)
     proximity, weight = _unpack_proximity(prox)
-    nominal, ctx, live = live_terms(s, P, weight, u[MAX_ROTORS:])
-    effects = _with_total_stage(nominal, {**proximity, **live}, ctx, P)
+    nominal, ctx, live = live_terms(s, m, weight, u[MAX_ROTORS:])
+    effects = m.with_total(nominal, {**proximity, **live}, ctx)
     total = sum(effects.values(), ca.SX.zeros(6))
     wrenches = [effects[e] for e in EFFECTS] + [total]
     return ca.vertcat(origin, s.q, origin_velocity, s.w, s.gamma, *wrenches)
@@ -240,7 +221,7 @@ def outputs(x: ca.SX, u: ca.SX, P: ParamView, prox: ca.SX) -> ca.SX:
 def measure(x: ca.SX, noise: ca.SX, P: ParamView) -> ca.SX:
     """Measured pose of the declared origin: additive noise, attitude perturbed by a small rotation."""
     s = StateView(x)
-    _, origin, origin_velocity = _origin_pose(s, P)
+    _, origin, origin_velocity = _origin_pose(s, model(P))
     on, std = enabled(noise_effect.EFFECT, P), values(noise_effect.EFFECT, P)
     p = origin + on * std["position"] * noise[0:3]
     dtheta = on * std["attitude"] * noise[3:6]
@@ -255,7 +236,7 @@ def initial_state(P: ParamView, s0: ca.SX) -> ca.SX:
     """State from an initial pose of the declared origin (13) and initial rotor forces (MAX_ROTORS)."""
     q = s0[3:7] / ca.norm_2(s0[3:7])
     R = rigid_body.quat_to_rotation(q)
-    c = _com_offset(P)
+    c = _centre_of_mass(model(P))
     w = s0[10:13]
     p_c = s0[0:3] + R @ c
     v_c = s0[7:10] + R @ ca.cross(w, c)

@@ -1,12 +1,12 @@
 """The prediction model of the NMPC family (thesis eq. 4.14–4.17), from the one physics source.
 
-It lives in physics, not in the controllers, because the GP dataset builder and identification predict with
-the same model the NMPC optimises over.
+It lives in physics, not in the controllers, because the GP dataset builder predicts with the same model the
+NMPC optimises over, and :func:`vehicle_model` gives identification's prediction the same vehicle.
 
-State x = [p (3), η (3), ṗ (3), ω (3), γ (n)] (world position and velocity, ZYX Euler angles, body rates,
-rotor forces), input u = γ̇ (n). The rigid body and the allocation are the plant's own CasADi code
-(cosim.physics.rigid_body, cosim.physics.rotors); what the NMPC leaves out is exactly the environment effects
-and the motor lag. Two hooks make the same model serve the other controllers:
+State x = [p (3), η (3), ṗ (3), ω (3), γ (n)] (world position and velocity of the declared origin, ZYX Euler
+angles, body rates, rotor forces), input u = γ̇ (n). Rigid body, allocation and effects are the plant's own
+vehicle model (cosim.physics.vehicle_model); what the NMPC leaves out is the effects it is not given and the
+motor lag. Two hooks make the same model serve the other controllers:
 
 - ``d`` (n): per-rotor force disturbances added to γ in the wrench, G (γ + d) — the DO-NMPC feeds the
   observer's estimate here (thesis §4.4.1);
@@ -25,11 +25,11 @@ import numpy as np
 
 from cosim import codegen
 from cosim.physics import registry, rigid_body
-from cosim.physics.effects import EffectContext, RotorContext, Surfaces
-from cosim.physics.effects import rotor_loss as rotor_loss_effect
+from cosim.physics.effects import Surfaces
 from cosim.physics.params import FAR
 from cosim.physics.rigid_body import STANDARD_GRAVITY
 from cosim.physics.rotors import allocation_column
+from cosim.physics.vehicle_model import Body, Included, Rotors, VehicleModel, include
 
 Residual = Callable[[ca.SX, ca.SX], tuple[ca.SX, ca.SX]]
 #: Effect name -> parameter values (``Param.key`` -> a number, a 3-vector or a per-rotor list); missing keys
@@ -78,6 +78,20 @@ def allocation(vehicle: VehicleLike) -> ca.DM:
     return ca.horzcat(*cols)
 
 
+def vehicle_model(vehicle: VehicleLike, environment: Any, effects: tuple[Included, ...] = (),
+                  body: Body | None = None) -> VehicleModel:
+    """The vehicle model of a declared vehicle in an environment, its numbers constants (``body``: mass and
+    inertia given otherwise, e.g. as symbols). A vehicle without a motor model (``rotor_time_constant``,
+    ``force_limits``) gives a model without rotor lag: the NMPC's input is γ̇ itself."""
+    n = vehicle.n_rotors
+    limits = getattr(vehicle, "force_limits", (None, None))
+    rotors = Rotors([ca.DM(r.position) for r in vehicle.rotors], [ca.DM(r.axis) for r in vehicle.rotors],
+                    [float(r.spin) for r in vehicle.rotors], [1.0] * n, vehicle.rotor_radius,
+                    vehicle.torque_coefficient, getattr(vehicle, "rotor_time_constant", None), *limits)
+    body = body or Body(vehicle.mass, ca.DM(vehicle.inertia_matrix), STANDARD_GRAVITY)
+    return VehicleModel(body, rotors, surfaces_of(environment), effects)
+
+
 def surfaces_of(environment: Any) -> Surfaces:
     """The planes of a ``cosim.config.environment.Environment`` as constants (no ceiling: far away)."""
     if environment is None:
@@ -91,9 +105,10 @@ def surfaces_of(environment: Any) -> Surfaces:
 
 @dataclass(frozen=True)
 class PredictionModel:
-    """The NMPC family's model, one object reused by the OCP (the RTI step), the GP dataset and identification:
-    the rigid body with G (γ + d), optionally the deterministic effects of the registry at given parameter
-    values (identified ones) in the environment's geometry.
+    """The NMPC family's model, one object reused by the OCP (the RTI step) and the GP dataset: the one vehicle
+    model (:mod:`cosim.physics.vehicle_model`, shared with the plant and identification's prediction) with
+    G (γ + d), optionally the deterministic effects of the registry at given parameter values (identified ones)
+    in the environment's geometry.
 
     ``PredictionModel(vehicle).with_effects({"ground": {"body_coefficient": 2.3}}, environment)``; without
     effects its expression is exactly the nominal model's (the same generated code, the same build).
@@ -123,45 +138,36 @@ class PredictionModel:
     def dims(self) -> ModelDims:
         return ModelDims(self.vehicle.n_rotors)
 
+    def model(self) -> VehicleModel:
+        """The one vehicle model with the included effects at their values (constants)."""
+        included = dict(self.effects)
+        n = self.vehicle.n_rotors
+        return vehicle_model(self.vehicle, self.environment,
+                             include({k: _values(k, dict(v), n) for k, v in included.items()}))
+
     def effect_wrench(self, x: ca.SX, d: ca.SX) -> ca.SX:
         """Sum of the included effects' body wrenches at NMPC state ``x`` with rotor disturbance ``d``."""
-        v = self.vehicle
-        n = v.n_rotors
-        eta, gamma = x[3:6], [x[12 + i] + d[i] for i in range(n)]
-        R = rigid_body.euler_to_rotation(eta)
-        included = dict(self.effects)
-        loss = dict(included.get(rotor_loss_effect.EFFECT.name, ()))
-        efficiency = _values(rotor_loss_effect.EFFECT.name, loss, n)["efficiency"] if loss else [1.0] * n
-        positions = [ca.DM(r.position) for r in v.rotors]
-        thrust = [efficiency[i] * gamma[i] for i in range(n)]
-        rotors = RotorContext(R, positions, [ca.DM(r.axis) for r in v.rotors], [x[0:3] + R @ r for r in positions],
-                              [1.0] * n, thrust, v.rotor_radius)
-        columns = [allocation(v)[:, i] for i in range(n)]
-        ctx = EffectContext(rotors, surfaces_of(self.environment), x[0:3], x[6:9], columns, gamma)
-        total = ca.SX.zeros(6)
-        for e in registry.deterministic():  # registry order: the total-stage terms come last
-            if e.name not in included:
-                continue
-            if e.stage == "total":
-                ctx.force = allocation(v)[0:3, :] @ ca.vertcat(*gamma) + total[0:3]
-            assert e.term is not None
-            total += e.term(ctx, _values(e.name, dict(included[e.name]), n))
-        return total
+        n = self.vehicle.n_rotors
+        gamma = [x[12 + i] + d[i] for i in range(n)]
+        model = self.model()
+        ctx = model.context(rigid_body.euler_to_rotation(x[3:6]), x[0:3], x[6:9], gamma)
+        nominal = allocation(self.vehicle) @ ca.vertcat(*gamma)
+        return sum(model.wrenches(ctx, nominal).values(), ca.SX.zeros(6))
 
     def continuous(self, residual: Residual | None = None) -> ca.Function:
-        """f(x, u, d) -> ẋ for the NMPC state; ``d`` the per-rotor force disturbance."""
-        vehicle = self.vehicle
+        """f(x, u, d) -> ẋ for the NMPC state (p, ṗ of the declared origin); ``d`` the per-rotor force
+        disturbance."""
         dims = self.dims
         n = dims.n
         x, u, d = ca.SX.sym("x", dims.nx), ca.SX.sym("u", n), ca.SX.sym("d", n)
         eta, v, w, gamma = x[3:6], x[6:9], x[9:12], x[12:]
-        G = allocation(vehicle)
-        wrench = G @ (gamma + d)
+        wrench = allocation(self.vehicle) @ (gamma + d)
         if self.effects:
             wrench = wrench + self.effect_wrench(x, d)
         R = rigid_body.euler_to_rotation(eta)
-        acc, omega_dot = rigid_body.newton_euler(R, w, wrench[0:3], wrench[3:6], vehicle.mass,
-                                                 ca.DM(vehicle.inertia_matrix), STANDARD_GRAVITY)
+        model = self.model()
+        acc, omega_dot = model.accelerations(R, w, wrench)
+        acc = model.origin_acceleration(R, w, acc, omega_dot)
         if residual is not None:
             d_acc, d_omega_dot = residual(x, u)
             acc, omega_dot = acc + d_acc, omega_dot + d_omega_dot

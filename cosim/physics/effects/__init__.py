@@ -205,6 +205,10 @@ class Candidate:
 
 
 Term = Callable[[EffectContext, Mapping[str, Any]], Expr]
+#: (γ_i, the effect's values, rotor i (0-based), its switch or None when always on) -> the force rotor i makes.
+ThrustModifier = Callable[[Expr, Mapping[str, Any], int, Expr], Expr]
+#: (the effect's values) -> the true centre of mass in the declared body frame.
+CentreOfMass = Callable[[Mapping[str, Any]], Expr]
 
 
 @dataclass(frozen=True)
@@ -214,6 +218,9 @@ class Effect:
 
     ``config`` names its scenario section class (empty: no section); ``fmu_enabled`` the FMU's default of its
     ``{name}.enabled`` switch (None: no switch); ``deterministic`` whether a prediction model may include it.
+    A modifier says what else it changes, so every model assembles it alike (:mod:`cosim.physics.vehicle_model`):
+    ``thrust`` the force each rotor makes (every other term sees it), ``centre_of_mass`` the point the body turns
+    about (the models' states stay those of the declared origin).
     """
 
     name: str
@@ -228,6 +235,8 @@ class Effect:
     candidates: tuple[Candidate, ...] = ()
     reference: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    thrust: ThrustModifier | None = None
+    centre_of_mass: CentreOfMass | None = None
 
     def param(self, key: str) -> Param:
         for p in self.params:

@@ -42,7 +42,7 @@ EFFECT = Effect(
     "com_offset", 80, "total", "true centre of mass away from the declared body origin",
     params=(Param("offset", (0.0, 0.0, 0.0), "m", "true centre of mass in the declared body frame", -1.0, 1.0,
                   shape="vec3", fmu="com_offset.{c}"),),
-    term=_term, config="ComOffset",
+    term=_term, config="ComOffset", centre_of_mass=lambda v: v["offset"],
     candidates=(Candidate("com_offset", ("x", "y"), ("offset.x", "offset.y"), fixed=("z",),
                           fixed_sources=("offset.z",), fixed_declared=False, signature="total body force [N]",
                           linear=True, fit=_fit, trace=_trace, physical=_physical,

@@ -17,8 +17,8 @@ from cosim.physics.types import Expr
 
 
 def thrust(gamma: Expr, efficiency: Expr, enabled: Expr) -> Expr:
-    """Force a rotor makes from its (lagged) command γ: η γ when the effect is on, γ when off."""
-    return (1.0 + enabled * (efficiency - 1.0)) * gamma
+    """Force a rotor makes from its (lagged) command γ: η γ when the effect is on (or has no switch), γ when off."""
+    return efficiency * gamma if enabled is None else (1.0 + enabled * (efficiency - 1.0)) * gamma
 
 
 def _term(ctx: EffectContext, v: Mapping[str, Any]) -> Any:
@@ -43,6 +43,7 @@ EFFECT = Effect(
     params=(Param("efficiency", 1.0, "1", "thrust efficiency (rotor_loss effect): force = efficiency * gamma",
                   0.0, 2.0, shape="rotor"),),
     term=_term, config="RotorLoss", fmu_enabled=1.0,
+    thrust=lambda gamma, v, i, on: thrust(gamma, v["efficiency"][i], on),
     candidates=(Candidate("rotor_loss", ("efficiency",), ("efficiency",), per="rotor",
                           signature="rotor {rotor} force [N]", linear=True, fit=_fit, trace=_trace, smooth=True,
                           physical=lambda s: {"efficiency": (0.05, 1.0)},
