@@ -38,8 +38,9 @@ from cosim.identify.evaluation import (
 from cosim.identify.samples import Samples, lagged_forces
 from cosim.physics import registry
 from cosim.physics.effects import Candidate as Declared
-from cosim.physics.effects import Effect, EffectContext, RotorContext, Site, Surfaces
+from cosim.physics.effects import Effect, Site, Surfaces
 from cosim.physics.params import FAR
+from cosim.physics.prediction import vehicle_model
 from cosim.physics.rigid_body import quat_to_rotation
 from cosim.physics.rotors import allocation_column
 
@@ -229,13 +230,6 @@ def _plane_distance(s: Samples, point: np.ndarray, normal: np.ndarray) -> np.nda
     return np.asarray((s.p - point) @ normal)
 
 
-def _rotor_context(vehicle: Vehicle, sym: Sym) -> RotorContext:
-    positions = [ca.DM(r.position) for r in vehicle.rotors]
-    axes = [ca.DM(r.axis) for r in vehicle.rotors]
-    hubs = [sym.p + sym.R @ r for r in positions]
-    return RotorContext(sym.R, positions, axes, hubs, [1.0] * vehicle.n_rotors, sym.gamma, vehicle.rotor_radius)
-
-
 def _declared(env: Environment, name: str, rotor: int | None = None, surface: str | None = None
               ) -> DeclaredEffect | None:
     for e in env.effects:
@@ -290,8 +284,11 @@ def _surfaces(env: Environment, surface: Surface | None) -> Surfaces:
 
 
 def _builder(e: Effect, c: Declared, vehicle: Vehicle, site: Site, surfaces: Surfaces) -> Builder:
+    """The candidate's term in the one vehicle model's context (the vehicle alone: rotor forces γ as they are)."""
+    model = replace(vehicle_model(vehicle, None), surfaces=surfaces)
+
     def build(sym: Sym, th: Any) -> Any:
-        ctx = EffectContext(_rotor_context(vehicle, sym), surfaces, sym.p, sym.v, site.columns, sym.gamma)
+        ctx = model.context(sym.R, sym.p, sym.v, sym.gamma)
         if c.fit is not None:
             return c.fit(ctx, sym, site, th)
         assert e.term is not None
