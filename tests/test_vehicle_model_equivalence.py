@@ -13,7 +13,13 @@ input of the co-simulation, not a model effect.
 from __future__ import annotations
 
 import itertools
+import json
+import os
+import shutil
+import subprocess
+import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -28,7 +34,7 @@ from cosim.identify.predict import model_dynamics
 from cosim.physics import plant, registry, rigid_body
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, PARAM_INDEX, ParamView, default_vector
 from cosim.physics.prediction import PredictionModel
-from tests.conftest import ENVIRONMENTS
+from tests.conftest import ENVIRONMENTS, REPO
 
 N_SAMPLES = 1000
 TOLERANCE = 1e-12  # absolute plus relative to the FMU's derivative
@@ -155,12 +161,19 @@ def _samples(vehicle: Vehicle, rng: np.random.Generator) -> tuple[np.ndarray, np
     return x, rng.uniform(lo, hi, (n, m))
 
 
-@pytest.fixture(scope="module")
-def setup() -> tuple[Vehicle, Environment, ca.Function, np.ndarray, np.ndarray]:
+Setup = tuple[Vehicle, Environment, ca.Function, np.ndarray, np.ndarray]
+
+
+def make_setup() -> Setup:
     vehicle = load_vehicle(default_vehicle_path())
     env = load_environment(ENVIRONMENTS / "small_room.toml")
     x, f = _samples(vehicle, np.random.default_rng(27))
     return vehicle, env, _fmu_side(vehicle), x, f
+
+
+@pytest.fixture(scope="module")
+def setup() -> Setup:
+    return make_setup()
 
 
 def _evaluate(fn: Callable[..., Any], *args: Any) -> np.ndarray:
@@ -172,13 +185,68 @@ def _gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / (1.0 + np.abs(b))))
 
 
-@pytest.mark.parametrize("names", COMBINATIONS, ids=["+".join(c) for c in COMBINATIONS])
-def test_three_assemblies_give_the_same_derivatives(names: tuple[str, ...], setup: Any) -> None:
+def fmu_derivatives(names: tuple[str, ...], setup: Setup) -> np.ndarray:
     vehicle, env, fmu_side, x, f = setup
-    P = _plant_vector(vehicle, env, names)
-    reference = _evaluate(fmu_side, x, f, ca.repmat(P, 1, N_SAMPLES))
-    nominal = _evaluate(fmu_side, x, f, ca.repmat(_plant_vector(vehicle, env, ()), 1, N_SAMPLES))
-    assert _gap(reference, nominal) > 1e-6, f"{names}: the effects change nothing here, the test would prove nothing"
-    gaps = {"nmpc": _gap(_evaluate(_nmpc_side(vehicle, env, names), x, f), reference),
-            "identify": _gap(_evaluate(_identify_side(vehicle, env, names), x, f), reference)}
-    assert max(gaps.values()) <= TOLERANCE, f"{names}: derivative gaps to the FMU's model {gaps}"
+    return _evaluate(fmu_side, x, f, ca.repmat(_plant_vector(vehicle, env, names), 1, N_SAMPLES))
+
+
+def gaps(names: tuple[str, ...], setup: Setup) -> dict[str, float]:
+    """Largest gap of the NMPC's and identify's derivatives to the FMU's, and of the FMU's to the nominal's."""
+    vehicle, env, _, x, f = setup
+    reference = fmu_derivatives(names, setup)
+    return {"nmpc": _gap(_evaluate(_nmpc_side(vehicle, env, names), x, f), reference),
+            "identify": _gap(_evaluate(_identify_side(vehicle, env, names), x, f), reference),
+            "effects": _gap(reference, fmu_derivatives((), setup))}
+
+
+@pytest.mark.parametrize("names", COMBINATIONS, ids=["+".join(c) for c in COMBINATIONS])
+def test_three_assemblies_give_the_same_derivatives(names: tuple[str, ...], setup: Setup) -> None:
+    found = gaps(names, setup)
+    assert found["effects"] > 1e-6, f"{names}: the effects change nothing here, the test would prove nothing"
+    assert max(found["nmpc"], found["identify"]) <= TOLERANCE, f"{names}: derivative gaps to the FMU's model {found}"
+
+
+MADE_UP = '''"""A made-up thrust modifier: every rotor makes gain x its force, and every other term sees it."""
+import casadi as ca
+from cosim.physics.effects import Candidate, Effect, Param
+
+
+def _term(ctx, v):
+    return sum((c * (v["gain"] - 1.0) * g for c, g in zip(ctx.columns, ctx.gamma)), ca.SX.zeros(6))
+
+
+def _thrust(gamma, v, i, on):
+    return v["gain"] * gamma if on is None else (1.0 + on * (v["gain"] - 1.0)) * gamma
+
+
+EFFECT = Effect("made_up_gain", 65, "live", "made-up thrust gain", term=_term, config="MadeUpGain", thrust=_thrust,
+                params=(Param("gain", 1.0, "1", "thrust gain", 0.5, 2.0),),
+                candidates=(Candidate("made_up_gain", ("gain",), ("gain",), linear=True),))
+'''
+PROBE = """
+import json, sys
+import tests.test_vehicle_model_equivalence as t
+t.SETTINGS["made_up_gain"] = {"gain": 0.9}
+setup = t.make_setup()
+cases = [("made_up_gain",), ("ground", "made_up_gain"), ("made_up_gain", "com_offset")]
+out = {"+".join(n): t.gaps(n, setup) for n in cases}
+both, ground, gain, nominal = (t.fmu_derivatives(n, setup) for n in [cases[1], ("ground",), cases[0], ()])
+out["interaction"] = float(abs(both - ground - gain + nominal).max())
+print(json.dumps(out))
+"""
+
+
+def test_a_made_up_modifier_reaches_every_model(tmp_path: Path) -> None:
+    """A new module under cosim/physics/effects/ (in a copy of the package) is all a modifier needs: the FMU's
+    model, the NMPC's and identify's include it, agree, and the proximity terms see its thrust."""
+    shutil.copytree(REPO / "cosim", tmp_path / "cosim", ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "cosim" / "physics" / "effects" / "made_up_gain.py").write_text(MADE_UP)
+    (tmp_path / "scenarios").symlink_to(REPO / "scenarios")  # the vehicle file, found beside the package
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)])}
+    run = subprocess.run([sys.executable, "-c", PROBE], env=env, cwd=tmp_path, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    found = json.loads(run.stdout.splitlines()[-1])
+    assert found.pop("interaction") > 1e-6, "the ground effect does not see the modified thrust"
+    for names, gap in found.items():
+        assert gap["effects"] > 1e-6 and max(gap["nmpc"], gap["identify"]) <= TOLERANCE, (names, gap)
