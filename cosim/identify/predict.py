@@ -36,7 +36,7 @@ from cosim.physics import registry
 from cosim.physics.numeric import Buffers
 from cosim.physics.prediction import vehicle_model
 from cosim.physics.rigid_body import quat_derivative, quat_to_rotation
-from cosim.physics.vehicle_model import Body, include
+from cosim.physics.vehicle_model import Body, include, rk4
 
 SUBSTEP_MAX = 5e-3
 
@@ -144,11 +144,7 @@ def step_function(dynamics: ca.Function, h: float) -> ca.Function:
     dt = h / k
     xs = x
     for _ in range(k):
-        k1 = dynamics(xs, u, P)
-        k2 = dynamics(xs + 0.5 * dt * k1, u, P)
-        k3 = dynamics(xs + 0.5 * dt * k2, u, P)
-        k4 = dynamics(xs + dt * k3, u, P)
-        xs = xs + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs = rk4(lambda z: dynamics(z, u, P), xs, dt)
         xs = ca.vertcat(xs[0:3], xs[3:7] / ca.norm_2(xs[3:7]), xs[7:])
     return ca.Function("predict_step", [x, u, P], [ca.densify(xs)])
 

@@ -27,7 +27,7 @@ from cosim.physics.effects import Effect, EffectContext, Surfaces, turbulence, v
 from cosim.physics.effects import noise as noise_effect
 from cosim.physics.params import MAX_ROTORS, MAX_WALLS, ParamView, symbolic
 from cosim.physics.types import Expr
-from cosim.physics.vehicle_model import Body, Included, Rotors, VehicleModel
+from cosim.physics.vehicle_model import Body, Included, Rotors, VehicleModel, rk4
 
 NX = 13 + MAX_ROTORS + turbulence.N_STATES
 N_EXTERNAL = 6  # external wrench input [F; τ], body frame, about the declared origin
@@ -194,11 +194,7 @@ def rk4_step(x: ca.SX, u: ca.SX, white: ca.SX, P: ParamView, h: ca.SX, prox: ca.
     def f(xs: ca.SX) -> ca.SX:
         return continuous_dynamics(xs, u, white, h, P, held, weight)
 
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    xn = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xn = rk4(f, x, h)
     q = xn[3:7] / ca.norm_2(xn[3:7])
     x_next = ca.vertcat(xn[0:3], q, xn[7:])
     return x_next, proximity_vector(x_next, P)

@@ -29,7 +29,7 @@ from cosim.physics.effects import Surfaces
 from cosim.physics.params import FAR
 from cosim.physics.rigid_body import STANDARD_GRAVITY
 from cosim.physics.rotors import allocation_column
-from cosim.physics.vehicle_model import Body, Included, Rotors, VehicleModel, include
+from cosim.physics.vehicle_model import Body, Included, Rotors, VehicleModel, include, rk4
 
 Residual = Callable[[ca.SX, ca.SX], tuple[ca.SX, ca.SX]]
 #: Effect name -> parameter values (``Param.key`` -> a number, a 3-vector or a per-rotor list); missing keys
@@ -214,11 +214,7 @@ def discrete_model(f: ca.Function, dt: float, substeps: int = 1) -> ca.Function:
     h = dt / substeps
     xk = x
     for _ in range(substeps):
-        k1 = f(xk, u, d)
-        k2 = f(xk + 0.5 * h * k1, u, d)
-        k3 = f(xk + 0.5 * h * k2, u, d)
-        k4 = f(xk + h * k3, u, d)
-        xk = xk + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = rk4(lambda xs: f(xs, u, d), xk, h)
     return ca.Function("nmpc_phi", [x, u, d], [xk], ["x", "u", "d"], ["x_next"])
 
 

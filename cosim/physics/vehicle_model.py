@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import operator
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,6 +152,15 @@ class VehicleModel:
         r = self.rotors
         assert r.time_constant is not None, "a model without a motor model has no rotor lag"
         return rotor_lag(gamma, command, r.force_min, r.force_max, r.time_constant)
+
+
+def rk4(f: Callable[[Expr], Expr], x: Expr, h: Expr) -> Expr:
+    """One classic RK4 step of ẋ = f(x) (inputs held by ``f``): the integrator every model steps with."""
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def include(effects: Mapping[str, Mapping[str, Any]], on: Mapping[str, Expr] | None = None) -> tuple[Included, ...]:
