@@ -1,9 +1,10 @@
 """``cosim identify LOG --vehicle V.toml --env E.toml [--map M.toml] [--json] [--out DIR] [--closed-loop S]
 [--from T0] [--to T1]``.
 
-:func:`run_closure` is identification (:func:`cosim.identify.run_identification`) plus, with a scenario, the
-closed-loop stage (:mod:`cosim.closure.closed_loop`); :func:`identify_cmd` is its command line. Bad input prints
-one line ``error: <file>: <column/field>: <what>`` and exits with code 2.
+:func:`run_closure` runs the stages one way: identification (:func:`cosim.identify.commands.identify_log`),
+with a scenario the closed loop (:mod:`cosim.closure.closed_loop`), then result.json and the report, once, with
+everything in (:func:`cosim.identify.commands.write_outcome`); :func:`identify_cmd` is its command line. Bad input
+prints one line ``error: <file>: <column/field>: <what>`` and exits with code 2.
 """
 
 from __future__ import annotations
@@ -18,13 +19,7 @@ import typer
 
 from cosim.config.errors import ConfigError, config_errors_exit
 from cosim.console import StageHook, stage_progress
-from cosim.identify.commands import (
-    Outcome,
-    identify_stages,
-    print_summary,
-    run_identification,
-    write_outcome_report,
-)
+from cosim.identify.commands import Outcome, identify_log, identify_stages, print_summary, write_outcome
 
 CLOSED_LOOP = "closed loop (declared, identified, true model)"
 
@@ -33,8 +28,8 @@ def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str
                 map_file: str | Path | None = None, out_dir: str | Path | None = None, *,
                 closed_loop: str | Path | None = None, report: bool = True, stage: StageHook | None = None,
                 **options: Any) -> Outcome:
-    """:func:`run_identification` (``options`` are its keywords), then the closed loop on ``closed_loop``;
-    ``stage(name)`` as each of :func:`closure_stages` begins."""
+    """:func:`identify_log` (``options`` are its keywords), the closed loop on ``closed_loop``, then
+    :func:`write_outcome`; ``stage(name)`` as each of :func:`closure_stages` begins."""
     import time
 
     from cosim.closure.closed_loop import fly_closed_loop
@@ -42,8 +37,7 @@ def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str
     from cosim.config.vehicle import load_vehicle
 
     begin = stage or (lambda _name: None)
-    outcome = run_identification(log, vehicle_file, environment_file, map_file, out_dir, report=False, stage=stage,
-                                 **options)
+    outcome = identify_log(log, vehicle_file, environment_file, map_file, out_dir, stage=stage, **options)
     if closed_loop is not None:
         begin(CLOSED_LOOP)
         start = time.perf_counter()
@@ -52,11 +46,7 @@ def run_closure(log: str | Path, vehicle_file: str | Path, environment_file: str
                                               load_environment(environment_file), outcome.files["model"],
                                               outcome.out_dir, {"before": ident.rmse_before, "after": ident.rmse_after})
         outcome.seconds["closed_loop"] = time.perf_counter() - start
-        result = outcome.files["result"]
-        result.write_text(json.dumps(outcome.result | {"closed_loop": outcome.closed_loop}, indent=2) + "\n")
-    if report:
-        begin("report")
-        write_outcome_report(outcome)
+    write_outcome(outcome, report=report, stage=stage)
     return outcome
 
 
@@ -99,8 +89,7 @@ def identify_cmd(
         except ValueError as exc:  # e.g. an unusable combination of options
             raise ConfigError(str(exc), path=log) from None
     if json_out:
-        doc = outcome.result | ({"closed_loop": outcome.closed_loop} if outcome.closed_loop else {})
-        sys.stdout.write(json.dumps(doc) + "\n")
+        sys.stdout.write(json.dumps(outcome.document) + "\n")
     else:
         print_summary(outcome)
 

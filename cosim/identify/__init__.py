@@ -14,7 +14,8 @@
 5. :mod:`~cosim.identify.gp` fits a sparse GP to what no effect explains and saves it for the GP-NMPC.
 
 :func:`~cosim.identify.commands.run_identification` runs it all; the ``cosim identify`` command and its
-closed-loop stage (which fly the master) are :mod:`cosim.closure`, a layer above the master.
+closed-loop stage (which fly the master) are :mod:`cosim.closure`, a layer above the master, which calls
+:func:`~cosim.identify.commands.identify_log` and then :func:`~cosim.identify.commands.write_outcome` once.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from typing import Any
 
 # Public API, imported lazily: ``import cosim.identify`` (and the CLI) must not pay for torch and matplotlib.
 _EXPORTS = {
-    "commands": ["Outcome", "print_summary", "run_identification", "write_outcome_report"],
+    "commands": ["Outcome", "identify_log", "print_summary", "run_identification", "write_outcome",
+                 "write_outcome_report"],
     "gp": ["fit_residual_gp", "residual_dataset"],
     "logs": ["FlightLog", "LogMap", "load_log_map", "read_log"],
     "augment": ["model_from_identification"],

@@ -1,6 +1,8 @@
-"""The identification pipeline as a function: :func:`run_identification` (read → residual → trace → add → report →
-what is left). The ``cosim identify`` command line and its ``--closed-loop`` stage, which fly the master, live a
-layer above, in :mod:`cosim.closure`. Bad input raises ConfigError (one line naming file and field, exit 2).
+"""The identification pipeline as functions: :func:`identify_log` (read → residual → trace → add → what is left,
+model and plant files), then :func:`write_outcome` (result.json and the report, once, when every stage is in);
+:func:`run_identification` is the two. The ``cosim identify`` command line and its ``--closed-loop`` stage, which
+fly the master, live a layer above in :mod:`cosim.closure`, which calls these in turn and is never called back.
+Bad input raises ConfigError (one line naming file and field, exit 2).
 """
 
 from __future__ import annotations
@@ -48,6 +50,11 @@ class Outcome:
         """The DESIGN.md §3 identification result."""
         return self.identification.to_json()
 
+    @property
+    def document(self) -> dict[str, Any]:
+        """What result.json and ``--json`` carry: the result, and the closed loop where it was flown."""
+        return self.result | ({"closed_loop": self.closed_loop} if self.closed_loop is not None else {})
+
 
 def default_out_dir(log: Path) -> Path:
     """A new directory per run, never an earlier one: ``runs/<id>/identify-<time>[-k]`` for a run log, else
@@ -75,17 +82,27 @@ def identify_stages(gp: bool = True, report: bool = True) -> list[str]:
     return [s for s in STAGES if (gp or s != "residual GP") and (report or s != "report")]
 
 
-def run_identification(
+def run_identification(log: str | Path, vehicle_file: str | Path, environment_file: str | Path,
+                       map_file: str | Path | None = None, out_dir: str | Path | None = None, *,
+                       report: bool = True, stage: StageHook | None = None, **options: Any) -> Outcome:
+    """:func:`identify_log` (``options`` are its keywords), then :func:`write_outcome`: identification alone,
+    without the closed loop (that is :func:`cosim.closure.commands.run_closure`)."""
+    outcome = identify_log(log, vehicle_file, environment_file, map_file, out_dir, stage=stage, **options)
+    write_outcome(outcome, report=report, stage=stage)
+    return outcome
+
+
+def identify_log(
     log: str | Path, vehicle_file: str | Path, environment_file: str | Path, map_file: str | Path | None = None,
     out_dir: str | Path | None = None, *, residual_options: ResidualOptions | None = None,
     select_options: SelectOptions | None = None, horizon_s: float = 0.5, gp: bool = True,
-    gp_iterations: int = 60, gp_points: int = 500, gp_inducing: int = 64, report: bool = True,
+    gp_iterations: int = 60, gp_points: int = 500, gp_inducing: int = 64,
     stage: StageHook | None = None, time_range: tuple[float | None, float | None] = (None, None),
 ) -> Outcome:
-    """Identify the effects the declared model lacks in ``log`` and write model file, report and GP
-    (the closed-loop stage, which flies the master, is :func:`cosim.closure.commands.run_closure`).
-    ``stage(name)`` is called as each of :func:`identify_stages` begins (a progress display); ``time_range``
-    (``--from``, ``--to``, s on the log's clock) crops the log before anything reads it."""
+    """Identify the effects the declared model lacks in ``log``; write model, plant and residual files and GP
+    (result.json and the report wait for :func:`write_outcome`). ``stage(name)`` is called as each of
+    :func:`identify_stages` but the report begins (a progress display); ``time_range`` (``--from``, ``--to``,
+    s on the log's clock) crops the log before anything reads it."""
     from cosim.config.environment import load_environment
     from cosim.config.vehicle import load_vehicle
     from cosim.identify.logs import crop, read_log
@@ -130,16 +147,24 @@ def run_identification(
         begin("residual GP")
         _fit_gp(outcome, residual, vehicle, gp_iterations, gp_points, gp_inducing)
         lap("gp")
-    if report:
-        begin("report")
-        write_outcome_report(outcome)
-        lap("report")
     return outcome
+
+
+def write_outcome(outcome: Outcome, report: bool = True, stage: StageHook | None = None) -> None:
+    """result.json (:attr:`Outcome.document`) and, with ``report``, the report: written once, after every stage
+    (the closed loop included), so that no file is rewritten; ``stage("report")`` as the report begins."""
+    outcome.files["result"].write_text(json.dumps(outcome.document, indent=2) + "\n")
+    if report:
+        (stage or (lambda _name: None))("report")
+        start = time.perf_counter()
+        write_outcome_report(outcome)
+        outcome.seconds["report"] = time.perf_counter() - start
 
 
 def _write_model(ident: Identification, log_path: Path, vehicle: Vehicle, vehicle_file: str | Path,
                  environment_file: str | Path, out_dir: str | Path | None) -> Outcome:
-    """Model file, plant files, residual table and result.json under ``out_dir`` (default: a new directory)."""
+    """Model file, plant files and residual table under ``out_dir`` (default: a new directory); result.json's
+    place among the files is kept for :func:`write_outcome`."""
     from cosim.config.model_file import write_model_file, write_plant_files
     from cosim.identify.augment import model_from_identification
     from cosim.identify.tables import write_residual_table
@@ -150,9 +175,7 @@ def _write_model(ident: Identification, log_path: Path, vehicle: Vehicle, vehicl
     files = {"model": write_model_file(model, out / "model.toml")}
     files.update(write_plant_files(model, vehicle, out))
     files["residual"] = write_residual_table(ident, out / "residual.parquet")
-    result_path = out / "result.json"
-    result_path.write_text(json.dumps(ident.to_json(), indent=2) + "\n")
-    files["result"] = result_path
+    files["result"] = out / "result.json"  # written by write_outcome, once every stage is in
     return Outcome(ident, model, out, files, inputs=(str(log_path), str(vehicle_file), str(environment_file)))
 
 
@@ -174,8 +197,8 @@ def _fit_gp(outcome: Outcome, residual: Residual, vehicle: Vehicle, iterations: 
 
 
 def write_outcome_report(outcome: Outcome) -> Path:
-    """(Re)write ``report.md`` (and figures) and ``report.html`` for ``outcome``, with its closed-loop figures where
-    it has them."""
+    """Write ``report.md`` (and figures) and ``report.html`` for ``outcome`` (reading its result.json), with its
+    closed-loop figures where it has them."""
     from cosim.identify.report import ReportInputs, write_report
 
     log, vehicle_file, environment_file = outcome.inputs
