@@ -20,7 +20,7 @@ from benchmarks.nmpc_shadow import SETTLE, record
 from controllers.gp_nmpc import GPNMPCController
 from cosim import blasfeo, codegen
 from cosim.gp.dataset import build_dataset
-from cosim.gp.model_file import save_gp
+from cosim.gp.model_file import nominal_model_hash, save_gp
 from cosim.gp.train import train_gp
 from cosim.master.loop import Master, RunOptions
 from cosim.scenario.loading import load_scenario
@@ -33,7 +33,8 @@ MIN_SAMPLES = 5000
 
 def gp_model(root: Path = codegen.BUILD_ROOT / "nmpc_blasfeo") -> tuple[Path, int]:
     """The extended GP (cached) and its number of training samples."""
-    path = root / f"gp_extended-{codegen.digest(COLLECT.read_bytes(), RECIPE)[:16]}.safetensors"
+    key = codegen.digest(COLLECT.read_bytes(), RECIPE, nominal_model_hash())[:16]  # stale once the physics changes
+    path = root / f"gp_extended-{key}.safetensors"
     count = path.with_suffix(".samples")
     if path.exists() and count.exists():
         return path, int(count.read_text())

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from cosim.config.environment import DeclaredEffect, Environment, Surface
+from cosim.config.model_file import vehicle_value
 from cosim.config.vehicle import Vehicle
 from cosim.identify import shapes
 from cosim.identify.evaluation import (
@@ -246,12 +247,6 @@ def _param_vector(declared: DeclaredEffect | None, names: tuple[str, ...], defau
     if declared is None:
         return None
     return np.array([declared.params.get(n, d) for n, d in zip(names, defaults)], dtype=float)
-
-
-def vehicle_value(vehicle: Vehicle, field_name: str) -> np.ndarray:
-    """A vehicle field as a vector (a matrix: its diagonal), what a vehicle correction replaces."""
-    value = np.asarray(getattr(vehicle, field_name), dtype=float)
-    return np.diag(value) if value.ndim == 2 else np.atleast_1d(value)
 
 
 def _bounds(e: Effect, c: Declared, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
