@@ -214,3 +214,19 @@ def test_dataflash_without_motor_outputs_is_one_line_and_exit_2(short_flight: pd
     line = _one_line(*_cli(str(log), "--vehicle", str(vehicle), "--env", str(env), "--no-gp", "--out", str(out)))
     assert line.startswith(f"error: {log}: motors: no motors signal in the log"), line
     assert not out.exists()
+
+
+@real
+def test_log205_closed_loop_the_found_mass_removes_the_tracking_offset(tmp_path: Path) -> None:
+    """The real log through `cosim identify --closed-loop`: scenarios/crazyflie_payload_hover.toml's plant carries
+    the payload (41.9 g, the lab's figure), the NMPC predicts with the declared 32 g, then with what identify found
+    on the real log (40.5 g): the vertical tracking error drops by most of what the true model achieves."""
+    out = tmp_path / "out"
+    code, _, err = _cli(str(CF_USD / "log205"), "--vehicle", str(CRAZYFLIE), "--env",
+                        str(REPO / "scenarios" / "environments" / "floor.toml"), "--no-gp", "--closed-loop",
+                        str(REPO / "scenarios" / "crazyflie_payload_hover.toml"), "--out", str(out))
+    assert code == 0, err
+    loop = json.loads((out / "result.json").read_text())["closed_loop"]
+    rms = {m: loop[m]["tracking_mm"]["z"]["rms_mm"] for m in ("declared", "identified", "true")}
+    assert rms["declared"] > 20.0 and rms["identified"] < 0.2 * rms["declared"], rms
+    assert rms["true"] <= rms["identified"], rms
