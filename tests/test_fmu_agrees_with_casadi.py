@@ -10,7 +10,7 @@ from cosim.config.effects import Effects
 from cosim.config.environment import Environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
-from cosim.fmu.reference import ReferencePlant
+from cosim.fmu.casadi_stepper import ReferencePlant
 from cosim.plant.fmi import FmiInstance
 
 

@@ -13,9 +13,9 @@ from cosim.config.environment import Environment
 from cosim.config.fmu_parameters import plant_parameters
 from cosim.config.vehicle import Vehicle
 from cosim.fmu.build import fmi3_path
+from cosim.plant.casadi_plant import CasadiPlant
 from cosim.plant.fmi import FmiInstance
 from cosim.plant.protocol import PlantEvent, PlantEventKind
-from cosim.plant.reference import CasadiPlant
 from tests.master_helpers import run, scenario, ticks
 
 

@@ -241,7 +241,7 @@ def initial_state(P: ParamView, s0: ca.SX) -> ca.SX:
 
 def build_functions() -> dict[str, ca.Function]:
     """The CasADi Functions the FMU is generated from (SX: straight-line C, no VM overhead), assembled once per
-    process and shared by the FMU build and the in-process reference plant (cosim.fmu.reference).
+    process and shared by the FMU build and the in-process reference plant (cosim.fmu.casadi_stepper).
 
     Everything that depends on parameters only (allocation columns, rotor-pair distances, inertia solve...)
     is extracted into ``mr_derive(P) -> D``, which the FMU evaluates once per parameter change; the per-step

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from cosim.config.effects import Effects
 from cosim.config.fmu_parameters import effect_parameters, plant_parameters
+from cosim.plant.casadi_plant import CasadiPlant
 from cosim.plant.fmi_plant import FmiPlant
 from cosim.plant.mapping import ModelVariables, load_mapping, mapping_path
 from cosim.plant.protocol import Plant
-from cosim.plant.reference import CasadiPlant
 from cosim.scenario.schema import Scenario
 
 #: Plant implementations by name (RunOptions.plant).

@@ -1,4 +1,4 @@
-"""The multirotor's CasADi model stepped in-process (cosim/fmu/reference.py's stepper) as a Plant.
+"""The multirotor's CasADi model stepped in-process (cosim/fmu/casadi_stepper.py's stepper) as a Plant.
 
 No compiled FMU: for checking the FMU against its model in a closed loop, and for platforms without a C
 compiler. Tens of µs per step; parameters are fixed once built.
@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cosim.fmu.reference import ReferencePlant
+from cosim.fmu.casadi_stepper import ReferencePlant
 from cosim.physics.plant import EFFECTS, OUTPUT_NAMES, WRENCH_NAMES
 from cosim.plant.protocol import PlantEvent
 
