@@ -16,19 +16,11 @@ MAX_LINES = 15
 FORMAT_REFERENCES = {
     "cosim/config/motor.py",
     "cosim/config/model_file.py",
+    "cosim/identify/formats/presets.py",  # the firmware motor-layout tables (PX4, ArduPilot, Crazyflie)
+    "cosim/physics/effects/__init__.py",  # the effect-declaration format (Candidate's fields)
     "cosim/scenario/schema.py",
     "cosim/sweep/spec.py",
 }
-#: Pending: these folders are being edited elsewhere; their long docstrings are still to be shortened.
-PENDING = (
-    "cosim/identify/",
-    "cosim/analysis/",
-    "cosim/physics/effects/",
-    "cosim/viewing/",
-    "benchmarks/acados/",
-)
-
-
 def long_docstrings(source: str, limit: int = MAX_LINES) -> list[tuple[str, int, int]]:
     """(name, line, docstring lines) of every module, class and function docstring of ``source`` over ``limit``."""
     tree = ast.parse(source)
@@ -48,7 +40,7 @@ def _checked_files() -> list[Path]:
 
 
 def _exempt(path: str) -> bool:
-    return path in FORMAT_REFERENCES or path.startswith(PENDING)
+    return path in FORMAT_REFERENCES
 
 
 def test_no_docstring_is_longer_than_15_lines() -> None:
@@ -62,11 +54,6 @@ def test_no_docstring_is_longer_than_15_lines() -> None:
 @pytest.mark.parametrize("path", sorted(FORMAT_REFERENCES))
 def test_every_exemption_names_an_existing_file(path: str) -> None:
     assert (REPO / path).is_file()
-
-
-@pytest.mark.parametrize("folder", PENDING)
-def test_every_pending_folder_exists(folder: str) -> None:
-    assert (REPO / folder).is_dir()
 
 
 def test_the_scan_finds_a_long_docstring_of_each_kind() -> None:

@@ -1,21 +1,15 @@
 """Model closure from measured flight logs (``cosim identify``): residual → trace → add → report → what is left.
 
-1. :mod:`~cosim.identify.logs` reads a DESIGN.md §3 flight log (CSV, Parquet, a run directory; foreign logs
-   through a mapping file) and validates it; :mod:`~cosim.identify.samples` differentiates it (Savitzky–Golay)
-   and lags the commanded rotor forces; :mod:`~cosim.identify.residual` forms the body-frame force and torque
-   residual of the declared vehicle + environment, excludes ground contact and splits fit / held-out in time.
-2. :mod:`~cosim.identify.library` holds the candidate effects (the plant's own CasADi effect terms with free
-   parameters, plus vehicle faults); :mod:`~cosim.identify.select` fits them and picks the significant ones by
-   greedy forward selection on the held-out part.
-3. :mod:`~cosim.identify.augment` builds the augmented model (declared environment + identified ``[[effects]]``
-   + vehicle corrections) in the format :mod:`cosim.config.model_file` writes, loads and maps onto the FMU.
-4. :mod:`~cosim.identify.predict` compares declared and augmented models in open-loop prediction;
-   :mod:`~cosim.identify.report` writes the markdown report and figures.
-5. :mod:`~cosim.identify.gp` fits a sparse GP to what no effect explains and saves it for the GP-NMPC.
-
-:func:`~cosim.identify.commands.run_identification` runs it all; the ``cosim identify`` command and its
-closed-loop stage (which fly the master) are :mod:`cosim.closure`, a layer above the master, which calls
-:func:`~cosim.identify.commands.identify_log` and then :func:`~cosim.identify.commands.write_outcome` once.
+:mod:`~cosim.identify.logs` reads and validates a log (native formats in :mod:`~cosim.identify.formats`);
+:mod:`~cosim.identify.samples` differentiates it; :mod:`~cosim.identify.residual` forms the declared model's
+body-frame wrench residual; :mod:`~cosim.identify.library` holds the candidate effects and
+:mod:`~cosim.identify.select` picks the significant ones (:mod:`~cosim.identify.search`,
+:mod:`~cosim.identify.heldout`); :mod:`~cosim.identify.augment` builds the augmented model file
+(:mod:`cosim.config.model_file`); :mod:`~cosim.identify.predict` compares the models open-loop;
+:mod:`~cosim.identify.report` writes the report; :mod:`~cosim.identify.gp` fits a GP to what is left.
+:func:`~cosim.identify.commands.run_identification` runs it all. The command and its closed-loop stage (which
+fly the master) are :mod:`cosim.closure`, a layer above, calling ``identify_log`` then ``write_outcome`` once.
+Method and measured figures: docs/identify.md.
 """
 
 from __future__ import annotations

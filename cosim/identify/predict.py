@@ -2,18 +2,13 @@
 
 From measured states at start times spread over the held-out part (every ``every_s``, where the next
 ``horizon_s`` are free flight), both models are integrated forward (RK4, sub-steps ≤ 5 ms, logged commands held
-over each sample interval through the rotor lag) and their positions compared with the log's. Two variants:
-
-- ``simulated`` attitude: the full rigid body. Attitude is open-loop unstable, so a small torque error grows
-  into a large position error within 0.5 s on a small vehicle; this is the honest whole-model number;
-- ``measured`` attitude: q and ω are reset to the log's at every sample, so only the force model is judged
-  (what identification mostly changes: proximity thrust, mass, drag).
+through the rotor lag) and their positions compared with the log's, with the attitude ``simulated`` (the whole
+rigid body: a small torque error grows into a large position error within 0.5 s) or ``measured`` (q and ω reset
+to the log's at every sample: only the force model is judged).
 
 Each model is the one vehicle model (:mod:`cosim.physics.vehicle_model`, as the FMU and the NMPC assemble it)
-from an environment with ``[[effects]]`` and a (corrected) vehicle — what the augmented model file holds — plus
-the declared terms no plant carries (biases, identification-only laws) from :mod:`cosim.identify.library`. The
-step is compiled to C like the candidates (cached under build/identify/ by its expression, whose parameters are
-an input, so a new log with the same effects hits the cache).
+plus the declared terms no plant carries (biases, identification-only laws) from :mod:`cosim.identify.library`;
+the step is compiled to C like the candidates (cached under build/identify/, its parameters an input).
 """
 
 from __future__ import annotations

@@ -3,18 +3,11 @@
     F_res = R^T [ m (a + g e_z) − S(R (G_F γ + F_declared)) ]        (N)
     τ_res = J ω̇ + ω × J ω − S(G_τ γ + τ_declared)                    (N m)
 
-a and ω̇ come from the Savitzky–Golay derivative (see :mod:`cosim.identify.samples`), S is that filter's exact
-smoother counterpart: the model side is smoothed exactly as the measured side is differentiated, so the fast
-rotor-force jitter of a closed loop cancels instead of showing up as residual. Forces are smoothed in the world
-frame (where the acceleration is differentiated), torques in the body frame (where ω̇ is).
-
-Samples not in free flight are excluded: the filter's half window at both ends; low thrust (total actual rotor
-force < ``min_thrust_ratio`` · m g: idle on the floor, or thrown); contact (the vehicle resting on the floor: when
-the log has idle samples, their median height + ``contact_margin``, or below the floor, or the firmware's landed
-flag); and ``guard_s`` plus half a window around every excluded sample (the smoothed derivatives there mix in the
-impact). Samples inside a gap of the log (:attr:`FlightLog.gaps`: never logged, so interpolated across by the
-resampling) and half a window either side are excluded too. The remaining samples are
-split in time: the first ``fit_fraction`` of the log fits parameters, the rest is held out.
+a and ω̇ come from the Savitzky–Golay derivative (:mod:`cosim.identify.samples`); S is that filter's exact
+smoother counterpart, so the closed loop's fast rotor-force jitter cancels instead of showing up as residual.
+Only free flight counts: the filter's half window at both ends, low thrust, ground contact (idle height, the
+floor, the landed flag), log gaps, and a guard around each excluded sample are left out (docs/identify.md §1).
+The remaining samples are split in time: the first ``fit_fraction`` fits parameters, the rest is held out.
 """
 
 from __future__ import annotations

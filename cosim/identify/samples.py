@@ -1,24 +1,14 @@
 """Per-sample signals the residual and the candidate effects are computed from (uniform grid, full rate).
 
-Differentiation is noise-aware: a Savitzky–Golay first-derivative filter D (:func:`savgol_derivative`,
-window ``window_s`` seconds, default 0.2 s, polynomial order 2) gives the acceleration from the logged velocity
-(or D applied twice to position when the log has no velocity, or when asked) and the angular acceleration from
-the body rates. A 0.2 s window passes the slow effects we look for (proximity, biases, drag: < 2 Hz) and averages
-the sensor noise down ~30x for a 100 Hz log.
-
-The model side must see the *same* filter, or the fast rotor-force jitter of a closed loop (the attitude loop
-reacting to sensor noise) leaks into the residual as a spurious, ω̇-correlated torque. Summation by parts turns
-D into a smoother: ``D x_k = Σ_j d_j x_{k+j} = Σ_j K_j (x_{k+j+1} − x_{k+j}) / h`` with ``K_j = −h Σ_{i≤j} d_i``
-(a positive kernel summing to 1), so ``D x`` is exactly K applied to the interval-mean derivatives; the model's
-wrench is therefore averaged over each interval (trapezoid) and smoothed with K (twice on the position path).
-
-Rigid-body terms of the *force* residual (a centre-of-mass offset's lever arm) must see the force filter too:
-:attr:`Samples.point_acc` is (ω̇× + ω×ω×) with ω̇ = D ω given the force path's remaining passes and ω×ω× built from
-the raw rates, then smoothed (the fast attitude jitter's ω×ω× averages down like the measured acceleration does).
-
-Rotor forces: the log holds *commanded* forces; the actual ones γ are the first-order lag of the saturated
-command with the vehicle's ``rotor_time_constant`` (exactly the plant's ``γ̇ = (sat(f) − γ)/τ`` for a command
-held over each sample interval), started at the first command.
+Differentiation is noise-aware: a Savitzky–Golay first-derivative filter D (``window_s``, default 0.2 s, order 2)
+gives the acceleration from the logged velocity (or D twice on position) and ω̇ from the body rates; it passes
+the slow effects looked for (< 2 Hz) and averages a 100 Hz log's sensor noise down ~30×. The model side sees
+the same filter as an exact smoother K (summation by parts: ``D x = K`` applied to the interval-mean
+derivatives), or the closed loop's rotor-force jitter would leak into the residual as a spurious torque; a
+centre-of-mass lever arm's terms (:attr:`Samples.point_acc`) see the force path's filter too.
+Rotor forces: the actual γ are the first-order lag of the saturated commanded forces with the vehicle's
+``rotor_time_constant`` (the plant's ``γ̇ = (sat(f) − γ)/τ``), started at the first command. Derivation:
+docs/identify.md §1.
 """
 
 from __future__ import annotations

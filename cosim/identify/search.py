@@ -1,23 +1,12 @@
 """Which effects: a stepwise search over effect sets scored by blocked cross-validation.
 
-Score of a set S: the weighted squared error of the residual left by S on each of ``folds`` contiguous time
-blocks of the free-flight samples, S fitted jointly on the other blocks (blocked K-fold cross-validation:
-contiguous blocks keep the filter-correlated neighbours of a test sample out of its training data, so the score
-is an honest out-of-sample error; an information criterion would need the effective number of independent
-samples, which a closed-loop log does not tell).
-
-Complexity penalty — the one-standard-error rule on paired fold differences: a move from S to S' is taken only
-if S' lowers the error on average by more than one standard error of the per-fold improvements, *and* by at
-least ``min_relative`` of what S leaves and ``min_explained`` of the residual before identification. Ties go to
-the simpler set (removals first) and to physical effects over constant biases.
-
-Moves: remove (a term whose loss is not significant goes), swap (a term for a look-alike candidate), add.
-Physical candidates are offered first; a constant force or torque bias only when no physical move is taken, and a
-bias is swapped for a physical effect whenever the swap is neither significantly nor by ``min_relative`` worse.
-The other way round only when the bias in place of the physical terms it resembles is significantly better: then
-the log does not show what they model. Visited sets are not revisited.
-After the search: ``drop_one_gain`` per term (relative increase of the CV error without it) and the pairs the
-log cannot tell apart (a look-alike whose swap is within one standard error either way).
+A set's score is the weighted squared error it leaves on each of ``folds`` contiguous time blocks, fitted on the
+others (contiguous blocks keep filter-correlated neighbours out of the training data). A move (remove, swap for
+a look-alike, add) is taken only if it lowers the error by more than one standard error of the per-fold
+improvements and by at least ``min_relative`` of what is left and ``min_explained`` of the residual; ties go to
+the simpler set and to physical effects over constant biases, which are offered only when no physical move is
+taken. After the search: ``drop_one_gain`` per term and the pairs the log cannot tell apart. The rules in full,
+with why: docs/identify.md §2.
 """
 
 from __future__ import annotations

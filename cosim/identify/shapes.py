@@ -12,8 +12,7 @@ it), able to follow inverse-square, exponential and saturating laws alike. Each 
 ground and ceiling change the thrust along the rotor axis at the hub (force and moment, thrust column), a wall
 pulls each hub towards it, may cut its thrust, and may tilt each rotor towards it by a hub moment about n × axis
 (γ·k_m(d) metres: the disc's flapping under the wall's asymmetric inflow, which no hub force's lever arm
-carries). Beside the shape, :func:`named_law` reports the named
-physical law that best matches it.
+carries). Beside the shape, :func:`named_law` reports the named physical law that best matches it.
 """
 
 from __future__ import annotations
