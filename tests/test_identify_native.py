@@ -61,6 +61,8 @@ def test_log205_names_the_extra_load_and_nothing_else(real_runs: dict[str, Outco
     assert 0.034 < mass < 0.046, mass  # 32 g declared; the lab's controller was told 41.9 g with the payload
     log = ident.settings["log"]
     assert any("motor model: wrench" in line for line in log["provenance"])
+    note = [w for w in ident.warnings if w.startswith("mass_error: the rotor forces are the log's commands")]
+    assert len(note) == 1 and f"{0.032 / mass:.3g} of the thrust" in note[0], ident.warnings  # a map scale alike
     assert len(log["gaps"]) == 1 and ident.residual.excluded["gaps"] > 0  # the logging gap in the first second
 
 

@@ -132,6 +132,7 @@ def identify_log(
     begin("search over effect sets")
     ident = identify(residual, select_options)
     ident.warnings[:0] = log_warnings
+    ident.warnings += thrust_map_note(ident, flight.provenance)
     ident.settings["time_range"] = {"from_s": time_range[0], "to_s": time_range[1], "first_s": float(flight.t[0]),
                                     "last_s": float(flight.t[-1]), "samples": len(flight)}
     if flight.provenance or flight.gaps:  # a native log: how it was read, and what it did not cover
@@ -148,6 +149,20 @@ def identify_log(
         _fit_gp(outcome, residual, vehicle, gp_iterations, gp_points, gp_inducing)
         lap("gp")
     return outcome
+
+
+def thrust_map_note(ident: Identification, provenance: tuple[str, ...]) -> list[str]:
+    """Where the rotor forces come from the log's commands through a motor model, a mass error reads the same, in
+    translation, as that map's scale being off: say so, with the scale it would be."""
+    model = next((line for line in provenance if line.startswith("motor model: ")), None)
+    found = next((e for e in ident.effects if e.candidate.name == "mass_error"), None)
+    if model is None or found is None:
+        return []
+    mass, declared = float(found.params["mass"]), float(ident.residual.vehicle.mass)
+    kind = model.removeprefix("motor model: ").split(";")[0].split(" (")[0]
+    return [f"mass_error: the rotor forces are the log's commands through the motor model ({kind}); in translation "
+            f"rotors giving {declared / mass:.3g} of the thrust that model says read the same as a mass of {mass:.4g} "
+            f"kg (declared {declared:.4g}): only a known mass or a thrust-stand measurement tells them apart"]
 
 
 def write_outcome(outcome: Outcome, report: bool = True, stage: StageHook | None = None) -> None:
