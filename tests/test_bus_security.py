@@ -112,12 +112,12 @@ def test_a_started_controller_gets_its_password_by_pipe_not_argv_or_environment(
     assert not (master.run_dir / "private").exists()  # discarded with the run
 
 
-ATTACKED_S = 30.0  # s of the attacked lockstep run
+ATTACKED_S = 90.0  # s of the attacked lockstep run
 
 
 def _attack_run(tmp_path: Path, seconds: float) -> tuple[dict[str, Any], Path, dict[str, Any]]:
-    # The scenario's own 30 s: over Zenoh lockstep the pair runs at 2-3x real time on a quiet machine, so 8 s
-    # (the earlier duration) was over before a 4 s attack was.
+    # 90 s: over Zenoh lockstep the pair runs at up to ~7x real time on a quiet machine (AVX2 BLASFEO), so the
+    # scenario's own 30 s was over before a 4 s attack was.
     sc = load_scenario(SCENARIOS / "thesis_do_nmpc.toml").with_overrides(duration=ATTACKED_S, mode="lockstep")
     master, thread, result = run_in_thread(sc, tmp_path / "attacked", run_id="attacked")
     deadline = time.monotonic() + 120

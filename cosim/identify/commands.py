@@ -155,14 +155,14 @@ def thrust_map_note(ident: Identification, provenance: tuple[str, ...]) -> list[
     """Where the rotor forces come from the log's commands through a motor model, a mass error reads the same, in
     translation, as that map's scale being off: say so, with the scale it would be."""
     model = next((line for line in provenance if line.startswith("motor model: ")), None)
-    found = next((e for e in ident.effects if e.candidate.name == "mass_error"), None)
+    found = next((e for e in ident.effects if e.candidate.declaration.vehicle_field == "mass"), None)
     if model is None or found is None:
         return []
     mass, declared = float(found.params["mass"]), float(ident.residual.vehicle.mass)
     kind = model.removeprefix("motor model: ").split(";")[0].split(" (")[0]
-    return [f"mass_error: the rotor forces are the log's commands through the motor model ({kind}); in translation "
-            f"rotors giving {declared / mass:.3g} of the thrust that model says read the same as a mass of {mass:.4g} "
-            f"kg (declared {declared:.4g}): only a known mass or a thrust-stand measurement tells them apart"]
+    return [f"{found.candidate.key}: the rotor forces are the log's commands through the motor model ({kind}); in "
+            f"translation rotors giving {declared / mass:.3g} of the thrust that model says read the same as a mass of "
+            f"{mass:.4g} kg (declared {declared:.4g}): only a known mass or a thrust stand tells them apart"]
 
 
 def write_outcome(outcome: Outcome, report: bool = True, stage: StageHook | None = None) -> None:
